@@ -1,0 +1,81 @@
+"""Azimuth, elevation and ranges (Eq. 14) on numpy and CasADi."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from planner.geometry import radar_geometry
+
+
+@pytest.mark.parametrize(
+    ("radar_ne", "velocity_ne", "azimuth_deg"),
+    [
+        ((10.0, 0.0), (1.0, 0.0), 0.0),  # nose-on
+        ((-10.0, 0.0), (1.0, 0.0), 180.0),  # tail-on
+        ((0.0, 10.0), (1.0, 0.0), 90.0),  # radar on the right wing: clockwise positive
+        ((0.0, -10.0), (1.0, 0.0), -90.0),
+        ((10.0, 10.0), (0.0, 1.0), -45.0),  # heading east, radar north-east: 45 deg to the left
+    ],
+)
+def test_azimuth_conventions(
+    radar_ne: tuple[float, float], velocity_ne: tuple[float, float], azimuth_deg: float
+) -> None:
+    g = radar_geometry(
+        0.0, 0.0, 12.0, velocity_ne[0], velocity_ne[1], radar_ne[0], radar_ne[1], 0.0
+    )
+    assert abs(np.degrees(g.azimuth_rad)) == pytest.approx(abs(azimuth_deg), abs=1e-12)
+    if abs(azimuth_deg) not in (0.0, 180.0):
+        assert np.degrees(g.azimuth_rad) == pytest.approx(azimuth_deg, abs=1e-12)
+
+
+def test_elevation_and_ranges_for_ground_radar() -> None:
+    g = radar_geometry(0.0, 0.0, 12.0, 1.0, 0.0, 12.0, 0.0, 0.0)
+    assert np.degrees(g.elevation_rad) == pytest.approx(-45.0, abs=1e-12)
+    assert g.horizontal_range_km == pytest.approx(12.0)
+    assert g.slant_range_km == pytest.approx(12.0 * np.sqrt(2))
+
+
+def test_speed_does_not_change_the_angles(rng: np.random.Generator) -> None:
+    n, e, vn, ve, rn, re = rng.normal(size=(6, 50)) * 30
+    a = radar_geometry(n, e, 12.0, vn, ve, rn, re)
+    b = radar_geometry(n, e, 12.0, 7.3 * vn, 7.3 * ve, rn, re)
+    np.testing.assert_allclose(a.azimuth_rad, b.azimuth_rad, atol=1e-12)
+
+
+def test_casadi_matches_numpy_and_its_jacobian_matches_finite_differences(
+    rng: np.random.Generator,
+) -> None:
+    x = ca.SX.sym("x", 5)  # n, e, vn, ve, with the radar fixed
+    g = radar_geometry(x[0], x[1], 12.0, x[2], x[3], x[4], 3.0, 0.0)
+    out = ca.vertcat(g.azimuth_rad, g.elevation_rad, g.slant_range_km, g.horizontal_range_km)
+    f = ca.Function("f", [x], [out, ca.jacobian(out, x)])
+    for _ in range(20):
+        p = rng.normal(size=5) * [40, 40, 0.2, 0.2, 40]
+        value, jac = (np.array(v) for v in f(p))
+        ref = radar_geometry(p[0], p[1], 12.0, p[2], p[3], p[4], 3.0, 0.0)
+        expected = [ref.azimuth_rad, ref.elevation_rad, ref.slant_range_km, ref.horizontal_range_km]
+        np.testing.assert_allclose(value.ravel(), expected, rtol=1e-12, atol=1e-12)
+        h = 1e-6
+        for j in range(5):
+            dp = np.zeros(5)
+            dp[j] = h * max(1.0, abs(p[j]))
+            up, down = (
+                radar_geometry(q[0], q[1], 12.0, q[2], q[3], q[4], 3.0, 0.0)
+                for q in (p + dp, p - dp)
+            )
+            fd = (
+                np.array(
+                    [up.azimuth_rad, up.elevation_rad, up.slant_range_km, up.horizontal_range_km]
+                )
+                - np.array(
+                    [
+                        down.azimuth_rad,
+                        down.elevation_rad,
+                        down.slant_range_km,
+                        down.horizontal_range_km,
+                    ]
+                )
+            ) / (2 * dp[j])
+            np.testing.assert_allclose(jac[:, j], fd, rtol=1e-6, atol=1e-8)

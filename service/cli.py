@@ -52,6 +52,49 @@ def _guidance_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plan(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+    from tqdm import tqdm
+
+    from planner.mission import plan_mission
+    from planner.scenario import load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.guidance:
+            scenario = scenario.model_validate({**scenario.model_dump(), "guidance": args.guidance})
+    except (FileNotFoundError, ValidationError, ValueError) as exc:
+        print(f"lowobs plan: {exc}", file=sys.stderr)
+        return 2
+    with tqdm(desc=f"planning {scenario.name}", unit="solve") as bar:
+
+        def progress(what: str) -> None:
+            bar.set_postfix_str(what)
+            bar.update(1)
+
+        plan = plan_mission(scenario, progress)
+    for leg in plan.legs:
+        m = leg.metrics
+        print(
+            f"leg {leg.index + 1}: {leg.status} ({leg.ipopt_status}, {leg.iterations} it, "
+            f"{leg.solve_time_s:.2f} s) T={leg.final_time_s:.0f} s, P(detect)="
+            f"{m.detection_probability:.3g}, expected detections {m.expected_detections:.3g}"
+        )
+    m, s = plan.metrics, plan.straight_line_metrics
+    print(
+        f"mission: {m.mission_time_s:.0f} s, {m.path_length_km:.1f} km, P(detect) "
+        f"{m.detection_probability:.3g} (straight route {s.detection_probability:.3g}), "
+        f"expected detections {m.expected_detections:.3g} (straight {s.expected_detections:.3g})"
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(plan.to_json()) + "\n", encoding="utf-8")
+    if args.plot:
+        from planner.plots import plot_mission
+
+        plot_mission(plan, Path(args.plot))
+    return 0 if plan.succeeded else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``lowobs`` command."""
     parser = argparse.ArgumentParser(
@@ -72,6 +115,13 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     fit.add_argument("--restarts", type=int, default=8, help="initialisations per network")
     fit.set_defaults(handler=_guidance_fit)
+
+    plan = commands.add_parser("plan", help="plan a mission (built-in name or JSON path)")
+    plan.add_argument("scenario", help="fig7, fig8, fig9 or a scenario JSON file")
+    plan.add_argument("--guidance", help="guidance model (overrides the scenario's)")
+    plan.add_argument("--json", metavar="OUT", help="write the plan JSON here")
+    plan.add_argument("--plot", metavar="OUT.png", help="write the ground-track figure here")
+    plan.set_defaults(handler=_plan)
     return parser
 
 

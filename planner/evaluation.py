@@ -1,0 +1,227 @@
+"""The reference evaluator: scores a sampled flight on the tables themselves (FACTS.md).
+
+PD of each radar from the ``table`` guidance model at every sample, 0 outside the engagement zone;
+PND = prod (1 - PD_k); cumulative detection probability
+P = 1 - exp(-integral sum_k -ln(1 - min(PD_k, 0.99)) / scan_period_k dt), each scan an independent
+look; time inside any zone; per-radar worst PD and closest approach; and the flight's kinematics.
+Tracks must be sampled at 1 s or finer (:func:`resample_polyline` makes such samples for a
+waypoint route).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.detection import engagement_masked_pd
+from planner.geometry import radar_geometry
+from planner.guidance import load_guidance
+from planner.scenario import Radar
+
+FloatArray = NDArray[np.float64]
+PD_LOG_CAP = 0.99
+MAX_SAMPLE_SPACING_S = 1.0
+
+
+@dataclass(frozen=True)
+class TrackSamples:
+    """A flight sampled in time (all arrays of one length, ``t_s`` ascending)."""
+
+    t_s: FloatArray
+    north_km: FloatArray
+    east_km: FloatArray
+    velocity_north_km_s: FloatArray
+    velocity_east_km_s: FloatArray
+
+    @property
+    def speed_km_s(self) -> FloatArray:
+        """Ground speed."""
+        out: FloatArray = np.hypot(self.velocity_north_km_s, self.velocity_east_km_s)
+        return out
+
+    @property
+    def heading_rad(self) -> FloatArray:
+        """Heading, clockwise from north."""
+        out: FloatArray = np.arctan2(self.velocity_east_km_s, self.velocity_north_km_s)
+        return out
+
+    def to_json(self) -> dict[str, list[float]]:
+        """Return the ``samples`` object of the plan JSON."""
+        return {
+            "t_s": self.t_s.tolist(),
+            "north_km": self.north_km.tolist(),
+            "east_km": self.east_km.tolist(),
+            "speed_km_s": self.speed_km_s.tolist(),
+            "heading_rad": self.heading_rad.tolist(),
+        }
+
+    @staticmethod
+    def concatenate(parts: list[TrackSamples]) -> TrackSamples:
+        """Join legs end to end (a shared endpoint sample is kept once)."""
+        fields: dict[str, list[FloatArray]] = {k: [] for k in TrackSamples.__dataclass_fields__}
+        for i, part in enumerate(parts):
+            skip = 1 if i and part.t_s.size and parts[i - 1].t_s[-1] == part.t_s[0] else 0
+            for k in fields:
+                fields[k].append(getattr(part, k)[skip:])
+        return TrackSamples(**{k: np.concatenate(v) for k, v in fields.items()})
+
+
+@dataclass(frozen=True)
+class RadarMetrics:
+    """What one radar saw of the flight."""
+
+    name: str
+    max_pd: float
+    closest_horizontal_km: float
+    time_in_zone_s: float
+    expected_detections: float
+
+
+@dataclass(frozen=True)
+class FlightMetrics:
+    """Reference-evaluated score of a flight."""
+
+    mission_time_s: float
+    path_length_km: float
+    detection_probability: float
+    expected_detections: float
+    pnd_min: float
+    pnd_mean: float
+    time_in_zones_s: float
+    speed_min_km_s: float
+    speed_max_km_s: float
+    max_curvature_per_km: float
+    curvature_limit_per_km: float
+    radars: list[RadarMetrics]
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain-dict form."""
+        return asdict(self)
+
+
+def _trapezoid(values: FloatArray, t: FloatArray) -> float:
+    return float(np.sum(0.5 * (values[1:] + values[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+def curvature_per_km(samples: TrackSamples) -> FloatArray:
+    """Path curvature from the samples alone: heading change per km flown (central differences)."""
+    heading = np.unwrap(samples.heading_rad)
+    arc = np.concatenate(
+        [[0.0], np.cumsum(np.hypot(np.diff(samples.north_km), np.diff(samples.east_km)))]
+    )
+    if arc.size < 3 or arc[-1] <= 0:
+        return np.zeros(arc.size)
+    out: FloatArray = np.abs(np.gradient(heading, arc, edge_order=1))
+    return out
+
+
+@dataclass(frozen=True)
+class DetectionProfile:
+    """Reference signature, PD and ranges of every radar at every sample (radars first)."""
+
+    signature: FloatArray
+    pd: FloatArray
+    horizontal_range_km: FloatArray
+
+    @property
+    def pnd(self) -> FloatArray:
+        """Probability of not being detected at each sample (Eq. 16)."""
+        out: FloatArray = np.prod(1.0 - self.pd, axis=0)
+        return out
+
+
+def detection_profile(
+    samples: TrackSamples, radars: list[Radar], altitude_km: float
+) -> DetectionProfile:
+    """Evaluate the reference model (tables, engagement zones) along the samples."""
+    table = load_guidance("table")
+    shape = (len(radars), samples.t_s.size)
+    signature, pd, horizontal = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    for k, radar in enumerate(radars):
+        geo = radar_geometry(
+            samples.north_km, samples.east_km, altitude_km,
+            samples.velocity_north_km_s, samples.velocity_east_km_s,
+            radar.north_km, radar.east_km, radar.up_km,
+        )  # fmt: skip
+        signature[k] = table.signature(geo.elevation_rad, geo.azimuth_rad)
+        pd[k] = engagement_masked_pd(
+            table.pd(signature[k], geo.slant_range_km),
+            geo.horizontal_range_km,
+            radar.engagement_radius_km,
+        )
+        horizontal[k] = geo.horizontal_range_km
+    return DetectionProfile(signature, pd, horizontal)
+
+
+def evaluate_track(
+    samples: TrackSamples, radars: list[Radar], altitude_km: float, min_turn_radius_km: float
+) -> FlightMetrics:
+    """Score a sampled flight with the reference evaluator.
+
+    Raises
+    ------
+    ValueError
+        If the samples are spaced more than 1 s apart (the score would not be comparable).
+    """
+    t = samples.t_s
+    if t.size > 1 and float(np.max(np.diff(t))) > MAX_SAMPLE_SPACING_S + 1e-9:
+        raise ValueError(
+            f"samples.t_s: got spacing up to {float(np.max(np.diff(t))):.3f} s, expected at most "
+            f"{MAX_SAMPLE_SPACING_S} s"
+        )
+    profile = detection_profile(samples, radars, altitude_km)
+    hazard_total = np.zeros(t.size)
+    in_any = np.zeros(t.size, dtype=bool)
+    per_radar = []
+    for k, radar in enumerate(radars):
+        pd = profile.pd[k]
+        hazard = -np.log(1 - np.minimum(pd, PD_LOG_CAP)) / radar.scan_period_s
+        inside = profile.horizontal_range_km[k] <= radar.engagement_radius_km
+        hazard_total += hazard
+        in_any |= inside
+        per_radar.append(
+            RadarMetrics(
+                name=radar.name or f"R{k + 1}",
+                max_pd=float(np.max(pd)) if pd.size else 0.0,
+                closest_horizontal_km=float(np.min(profile.horizontal_range_km[k])),
+                time_in_zone_s=_trapezoid(inside.astype(float), t),
+                expected_detections=_trapezoid(hazard, t),
+            )
+        )
+    pnd = profile.pnd
+    expected = _trapezoid(hazard_total, t)
+    speed = samples.speed_km_s
+    return FlightMetrics(
+        mission_time_s=float(t[-1] - t[0]) if t.size else 0.0,
+        path_length_km=float(np.sum(np.hypot(np.diff(samples.north_km), np.diff(samples.east_km)))),
+        detection_probability=float(1 - np.exp(-expected)),
+        expected_detections=expected,
+        pnd_min=float(np.min(pnd)),
+        pnd_mean=_trapezoid(pnd, t) / max(float(t[-1] - t[0]), 1e-12) if t.size > 1 else 1.0,
+        time_in_zones_s=_trapezoid(in_any.astype(float), t),
+        speed_min_km_s=float(np.min(speed)),
+        speed_max_km_s=float(np.max(speed)),
+        max_curvature_per_km=float(np.max(curvature_per_km(samples))),
+        curvature_limit_per_km=1.0 / min_turn_radius_km,
+        radars=per_radar,
+    )
+
+
+def resample_polyline(
+    points_km: list[tuple[float, float]], speed_km_s: float, t0_s: float = 0.0
+) -> TrackSamples:
+    """Fly a polyline at constant speed, sampled at 1 s (and at every vertex)."""
+    pts = np.asarray(points_km, dtype=float)
+    seg = np.diff(pts, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    seg_time = seg_len / speed_km_s
+    t_vertex = t0_s + np.concatenate([[0.0], np.cumsum(seg_time)])
+    t = np.unique(np.concatenate([np.arange(t0_s, t_vertex[-1], MAX_SAMPLE_SPACING_S), t_vertex]))
+    index = np.clip(np.searchsorted(t_vertex, t, side="right") - 1, 0, seg.shape[0] - 1)
+    frac = (t - t_vertex[index]) / seg_time[index]
+    pos = pts[index] + frac[:, None] * seg[index]
+    vel = seg[index] / seg_len[index, None] * speed_km_s
+    return TrackSamples(t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])

@@ -1,0 +1,181 @@
+"""The mission document: a validated pydantic model (the public contract of CLI and HTTP API).
+
+Coordinates are local north/east in km about ``origin``; radars stand on the ground by default.
+Unknown fields are rejected everywhere, and every error names its field and the value received.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from planner.detection import DEFAULT_ENGAGEMENT_RADIUS_KM
+from planner.guidance import GUIDANCE_NAMES
+
+BUILTIN_SCENARIOS = ("fig7", "fig8", "fig9")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Origin(_Strict):
+    """Geodetic anchor of the local north/east frame (WGS84)."""
+
+    lat_deg: Annotated[float, Field(ge=-90, le=90)]
+    lon_deg: Annotated[float, Field(ge=-180, le=180)]
+    alt_m: float = 0.0
+
+
+class Vehicle(_Strict):
+    """Flight limits of the aircraft (constant altitude, zero pitch and bank: the paper's model)."""
+
+    altitude_km: Annotated[float, Field(gt=0, le=30)]
+    speed_min_km_s: Annotated[float, Field(gt=0)]
+    speed_max_km_s: Annotated[float, Field(gt=0, le=1.0)]
+    min_turn_radius_km: Annotated[float, Field(gt=0)]
+    initial_heading_deg: float | None = None
+
+    @model_validator(mode="after")
+    def _speeds_ordered(self) -> Vehicle:
+        if self.speed_min_km_s > self.speed_max_km_s:
+            raise ValueError(
+                f"vehicle.speed_min_km_s: got {self.speed_min_km_s}, expected at most "
+                f"speed_max_km_s = {self.speed_max_km_s}"
+            )
+        return self
+
+
+class Radar(_Strict):
+    """A ground radar; all radars share the paper's signature and detection tables."""
+
+    name: str = ""
+    north_km: float
+    east_km: float
+    up_km: float = 0.0
+    engagement_radius_km: Annotated[float, Field(gt=0)] = DEFAULT_ENGAGEMENT_RADIUS_KM
+    scan_period_s: Annotated[float, Field(gt=0)] = 10.0
+
+
+class RoutePoint(_Strict):
+    """A waypoint of the coarse route (base, waypoints, targets)."""
+
+    name: str = ""
+    north_km: float
+    east_km: float
+
+
+class Objective(_Strict):
+    """What a leg minimises.
+
+    ``risk`` (default): W_t T + W_r * integral of sum_k -ln(1 - PD_k) / scan_period_k dt, the
+    expected number of detecting scans (bounded below, so the problem has a minimiser).
+    ``paper``: W_t T + integral of (W_u v^2 - W_p PND) dt (Sec. III.D); it is unbounded below
+    unless W_p < W_t + W_u v_min^2 (FACTS.md 7), which is checked.
+    """
+
+    kind: Literal["risk", "paper"] = "risk"
+    time_weight: Annotated[float, Field(ge=0)] = 1.0
+    risk_weight: Annotated[float, Field(ge=0)] = 3000.0
+    speed_weight: Annotated[float, Field(ge=0)] = 0.0
+    pnd_weight: Annotated[float, Field(ge=0)] = 0.5
+
+
+class Temporal(_Strict):
+    """Temporal observability events of Sec. II.B / III.C (Fig. 3)."""
+
+    enabled: bool = False
+    events_per_leg: Annotated[int, Field(ge=2, le=12)] = 6
+    high_pnd_signature_max: Annotated[float, Field(gt=0, le=1)] = 1e-3
+    low_pnd_max_fraction: Annotated[float, Field(gt=0, le=1)] = 0.2
+
+
+class SolverOptions(_Strict):
+    """Transcription sizes and solve limits."""
+
+    intervals: Annotated[int, Field(ge=1, le=200)] = 10
+    order: Annotated[int, Field(ge=3, le=8)] = 5
+    smoothness: Annotated[int, Field(ge=1, le=7)] = 4
+    collocation_points: Annotated[int, Field(ge=10, le=1000)] = 80
+    corridor_km: Annotated[float, Field(gt=0)] = 80.0
+    final_radius_km: Annotated[float, Field(gt=0)] = 0.5
+    final_heading_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 60.0
+    max_iterations: Annotated[int, Field(ge=1)] = 500
+    max_wall_time_s: Annotated[float, Field(gt=0)] = 5.0
+    multistart: bool = True
+    ipopt: dict[str, float | int | str] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _smoothness_below_order(self) -> SolverOptions:
+        if self.smoothness >= self.order:
+            raise ValueError(
+                f"solver.smoothness: got {self.smoothness}, expected less than order = {self.order}"
+            )
+        return self
+
+
+class Scenario(_Strict):
+    """A mission: origin, vehicle, radars, coarse route and how to plan it."""
+
+    name: str = "scenario"
+    origin: Origin
+    vehicle: Vehicle
+    radars: list[Radar] = Field(default_factory=list)
+    route: Annotated[list[RoutePoint], Field(min_length=2)]
+    objective: Objective = Field(default_factory=Objective)
+    temporal: Temporal = Field(default_factory=Temporal)
+    solver: SolverOptions = Field(default_factory=SolverOptions)
+    guidance: str = "ann_log"
+
+    @model_validator(mode="after")
+    def _check(self) -> Scenario:
+        if self.guidance not in GUIDANCE_NAMES:
+            raise ValueError(
+                f"guidance: got {self.guidance!r}, expected one of {list(GUIDANCE_NAMES)}"
+            )
+        for i in range(1, len(self.route)):
+            a, b = self.route[i - 1], self.route[i]
+            if (a.north_km - b.north_km) ** 2 + (a.east_km - b.east_km) ** 2 < 1e-6:
+                raise ValueError(
+                    f"route[{i}]: got the same point as route[{i - 1}] "
+                    f"({b.north_km}, {b.east_km}), expected consecutive points to differ"
+                )
+        objective, vehicle = self.objective, self.vehicle
+        if objective.kind == "paper":
+            bound = objective.time_weight + objective.speed_weight * vehicle.speed_min_km_s**2
+            if objective.pnd_weight >= bound:
+                raise ValueError(
+                    f"objective.pnd_weight: got {objective.pnd_weight}, expected less than "
+                    f"time_weight + speed_weight * speed_min_km_s^2 = {bound:.6g}: otherwise the "
+                    "paper's cost falls without limit as the flight is stretched (FACTS.md 7)"
+                )
+        return self
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a built-in scenario by name (``fig7``, ``fig8``, ``fig9``) or a JSON file by path.
+
+    Raises
+    ------
+    FileNotFoundError
+        If it is neither a built-in name nor an existing file.
+    pydantic.ValidationError
+        If the document is invalid; the message names each offending field.
+    """
+    text: str
+    if str(name_or_path) in BUILTIN_SCENARIOS:
+        resource = resources.files("planner").joinpath("data", "scenarios", f"{name_or_path}.json")
+        text = resource.read_text(encoding="utf-8")
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"scenario: got {str(name_or_path)!r}, expected a built-in name "
+                f"{list(BUILTIN_SCENARIOS)} or a path to a JSON file"
+            )
+        text = path.read_text(encoding="utf-8")
+    return Scenario.model_validate(json.loads(text))

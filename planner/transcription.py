@@ -1,0 +1,441 @@
+"""NTG-style transcription of one leg into a CasADi NLP, built once per problem shape.
+
+Decision variables: the B-spline coefficients of the flat outputs n(tau), e(tau) and the final
+time T (tau = t / T, Eqs. 8-9). Constraints at collocation points: speed bounds, curvature (minimum
+turn radius), the corridor about the reference straight line, final position within a radius and
+final heading toward the next waypoint; initial position by bounds, initial heading and speed by
+constraints whose bounds are switched per solve. Radars, endpoints, limits and weights are NLP
+parameters, so one compiled problem serves every leg of the same shape.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from planner.flat_basis import FlatBasis, FloatArray
+from planner.geometry import radar_geometry
+from planner.guidance import load_guidance
+from planner.scenario import Objective, Radar, SolverOptions, Vehicle
+
+#: Width (km) of the smooth step that stands in for the engagement zone's edge in the optimiser.
+ZONE_EDGE_WIDTH_KM = 0.5
+#: PD is capped here before the log, as in the evaluator (one scan never detects for sure).
+PD_LOG_CAP = 0.99
+_RADAR_FIELDS = 5  # north, east, up, engagement radius, scan period
+
+
+@dataclass(frozen=True)
+class LegShape:
+    """Everything that fixes the NLP's structure; legs with equal shapes share one solver."""
+
+    n_radars: int
+    intervals: int
+    order: int
+    smoothness: int
+    collocation_points: int
+    guidance: str
+    objective: str
+
+    @classmethod
+    def of(
+        cls, n_radars: int, solver: SolverOptions, guidance: str, objective: Objective
+    ) -> LegShape:
+        """Shape of a leg with these settings."""
+        return cls(
+            n_radars,
+            solver.intervals,
+            solver.order,
+            solver.smoothness,
+            solver.collocation_points,
+            guidance,
+            objective.kind,
+        )
+
+
+@dataclass(frozen=True)
+class LegBoundary:
+    """Where a leg starts and ends.
+
+    Attributes
+    ----------
+    start_km, end_km
+        (north, east) of the leg's endpoints.
+    next_direction
+        Unit (north, east) direction the aircraft should head at the end (toward the next
+        waypoint, or along the leg on the last one).
+    initial_velocity_km_s
+        (north, east) velocity to start with (receding horizon), or None.
+    initial_heading_rad
+        Heading to start with when no velocity is imposed, or None (free).
+    """
+
+    start_km: tuple[float, float]
+    end_km: tuple[float, float]
+    next_direction: tuple[float, float]
+    initial_velocity_km_s: tuple[float, float] | None = None
+    initial_heading_rad: float | None = None
+
+    @property
+    def length_km(self) -> float:
+        """Straight-line length of the leg."""
+        return math.dist(self.start_km, self.end_km)
+
+
+@dataclass
+class LegSolution:
+    """Outcome of one IPOPT solve of a leg.
+
+    Attributes
+    ----------
+    success
+        IPOPT reported success (``Solve_Succeeded`` or ``Solved_To_Acceptable_Level``).
+    ipopt_status
+        IPOPT's return status string.
+    iterations, solve_time_s, cost
+        IPOPT iteration count, wall time of the solve, final objective.
+    final_time_s
+        T.
+    coefficients_north, coefficients_east
+        Flat-output coefficients.
+    x, lam_g, lam_x
+        Raw primal and dual solution (for warm starts).
+    """
+
+    success: bool
+    ipopt_status: str
+    iterations: int
+    solve_time_s: float
+    cost: float
+    final_time_s: float
+    coefficients_north: FloatArray
+    coefficients_east: FloatArray
+    x: FloatArray = field(repr=False)
+    lam_g: FloatArray = field(repr=False)
+    lam_x: FloatArray = field(repr=False)
+
+
+class LegTranscription:
+    """The compiled NLP of one leg shape.
+
+    Build once (``LegTranscription(shape)``, about a second for three radars), then call
+    :meth:`solve` with each leg's data.
+    """
+
+    def __init__(self, shape: LegShape) -> None:
+        t0 = time.perf_counter()
+        self.shape = shape
+        self.basis = FlatBasis.ntg(shape.intervals, shape.order, shape.smoothness)
+        self.tau = np.linspace(0.0, 1.0, shape.collocation_points)
+        self._params = self._parameter_layout()
+        self._model = load_guidance(shape.guidance)
+        p = self.basis.n_coefficients
+        # Scaled unknowns: c = start + L * xi (km), T = (L / v_max) * theta (s), all O(1).
+        x = ca.MX.sym("x", 2 * p + 1)
+        par = ca.MX.sym("par", self._params["size"])
+        pv = self._getter(par)
+        length, t_ref = pv("length_scale"), pv("time_scale")
+        cn = pv("start_n") + length * x[:p]
+        ce = pv("start_e") + length * x[p : 2 * p]
+        final_time = t_ref * x[-1]
+        b0, b1, b2 = (ca.DM(self.basis.matrix(self.tau, d)) for d in range(3))
+        n, e = ca.mtimes(b0, cn).T, ca.mtimes(b0, ce).T  # rows over collocation points
+        dn, de = ca.mtimes(b1, cn).T, ca.mtimes(b1, ce).T
+        ddn, dde = ca.mtimes(b2, cn).T, ca.mtimes(b2, ce).T
+        speed_sq = (dn**2 + de**2) / final_time**2  # (km/s)^2
+
+        start_n, start_e, end_n, end_e = pv("start_n"), pv("start_e"), pv("end_n"), pv("end_e")
+        un, ue = (end_n - start_n) / length, (end_e - start_e) / length
+        vmax_sq = pv("speed_max") ** 2
+
+        g: list[Any] = []
+        self._g_names: list[tuple[str, int]] = []
+
+        def add(name: str, expr: Any) -> None:
+            expr = ca.vec(expr)
+            g.append(expr)
+            self._g_names.append((name, int(expr.numel())))
+
+        # Every constraint is scaled to O(1), as the paper's W_v, W_c, W_r, W_f do.
+        add("speed", speed_sq / vmax_sq)
+        add("curvature", (dn * dde - de * ddn) * pv("turn_radius") / (dn**2 + de**2) ** 1.5)
+        add("corridor", ((n - start_n) * ue - (e - start_e) * un) / pv("corridor"))
+        add(
+            "final_position",
+            ((n[-1] - end_n) ** 2 + (e[-1] - end_e) ** 2) / pv("final_radius") ** 2,
+        )
+        speed_end = ca.sqrt(dn[-1] ** 2 + de[-1] ** 2)
+        add("final_heading", (dn[-1] * pv("next_n") + de[-1] * pv("next_e")) / speed_end)
+        # Initial heading: velocity parallel to (cos h, sin h) and forward; bounds switch it off.
+        speed_start = ca.sqrt(dn[0] ** 2 + de[0] ** 2)
+        h_n, h_e = pv("heading_n"), pv("heading_e")
+        add("initial_heading_cross", (dn[0] * h_e - de[0] * h_n) / speed_start)
+        add("initial_heading_along", (dn[0] * h_n + de[0] * h_e) / speed_start)
+        add("initial_speed", speed_sq[0] / vmax_sq)
+
+        running = self._running_cost(n, e, dn, de, speed_sq, pv)
+        weights = np.full(shape.collocation_points, 1.0 / (shape.collocation_points - 1))
+        weights[[0, -1]] *= 0.5  # trapezoid in tau
+        integral = final_time * ca.mtimes(ca.DM(weights).T, running.T)
+        cost = (pv("time_weight") * final_time + integral) / t_ref
+        self._nlp = {"x": x, "p": par, "f": cost, "g": ca.vertcat(*g)}
+        self._cost_terms = ca.Function("cost_terms", [x, par], [final_time, integral])
+        self.n_x = int(x.numel())
+        self.n_g = int(self._nlp["g"].numel())
+        self._solvers: dict[tuple[tuple[str, Any], ...], ca.Function] = {}
+        self.build_time_s = time.perf_counter() - t0
+
+    def _getter(self, par: Any) -> Any:
+        def pv(name: str) -> Any:
+            start, length = self._params[name]
+            return par[start] if length == 1 else par[start : start + length]
+
+        return pv
+
+    def _running_cost(self, n: Any, e: Any, dn: Any, de: Any, speed_sq: Any, pv: Any) -> Any:
+        """Integrand of the objective at the collocation points (a row), per second of flight.
+
+        The detection model is a per-point CasADi function mapped over the collocation points, so
+        its Hessian is assembled from small per-point blocks rather than one big symbolic graph.
+        """
+        shape, model = self.shape, self._model
+        n_pts = shape.collocation_points
+        hazard: Any
+        pnd: Any
+        if shape.n_radars == 0:
+            hazard = ca.DM.zeros(1, n_pts)
+            pnd = ca.DM.ones(1, n_pts)
+        else:
+            sym = ca.MX.sym if model._needs_mx else ca.SX.sym
+            pn: Any = sym("n")
+            pe: Any = sym("e")
+            pdn: Any = sym("dn")
+            pde: Any = sym("de")
+            alt: Any = sym("alt")
+            radar: Any = sym("radar", _RADAR_FIELDS)
+            rn, re, ru, radius, scan = (radar[i] for i in range(_RADAR_FIELDS))
+            geo = radar_geometry(pn, pe, alt, pdn, pde, rn, re, ru)
+            horizontal = ca.sqrt((rn - pn) ** 2 + (re - pe) ** 2 + 1e-6)
+            signature = model.signature_function(geo.elevation_rad, geo.azimuth_rad)
+            pd = model.pd_function(signature, geo.slant_range_km)
+            inside = 0.5 * (1 + ca.tanh((radius - horizontal) / ZONE_EDGE_WIDTH_KM))
+            pd_zone = ca.fmin(ca.fmax(pd, 0.0), 1.0) * inside
+            point = ca.Function(
+                "detection_at_point",
+                [pn, pe, pdn, pde, alt, radar],
+                [-ca.log(1 - PD_LOG_CAP * pd_zone) / scan, ca.log(1 - pd_zone)],
+            )
+            mapped = point.map(n_pts)
+            radars = pv("radars")
+            hazard, log_pnd = 0.0, 0.0
+            for k in range(shape.n_radars):
+                block = radars[_RADAR_FIELDS * k : _RADAR_FIELDS * (k + 1)]
+                h_k, l_k = mapped(n, e, dn, de, pv("altitude"), block)
+                hazard, log_pnd = hazard + h_k, log_pnd + l_k
+            pnd = ca.exp(log_pnd)
+        if shape.objective == "risk":
+            return pv("risk_weight") * hazard
+        return pv("speed_weight") * speed_sq - pv("pnd_weight") * pnd
+
+    # -- parameters -------------------------------------------------------------------------------
+    def _parameter_layout(self) -> dict[str, Any]:
+        names = [
+            "start_n", "start_e", "end_n", "end_e", "next_n", "next_e",
+            "heading_n", "heading_e", "initial_speed",
+            "speed_min", "speed_max", "turn_radius", "final_radius", "cos_heading_tol", "altitude",
+            "time_weight", "risk_weight", "speed_weight", "pnd_weight",
+            "corridor", "length_scale", "time_scale",
+        ]  # fmt: skip
+        layout: dict[str, Any] = {}
+        at = 0
+        for name in names:
+            layout[name] = (at, 1)
+            at += 1
+        layout["radars"] = (at, _RADAR_FIELDS * self.shape.n_radars)
+        at += _RADAR_FIELDS * self.shape.n_radars
+        layout["size"] = at
+        return layout
+
+    def parameters(
+        self,
+        boundary: LegBoundary,
+        vehicle: Vehicle,
+        radars: list[Radar],
+        objective: Objective,
+        solver: SolverOptions,
+    ) -> FloatArray:
+        """Return the parameter vector of a leg."""  # fmt: skip
+        values = np.zeros(self._params["size"])
+
+        def put(name: str, value: float) -> None:
+            values[self._params[name][0]] = value
+
+        put("start_n", boundary.start_km[0])
+        put("start_e", boundary.start_km[1])
+        put("end_n", boundary.end_km[0])
+        put("end_e", boundary.end_km[1])
+        put("next_n", boundary.next_direction[0])
+        put("next_e", boundary.next_direction[1])
+        heading = self._initial_heading(boundary)
+        put("heading_n", math.cos(heading) if heading is not None else 1.0)
+        put("heading_e", math.sin(heading) if heading is not None else 0.0)
+        v0 = boundary.initial_velocity_km_s
+        put("initial_speed", math.hypot(*v0) if v0 is not None else 0.0)
+        put("speed_min", vehicle.speed_min_km_s)
+        put("speed_max", vehicle.speed_max_km_s)
+        put("turn_radius", vehicle.min_turn_radius_km)
+        put("final_radius", solver.final_radius_km)
+        put("cos_heading_tol", math.cos(math.radians(solver.final_heading_tolerance_deg)))
+        put("altitude", vehicle.altitude_km)
+        put("time_weight", objective.time_weight)
+        put("risk_weight", objective.risk_weight)
+        put("speed_weight", objective.speed_weight)
+        put("pnd_weight", objective.pnd_weight)
+        put("corridor", solver.corridor_km)
+        put("length_scale", boundary.length_km)
+        put("time_scale", boundary.length_km / vehicle.speed_max_km_s)
+        at = self._params["radars"][0]
+        for k, radar in enumerate(radars):
+            values[at + _RADAR_FIELDS * k : at + _RADAR_FIELDS * (k + 1)] = [
+                radar.north_km, radar.east_km, radar.up_km,
+                radar.engagement_radius_km, radar.scan_period_s,
+            ]  # fmt: skip
+        return values
+
+    @staticmethod
+    def _initial_heading(boundary: LegBoundary) -> float | None:
+        if boundary.initial_velocity_km_s is not None:
+            return math.atan2(boundary.initial_velocity_km_s[1], boundary.initial_velocity_km_s[0])
+        return boundary.initial_heading_rad
+
+    def bounds(
+        self, boundary: LegBoundary, vehicle: Vehicle, solver: SolverOptions
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``lbx, ubx, lbg, ubg`` of a leg."""
+        p = self.basis.n_coefficients
+        lbx, ubx = np.full(self.n_x, -np.inf), np.full(self.n_x, np.inf)
+        lbx[0] = ubx[0] = lbx[p] = ubx[p] = 0.0  # n(0), e(0): the first coefficients (clamped)
+        reach = max(boundary.length_km - solver.final_radius_km, 1e-3) / boundary.length_km
+        lbx[-1] = reach  # theta = T / (L / v_max): no faster than top speed
+        ubx[-1] = 50.0 * vehicle.speed_max_km_s / vehicle.speed_min_km_s
+        ratio_sq = (vehicle.speed_min_km_s / vehicle.speed_max_km_s) ** 2
+        heading_imposed = self._initial_heading(boundary) is not None
+        v0 = boundary.initial_velocity_km_s
+        v0_ratio_sq = (math.hypot(*v0) / vehicle.speed_max_km_s) ** 2 if v0 is not None else 0.0
+        cos_tol = math.cos(math.radians(solver.final_heading_tolerance_deg))
+        free = (-np.inf, np.inf)
+        table = {
+            "speed": (ratio_sq, 1.0),
+            "curvature": (-1.0, 1.0),
+            "corridor": (-1.0, 1.0),
+            "final_position": (-np.inf, 1.0),
+            "final_heading": (cos_tol, np.inf),
+            "initial_heading_cross": (0.0, 0.0) if heading_imposed else free,
+            "initial_heading_along": (0.0, np.inf) if heading_imposed else free,
+            "initial_speed": (v0_ratio_sq, v0_ratio_sq) if v0 is not None else free,
+        }
+        lower = [np.full(size, table[name][0]) for name, size in self._g_names]
+        upper = [np.full(size, table[name][1]) for name, size in self._g_names]
+        return lbx, ubx, np.concatenate(lower), np.concatenate(upper)
+
+    def solver(self, solver: SolverOptions) -> ca.Function:
+        """Return the IPOPT solver for these options (cached per option set)."""
+        options: dict[str, Any] = {
+            "print_level": 0,
+            "sb": "yes",
+            "max_iter": solver.max_iterations,
+            "max_wall_time": solver.max_wall_time_s,
+            "tol": 1e-6,
+            "acceptable_tol": 1e-4,
+            "mu_strategy": "adaptive",
+            **solver.ipopt,
+        }
+        key = tuple(sorted(options.items()))
+        if key not in self._solvers:
+            self._solvers[key] = ca.nlpsol(
+                "leg",
+                "ipopt",
+                self._nlp,
+                # SX evaluation is several times faster; the B-spline node exists only in MX.
+                {"ipopt": options, "print_time": False, "expand": not self._model._needs_mx},
+            )
+        return self._solvers[key]
+
+    def solve(
+        self,
+        boundary: LegBoundary,
+        vehicle: Vehicle,
+        radars: list[Radar],
+        objective: Objective,
+        solver: SolverOptions,
+        x0: FloatArray,
+        warm: LegSolution | None = None,
+    ) -> LegSolution:
+        """Solve one leg from the initial guess ``x0`` (or warm-started from ``warm``)."""
+        if len(radars) != self.shape.n_radars:
+            raise ValueError(
+                f"radars: got {len(radars)}, expected {self.shape.n_radars} for this transcription"
+            )
+        nlpsol = self.solver(solver)
+        lbx, ubx, lbg, ubg = self.bounds(boundary, vehicle, solver)
+        args: dict[str, Any] = {
+            "x0": warm.x if warm is not None else x0,
+            "p": self.parameters(boundary, vehicle, radars, objective, solver),
+            "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg,
+        }  # fmt: skip
+        if warm is not None:
+            args["lam_g0"], args["lam_x0"] = warm.lam_g, warm.lam_x
+        t0 = time.perf_counter()
+        out = nlpsol(**args)
+        elapsed = time.perf_counter() - t0
+        stats = nlpsol.stats()
+        x = np.asarray(out["x"], dtype=float).ravel()
+        p, length = self.basis.n_coefficients, boundary.length_km
+        status = str(stats.get("return_status", "unknown"))
+        return LegSolution(
+            success=status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"),
+            ipopt_status=status,
+            iterations=int(stats.get("iter_count", -1)),
+            solve_time_s=elapsed,
+            cost=float(out["f"]) * length / vehicle.speed_max_km_s,
+            final_time_s=float(x[-1]) * length / vehicle.speed_max_km_s,
+            coefficients_north=boundary.start_km[0] + length * x[:p],
+            coefficients_east=boundary.start_km[1] + length * x[p : 2 * p],
+            x=x,
+            lam_g=np.asarray(out["lam_g"], dtype=float).ravel(),
+            lam_x=np.asarray(out["lam_x"], dtype=float).ravel(),
+        )
+
+    def guess(self, boundary: LegBoundary, lateral_offset_km: float = 0.0) -> FloatArray:
+        """Return an initial guess in the scaled unknowns.
+
+        The straight leg at top speed, bowed sideways by ``lateral_offset_km`` (a half sine,
+        positive to the right of the direction of travel).
+        """
+        (n0, e0), (nf, ef) = boundary.start_km, boundary.end_km
+        length = boundary.length_km
+        un, ue = (nf - n0) / length, (ef - e0) / length
+        tau = np.linspace(0.0, 1.0, 4 * self.basis.n_coefficients)
+        bow = lateral_offset_km * np.sin(np.pi * tau)
+        north = n0 + tau * (nf - n0) - bow * ue
+        east = e0 + tau * (ef - e0) + bow * un
+        xi_n = self.basis.fit(tau, (north - n0) / length)
+        xi_e = self.basis.fit(tau, (east - e0) / length)
+        xi_n[0] = xi_e[0] = 0.0
+        path = float(np.sum(np.hypot(np.diff(north), np.diff(east))))
+        return np.concatenate([xi_n, xi_e, [path / length]])
+
+
+_TRANSCRIPTIONS: dict[LegShape, LegTranscription] = {}
+
+
+def transcription_for(shape: LegShape) -> LegTranscription:
+    """Return the cached transcription of ``shape`` (built on first use)."""
+    if shape not in _TRANSCRIPTIONS:
+        _TRANSCRIPTIONS[shape] = LegTranscription(shape)
+    return _TRANSCRIPTIONS[shape]

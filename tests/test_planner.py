@@ -1,0 +1,104 @@
+"""The leg solver on the paper's experiments, checked from the 1 s samples and the tables."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import casadi as ca
+import numdifftools as nd
+import numpy as np
+import pytest
+
+from planner.evaluation import TrackSamples
+from planner.mission import MissionPlan, leg_boundary, plan_mission
+from planner.scenario import Scenario, load_scenario
+from planner.transcription import LegShape, LegTranscription
+
+
+@pytest.fixture(scope="module")
+def fig7() -> MissionPlan:
+    return plan_mission(load_scenario("fig7"))
+
+
+@pytest.fixture(scope="module")
+def fig8() -> MissionPlan:
+    return plan_mission(load_scenario("fig8"))
+
+
+def _kinematics_from_positions(samples: TrackSamples) -> tuple[np.ndarray, np.ndarray]:
+    """Speed from position differences and curvature from the circle through three consecutive
+    samples: independent of the solver's derivatives."""
+    p = np.column_stack([samples.north_km, samples.east_km])
+    t = samples.t_s
+    speed = np.hypot(*np.diff(p, axis=0).T) / np.diff(t)
+    a, b, c = p[:-2], p[1:-1], p[2:]
+    ab, bc, ca_ = (np.hypot(*(y - x).T) for x, y in ((a, b), (b, c), (c, a)))
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    curvature = 2 * cross / (ab * bc * ca_)  # 1 / circumradius
+    return speed, curvature
+
+
+@pytest.mark.parametrize("name", ["fig7", "fig8"])
+def test_two_radar_experiments_avoid_the_zones(name: str, request: pytest.FixtureRequest) -> None:
+    plan: MissionPlan = request.getfixturevalue(name)
+    assert plan.succeeded, [leg.status for leg in plan.legs]
+    for radar in plan.metrics.radars:
+        assert radar.closest_horizontal_km >= 40.0
+    # The straight line crosses the zones (fig7: both, fig8: R2's) and is detected for sure.
+    crossed = [r.time_in_zone_s > 0 for r in plan.straight_line_metrics.radars]
+    assert crossed == ([True, True] if name == "fig7" else [False, True])
+    assert plan.straight_line_metrics.detection_probability > 0.99
+    assert plan.metrics.detection_probability < 1e-3
+
+
+@pytest.mark.parametrize("name", ["fig7", "fig8"])
+def test_speed_and_turn_limits_hold_on_the_samples(
+    name: str, request: pytest.FixtureRequest
+) -> None:
+    plan: MissionPlan = request.getfixturevalue(name)
+    vehicle = plan.scenario.vehicle
+    speed, curvature = _kinematics_from_positions(plan.samples)
+    # Constraints are imposed at the collocation points; between them the spline may exceed a
+    # bound by a little: 0.5 % on speed, 2 % on curvature.
+    assert speed.max() <= vehicle.speed_max_km_s * 1.005
+    assert speed.min() >= vehicle.speed_min_km_s * 0.995
+    assert curvature.max() <= 1.02 / vehicle.min_turn_radius_km
+
+
+def test_leg_without_radars_is_the_straight_line_at_top_speed() -> None:
+    document: dict[str, Any] = load_scenario("fig7").model_dump()
+    document.update(radars=[], objective={"kind": "risk", "time_weight": 1.0, "risk_weight": 0.0})
+    document["vehicle"]["initial_heading_deg"] = 45.0  # along the leg
+    scenario = Scenario.model_validate(document)
+    plan = plan_mission(scenario)
+    leg = plan.legs[0]
+    length = math.dist((-50, -50), (150, 150)) - scenario.solver.final_radius_km
+    assert leg.status == "succeeded"
+    assert leg.final_time_s == pytest.approx(length / scenario.vehicle.speed_max_km_s, rel=1e-3)
+
+
+def test_nlp_derivatives_match_finite_differences() -> None:
+    scenario = load_scenario("fig8")
+    shape = LegShape.of(
+        len(scenario.radars), scenario.solver, scenario.guidance, scenario.objective
+    )
+    tr = LegTranscription(shape)
+    boundary = leg_boundary(scenario, 0, None)
+    par = tr.parameters(
+        boundary, scenario.vehicle, scenario.radars, scenario.objective, scenario.solver
+    )
+    nlp: dict[str, Any] = tr._nlp
+    f = ca.Function("f", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+    jac = ca.Function(
+        "j",
+        [nlp["x"], nlp["p"]],
+        [ca.gradient(nlp["f"], nlp["x"]), ca.jacobian(nlp["g"], nlp["x"])],
+    )
+    x0 = tr.guess(boundary, 30.0) + np.random.default_rng(5).normal(0, 0.01, tr.n_x)
+    grad, jac_g = (np.asarray(v) for v in jac(x0, par))
+    fd_grad = nd.Gradient(lambda x: float(f(x, par)[0]))(x0)
+    np.testing.assert_allclose(grad.ravel(), fd_grad, rtol=1e-5, atol=1e-7)
+    rows = np.random.default_rng(6).choice(tr.n_g, 25, replace=False)
+    fd_jac = nd.Jacobian(lambda x: np.asarray(f(x, par)[1]).ravel()[rows])(x0)
+    np.testing.assert_allclose(jac_g[rows], fd_jac, rtol=1e-5, atol=1e-7)

@@ -18,6 +18,7 @@ from planner.evaluation import (
 from planner.scenario import Scenario
 from planner.transcription import (
     LegBoundary,
+    LegProblem,
     LegShape,
     LegSolution,
     LegTranscription,
@@ -230,11 +231,9 @@ def plan_leg(
     attempts: list[Attempt] = []
     best: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
     fallback: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
+    problem = LegProblem(boundary, vehicle, scenario.radars, scenario.objective, scenario.solver)
     for offset in offsets:
-        solution = transcription.solve(
-            boundary, vehicle, scenario.radars, scenario.objective, scenario.solver,
-            transcription.guess(boundary, offset),
-        )  # fmt: skip
+        solution = transcription.solve(problem, transcription.guess(boundary, offset))
         samples = sample_leg(transcription, solution, t0_s)
         metrics = evaluate_track(
             samples, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km

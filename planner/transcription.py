@@ -87,6 +87,17 @@ class LegBoundary:
         return math.dist(self.start_km, self.end_km)
 
 
+@dataclass(frozen=True)
+class LegProblem:
+    """One leg as data: where it runs, who flies, who watches, what it minimises, how to solve."""
+
+    boundary: LegBoundary
+    vehicle: Vehicle
+    radars: list[Radar]
+    objective: Objective
+    solver: SolverOptions
+
+
 @dataclass
 class LegSolution:
     """Outcome of one IPOPT solve of a leg.
@@ -261,15 +272,11 @@ class LegTranscription:
         layout["size"] = at
         return layout
 
-    def parameters(
-        self,
-        boundary: LegBoundary,
-        vehicle: Vehicle,
-        radars: list[Radar],
-        objective: Objective,
-        solver: SolverOptions,
-    ) -> FloatArray:
-        """Return the parameter vector of a leg."""  # fmt: skip
+    def parameters(self, problem: LegProblem) -> FloatArray:
+        """Return the parameter vector of a leg."""
+        boundary, vehicle, objective, solver = (
+            problem.boundary, problem.vehicle, problem.objective, problem.solver,
+        )  # fmt: skip
         values = np.zeros(self._params["size"])
 
         def put(name: str, value: float) -> None:
@@ -300,7 +307,7 @@ class LegTranscription:
         put("length_scale", boundary.length_km)
         put("time_scale", boundary.length_km / vehicle.speed_max_km_s)
         at = self._params["radars"][0]
-        for k, radar in enumerate(radars):
+        for k, radar in enumerate(problem.radars):
             values[at + _RADAR_FIELDS * k : at + _RADAR_FIELDS * (k + 1)] = [
                 radar.north_km, radar.east_km, radar.up_km,
                 radar.engagement_radius_km, radar.scan_period_s,
@@ -313,10 +320,9 @@ class LegTranscription:
             return math.atan2(boundary.initial_velocity_km_s[1], boundary.initial_velocity_km_s[0])
         return boundary.initial_heading_rad
 
-    def bounds(
-        self, boundary: LegBoundary, vehicle: Vehicle, solver: SolverOptions
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """``lbx, ubx, lbg, ubg`` of a leg."""
+    def bounds(self, problem: LegProblem) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Return ``lbx, ubx, lbg, ubg`` of a leg."""
+        boundary, vehicle, solver = problem.boundary, problem.vehicle, problem.solver
         p = self.basis.n_coefficients
         lbx, ubx = np.full(self.n_x, -np.inf), np.full(self.n_x, np.inf)
         lbx[0] = ubx[0] = lbx[p] = ubx[p] = 0.0  # n(0), e(0): the first coefficients (clamped)
@@ -367,25 +373,20 @@ class LegTranscription:
         return self._solvers[key]
 
     def solve(
-        self,
-        boundary: LegBoundary,
-        vehicle: Vehicle,
-        radars: list[Radar],
-        objective: Objective,
-        solver: SolverOptions,
-        x0: FloatArray,
-        warm: LegSolution | None = None,
+        self, problem: LegProblem, x0: FloatArray, warm: LegSolution | None = None
     ) -> LegSolution:
         """Solve one leg from the initial guess ``x0`` (or warm-started from ``warm``)."""
-        if len(radars) != self.shape.n_radars:
+        if len(problem.radars) != self.shape.n_radars:
             raise ValueError(
-                f"radars: got {len(radars)}, expected {self.shape.n_radars} for this transcription"
+                f"radars: got {len(problem.radars)}, expected {self.shape.n_radars} for this "
+                "transcription"
             )
-        nlpsol = self.solver(solver)
-        lbx, ubx, lbg, ubg = self.bounds(boundary, vehicle, solver)
+        boundary, vehicle = problem.boundary, problem.vehicle
+        nlpsol = self.solver(problem.solver)
+        lbx, ubx, lbg, ubg = self.bounds(problem)
         args: dict[str, Any] = {
             "x0": warm.x if warm is not None else x0,
-            "p": self.parameters(boundary, vehicle, radars, objective, solver),
+            "p": self.parameters(problem),
             "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg,
         }  # fmt: skip
         if warm is not None:

@@ -13,7 +13,7 @@ import pytest
 from planner.evaluation import TrackSamples
 from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
-from planner.transcription import LegShape, LegTranscription
+from planner.transcription import LegProblem, LegShape, LegTranscription
 
 
 @pytest.fixture(scope="module")
@@ -85,9 +85,10 @@ def test_nlp_derivatives_match_finite_differences() -> None:
     )
     tr = LegTranscription(shape)
     boundary = leg_boundary(scenario, 0, None)
-    par = tr.parameters(
+    problem = LegProblem(
         boundary, scenario.vehicle, scenario.radars, scenario.objective, scenario.solver
     )
+    par = tr.parameters(problem)
     nlp: dict[str, Any] = tr._nlp
     f = ca.Function("f", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
     jac = ca.Function(

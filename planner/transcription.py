@@ -154,7 +154,9 @@ class LegTranscription:
         cn = pv("start_n") + length * x[:p]
         ce = pv("start_e") + length * x[p : 2 * p]
         final_time = t_ref * x[-1]
-        b0, b1, b2 = (ca.DM(self.basis.matrix(self.tau, d)) for d in range(3))
+        # Sparse: each point sees only the order-many coefficients around it, which keeps the
+        # Jacobian and Hessian banded (a dense DM here would make IPOPT factor a dense KKT).
+        b0, b1, b2 = (ca.sparsify(ca.DM(self.basis.matrix(self.tau, d))) for d in range(3))
         n, e = ca.mtimes(b0, cn).T, ca.mtimes(b0, ce).T  # rows over collocation points
         dn, de = ca.mtimes(b1, cn).T, ca.mtimes(b1, ce).T
         ddn, dde = ca.mtimes(b2, cn).T, ca.mtimes(b2, ce).T
@@ -349,8 +351,26 @@ class LegTranscription:
         upper = [np.full(size, table[name][1]) for name, size in self._g_names]
         return lbx, ubx, np.concatenate(lower), np.concatenate(upper)
 
-    def solver(self, solver: SolverOptions) -> ca.Function:
-        """Return the IPOPT solver for these options (cached per option set)."""
+    def solver(self, solver: SolverOptions, warm: bool = False) -> ca.Function:
+        """Return the IPOPT solver for these options (cached per option set).
+
+        ``warm`` starts from the given primal-dual point with a small barrier parameter, so a
+        re-solve near a previous solution takes a few iterations instead of re-entering the
+        interior from scratch.
+        """
+        warm_options: dict[str, Any] = (
+            {
+                "warm_start_init_point": "yes",
+                "mu_init": 1e-6,
+                "warm_start_bound_push": 1e-9,
+                "warm_start_bound_frac": 1e-9,
+                "warm_start_slack_bound_push": 1e-9,
+                "warm_start_slack_bound_frac": 1e-9,
+                "warm_start_mult_bound_push": 1e-9,
+            }
+            if warm
+            else {}
+        )
         options: dict[str, Any] = {
             "print_level": 0,
             "sb": "yes",
@@ -359,6 +379,7 @@ class LegTranscription:
             "tol": 1e-6,
             "acceptable_tol": 1e-4,
             "mu_strategy": "adaptive",
+            **warm_options,
             **solver.ipopt,
         }
         key = tuple(sorted(options.items()))
@@ -382,7 +403,7 @@ class LegTranscription:
                 "transcription"
             )
         boundary, vehicle = problem.boundary, problem.vehicle
-        nlpsol = self.solver(problem.solver)
+        nlpsol = self.solver(problem.solver, warm=warm is not None)
         lbx, ubx, lbg, ubg = self.bounds(problem)
         args: dict[str, Any] = {
             "x0": warm.x if warm is not None else x0,

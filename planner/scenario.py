@@ -101,6 +101,7 @@ class SolverOptions(_Strict):
     order: Annotated[int, Field(ge=3, le=8)] = 5
     smoothness: Annotated[int, Field(ge=1, le=7)] = 4
     collocation_points: Annotated[int, Field(ge=10, le=1000)] = 50
+    constraint_points: Annotated[int, Field(ge=10, le=2000)] = 150
     corridor_km: Annotated[float, Field(gt=0)] = 80.0
     final_radius_km: Annotated[float, Field(gt=0)] = 0.5
     final_heading_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 60.0

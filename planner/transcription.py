@@ -39,6 +39,7 @@ class LegShape:
     order: int
     smoothness: int
     collocation_points: int
+    constraint_points: int
     guidance: str
     objective: str
 
@@ -53,6 +54,7 @@ class LegShape:
             solver.order,
             solver.smoothness,
             solver.collocation_points,
+            solver.constraint_points,
             guidance,
             objective.kind,
         )
@@ -142,7 +144,10 @@ class LegTranscription:
         t0 = time.perf_counter()
         self.shape = shape
         self.basis = FlatBasis.ntg(shape.intervals, shape.order, shape.smoothness)
-        self.tau = np.linspace(0.0, 1.0, shape.collocation_points)
+        self.tau = np.linspace(0.0, 1.0, shape.collocation_points)  # cost quadrature
+        # Kinematic limits are cheap to check, so they get a finer grid than the detection cost:
+        # a spline can overshoot a bound between points (seen: 2 % in speed at 16 s spacing).
+        self.tau_limits = np.linspace(0.0, 1.0, shape.constraint_points)
         self._params = self._parameter_layout()
         self._model = load_guidance(shape.guidance)
         p = self.basis.n_coefficients
@@ -154,12 +159,18 @@ class LegTranscription:
         cn = pv("start_n") + length * x[:p]
         ce = pv("start_e") + length * x[p : 2 * p]
         final_time = t_ref * x[-1]
+
         # Sparse: each point sees only the order-many coefficients around it, which keeps the
         # Jacobian and Hessian banded (a dense DM here would make IPOPT factor a dense KKT).
-        b0, b1, b2 = (ca.sparsify(ca.DM(self.basis.matrix(self.tau, d))) for d in range(3))
-        n, e = ca.mtimes(b0, cn).T, ca.mtimes(b0, ce).T  # rows over collocation points
-        dn, de = ca.mtimes(b1, cn).T, ca.mtimes(b1, ce).T
-        ddn, dde = ca.mtimes(b2, cn).T, ca.mtimes(b2, ce).T
+        def outputs(tau: FloatArray) -> tuple[Any, ...]:
+            """n, e and their first two tau-derivatives at ``tau``, as rows."""
+            rows = []
+            for d in range(3):
+                basis = ca.sparsify(ca.DM(self.basis.matrix(tau, d)))
+                rows += [ca.mtimes(basis, cn).T, ca.mtimes(basis, ce).T]
+            return tuple(rows)
+
+        n, e, dn, de, ddn, dde = outputs(self.tau_limits)
         speed_sq = (dn**2 + de**2) / final_time**2  # (km/s)^2
 
         start_n, start_e, end_n, end_e = pv("start_n"), pv("start_e"), pv("end_n"), pv("end_e")
@@ -191,7 +202,8 @@ class LegTranscription:
         add("initial_heading_along", (dn[0] * h_n + de[0] * h_e) / speed_start)
         add("initial_speed", speed_sq[0] / vmax_sq)
 
-        running = self._running_cost(n, e, dn, de, speed_sq, pv)
+        qn, qe, qdn, qde, _, _ = outputs(self.tau)
+        running = self._running_cost(qn, qe, qdn, qde, (qdn**2 + qde**2) / final_time**2, pv)
         weights = np.full(shape.collocation_points, 1.0 / (shape.collocation_points - 1))
         weights[[0, -1]] *= 0.5  # trapezoid in tau
         integral = final_time * ca.mtimes(ca.DM(weights).T, running.T)

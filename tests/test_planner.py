@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from planner.evaluation import TrackSamples
+from planner.geometry import radar_geometry
 from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
 from planner.transcription import LegProblem, LegShape, LegTranscription
@@ -103,3 +104,29 @@ def test_nlp_derivatives_match_finite_differences() -> None:
     rows = np.random.default_rng(6).choice(tr.n_g, 25, replace=False)
     fd_jac = nd.Jacobian(lambda x: np.asarray(f(x, par)[1]).ravel()[rows])(x0)
     np.testing.assert_allclose(jac_g[rows], fd_jac, rtol=1e-5, atol=1e-7)
+
+
+def test_fig9_enters_zones_nose_in_and_leaves_tail_in() -> None:
+    """Sec. V: targets inside zones are reached 'nose-in for entry and tail-in for exit'."""
+    scenario = load_scenario("fig9")
+    plan = plan_mission(scenario)
+    assert all(leg.ipopt_status == "Solve_Succeeded" for leg in plan.legs)
+    samples = plan.samples
+    crossings = 0
+    for radar in scenario.radars:
+        geo = radar_geometry(
+            samples.north_km, samples.east_km, scenario.vehicle.altitude_km,
+            samples.velocity_north_km_s, samples.velocity_east_km_s,
+            radar.north_km, radar.east_km, radar.up_km,
+        )  # fmt: skip
+        inside = geo.horizontal_range_km <= radar.engagement_radius_km
+        for i in np.flatnonzero(np.diff(inside.astype(int))):
+            crossings += 1
+            if inside[i + 1]:
+                assert abs(np.degrees(geo.azimuth_rad[i + 1])) <= 30.0
+            else:
+                assert abs(np.degrees(geo.azimuth_rad[i])) >= 150.0
+    assert crossings == 5  # in and out of R1 and R2, into R3 (the mission ends at T3)
+    # Detection: fewer expected detecting scans and less time in zones than the straight route.
+    assert plan.metrics.expected_detections < 0.5 * plan.straight_line_metrics.expected_detections
+    assert plan.metrics.time_in_zones_s < 0.5 * plan.straight_line_metrics.time_in_zones_s

@@ -79,6 +79,11 @@ class LegResult:
             "solve_time_s": self.solve_time_s,
             "final_time_s": self.final_time_s,
             "cost": self.cost,
+            "event_times_s": (
+                (self.samples.t_s[0] + self.solution.event_times_s).tolist()
+                if self.solution is not None
+                else []
+            ),
             "reference_cost": self.reference_cost,
             "straight_line_reference_cost": self.straight_line_reference_cost,
             "attempts": [a.__dict__ for a in self.attempts],
@@ -218,7 +223,11 @@ def plan_leg(
     """Solve leg ``index`` from each initial guess and keep the best reference-scored success."""
     boundary = leg_boundary(scenario, index, previous)
     shape = LegShape.of(
-        len(scenario.radars), scenario.solver, scenario.guidance, scenario.objective
+        len(scenario.radars),
+        scenario.solver,
+        scenario.guidance,
+        scenario.objective,
+        scenario.temporal,
     )
     transcription = transcription_for(shape)
     vehicle = scenario.vehicle
@@ -231,7 +240,9 @@ def plan_leg(
     attempts: list[Attempt] = []
     best: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
     fallback: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
-    problem = LegProblem(boundary, vehicle, scenario.radars, scenario.objective, scenario.solver)
+    problem = LegProblem(
+        boundary, vehicle, scenario.radars, scenario.objective, scenario.solver, scenario.temporal
+    )
     for offset in offsets:
         solution = transcription.solve(problem, transcription.guess(boundary, offset))
         samples = sample_leg(transcription, solution, t0_s)

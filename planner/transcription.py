@@ -21,13 +21,15 @@ import numpy as np
 from planner.flat_basis import FlatBasis, FloatArray
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
-from planner.scenario import Objective, Radar, SolverOptions, Vehicle
+from planner.scenario import Objective, Radar, SolverOptions, Temporal, Vehicle
 
 #: Width (km) of the smooth step that stands in for the engagement zone's edge in the optimiser.
 ZONE_EDGE_WIDTH_KM = 0.5
 #: PD is capped here before the log, as in the evaluator (one scan never detects for sure).
 PD_LOG_CAP = 0.99
 _RADAR_FIELDS = 5  # north, east, up, engagement radius, scan period
+#: Width (in tau) of the smooth steps that switch the signature limit at event times.
+EVENT_EDGE_WIDTH_TAU = 0.01
 
 
 @dataclass(frozen=True)
@@ -42,10 +44,16 @@ class LegShape:
     constraint_points: int
     guidance: str
     objective: str
+    temporal_events: int = 0
 
     @classmethod
     def of(
-        cls, n_radars: int, solver: SolverOptions, guidance: str, objective: Objective
+        cls,
+        n_radars: int,
+        solver: SolverOptions,
+        guidance: str,
+        objective: Objective,
+        temporal: Temporal | None = None,
     ) -> LegShape:
         """Shape of a leg with these settings."""
         return cls(
@@ -57,6 +65,7 @@ class LegShape:
             solver.constraint_points,
             guidance,
             objective.kind,
+            temporal.events_per_leg if temporal is not None and temporal.enabled else 0,
         )
 
 
@@ -98,6 +107,7 @@ class LegProblem:
     radars: list[Radar]
     objective: Objective
     solver: SolverOptions
+    temporal: Temporal = field(default_factory=Temporal)
 
 
 @dataclass
@@ -116,6 +126,9 @@ class LegSolution:
         T.
     coefficients_north, coefficients_east
         Flat-output coefficients.
+    event_times_s
+        Times (from the leg start) where the temporal periods begin: high-PND periods start at
+        even indices, low-PND ones at odd indices (empty without temporal constraints).
     x, lam_g, lam_x
         Raw primal and dual solution (for warm starts).
     """
@@ -128,6 +141,7 @@ class LegSolution:
     final_time_s: float
     coefficients_north: FloatArray
     coefficients_east: FloatArray
+    event_times_s: FloatArray
     x: FloatArray = field(repr=False)
     lam_g: FloatArray = field(repr=False)
     lam_x: FloatArray = field(repr=False)
@@ -152,13 +166,14 @@ class LegTranscription:
         self._model = load_guidance(shape.guidance)
         p = self.basis.n_coefficients
         # Scaled unknowns: c = start + L * xi (km), T = (L / v_max) * theta (s), all O(1).
-        x = ca.MX.sym("x", 2 * p + 1)
+        # x = [xi_n (p), xi_e (p), theta, event durations (temporal_events, fractions of the leg)]
+        x = ca.MX.sym("x", 2 * p + 1 + shape.temporal_events)
         par = ca.MX.sym("par", self._params["size"])
         pv = self._getter(par)
         length, t_ref = pv("length_scale"), pv("time_scale")
         cn = pv("start_n") + length * x[:p]
         ce = pv("start_e") + length * x[p : 2 * p]
-        final_time = t_ref * x[-1]
+        final_time = t_ref * x[2 * p]
 
         # Sparse: each point sees only the order-many coefficients around it, which keeps the
         # Jacobian and Hessian banded (a dense DM here would make IPOPT factor a dense KKT).
@@ -203,7 +218,28 @@ class LegTranscription:
         add("initial_speed", speed_sq[0] / vmax_sq)
 
         qn, qe, qdn, qde, _, _ = outputs(self.tau)
-        running = self._running_cost(qn, qe, qdn, qde, (qdn**2 + qde**2) / final_time**2, pv)
+        running, signature_rows = self._running_cost(
+            qn, qe, qdn, qde, (qdn**2 + qde**2) / final_time**2, pv
+        )
+        if shape.temporal_events:
+            durations = x[2 * p + 1 :]
+            add("event_durations", ca.sum1(durations))
+            # Sec. III.C: periods alternate high-PND (signature held below the limit) and
+            # low-PND (any signature). A smooth indicator of "in a low-PND period" relaxes the
+            # bound log10 s <= log10 s_max to log10 s <= 0 there; event times stay smooth
+            # decision variables. Only signatures inside an engagement zone count.
+            starts = ca.cumsum(ca.vertcat(0, durations))
+            tau_row = ca.DM(self.tau).T
+            low: Any = 0
+            for i in range(1, shape.temporal_events, 2):
+                low = (
+                    low
+                    + 0.5 * ca.tanh((tau_row - starts[i]) / EVENT_EDGE_WIDTH_TAU)
+                    - 0.5 * ca.tanh((tau_row - starts[i + 1]) / EVENT_EDGE_WIDTH_TAU)
+                )
+            log_limit = pv("log_signature_max") * (1 - low)
+            for inside, log_signature in signature_rows:
+                add("signature_limit", inside * (log_signature - log_limit))
         weights = np.full(shape.collocation_points, 1.0 / (shape.collocation_points - 1))
         weights[[0, -1]] *= 0.5  # trapezoid in tau
         integral = final_time * ca.mtimes(ca.DM(weights).T, running.T)
@@ -222,8 +258,12 @@ class LegTranscription:
 
         return pv
 
-    def _running_cost(self, n: Any, e: Any, dn: Any, de: Any, speed_sq: Any, pv: Any) -> Any:
+    def _running_cost(
+        self, n: Any, e: Any, dn: Any, de: Any, speed_sq: Any, pv: Any
+    ) -> tuple[Any, list[tuple[Any, Any]]]:
         """Integrand of the objective at the collocation points (a row), per second of flight.
+
+        Also returns, for each radar, the rows (smooth inside-zone indicator, log10 signature).
 
         The detection model is a per-point CasADi function mapped over the collocation points, so
         its Hessian is assembled from small per-point blocks rather than one big symbolic graph.
@@ -232,6 +272,7 @@ class LegTranscription:
         n_pts = shape.collocation_points
         hazard: Any
         pnd: Any
+        signature_rows: list[tuple[Any, Any]] = []
         if shape.n_radars == 0:
             hazard = ca.DM.zeros(1, n_pts)
             pnd = ca.DM.ones(1, n_pts)
@@ -253,19 +294,25 @@ class LegTranscription:
             point = ca.Function(
                 "detection_at_point",
                 [pn, pe, pdn, pde, alt, radar],
-                [-ca.log(1 - PD_LOG_CAP * pd_zone) / scan, ca.log(1 - pd_zone)],
+                [
+                    -ca.log(1 - PD_LOG_CAP * pd_zone) / scan,
+                    ca.log(1 - pd_zone),
+                    inside,
+                    ca.log10(ca.fmax(signature, 1e-6)),
+                ],
             )
             mapped = point.map(n_pts)
             radars = pv("radars")
             hazard, log_pnd = 0.0, 0.0
             for k in range(shape.n_radars):
                 block = radars[_RADAR_FIELDS * k : _RADAR_FIELDS * (k + 1)]
-                h_k, l_k = mapped(n, e, dn, de, pv("altitude"), block)
+                h_k, l_k, in_k, s_k = mapped(n, e, dn, de, pv("altitude"), block)
                 hazard, log_pnd = hazard + h_k, log_pnd + l_k
+                signature_rows.append((in_k, s_k))
             pnd = ca.exp(log_pnd)
         if shape.objective == "risk":
-            return pv("risk_weight") * hazard
-        return pv("speed_weight") * speed_sq - pv("pnd_weight") * pnd
+            return pv("risk_weight") * hazard, signature_rows
+        return pv("speed_weight") * speed_sq - pv("pnd_weight") * pnd, signature_rows
 
     # -- parameters -------------------------------------------------------------------------------
     def _parameter_layout(self) -> dict[str, Any]:
@@ -274,7 +321,7 @@ class LegTranscription:
             "heading_n", "heading_e", "initial_speed",
             "speed_min", "speed_max", "turn_radius", "final_radius", "cos_heading_tol", "altitude",
             "time_weight", "risk_weight", "speed_weight", "pnd_weight",
-            "corridor", "length_scale", "time_scale",
+            "corridor", "length_scale", "time_scale", "log_signature_max",
         ]  # fmt: skip
         layout: dict[str, Any] = {}
         at = 0
@@ -320,6 +367,7 @@ class LegTranscription:
         put("corridor", solver.corridor_km)
         put("length_scale", boundary.length_km)
         put("time_scale", boundary.length_km / vehicle.speed_max_km_s)
+        put("log_signature_max", math.log10(problem.temporal.high_pnd_signature_max))
         at = self._params["radars"][0]
         for k, radar in enumerate(problem.radars):
             values[at + _RADAR_FIELDS * k : at + _RADAR_FIELDS * (k + 1)] = [
@@ -341,8 +389,12 @@ class LegTranscription:
         lbx, ubx = np.full(self.n_x, -np.inf), np.full(self.n_x, np.inf)
         lbx[0] = ubx[0] = lbx[p] = ubx[p] = 0.0  # n(0), e(0): the first coefficients (clamped)
         reach = max(boundary.length_km - solver.final_radius_km, 1e-3) / boundary.length_km
-        lbx[-1] = reach  # theta = T / (L / v_max): no faster than top speed
-        ubx[-1] = 50.0 * vehicle.speed_max_km_s / vehicle.speed_min_km_s
+        lbx[2 * p] = reach  # theta = T / (L / v_max): no faster than top speed
+        ubx[2 * p] = 50.0 * vehicle.speed_max_km_s / vehicle.speed_min_km_s
+        for i in range(self.shape.temporal_events):
+            lbx[2 * p + 1 + i] = 0.0
+            # Low-PND periods (odd) are short (T_{2i+1} << T_{2i}); high-PND ones may fill the leg.
+            ubx[2 * p + 1 + i] = problem.temporal.low_pnd_max_fraction if i % 2 else 1.0
         ratio_sq = (vehicle.speed_min_km_s / vehicle.speed_max_km_s) ** 2
         heading_imposed = self._initial_heading(boundary) is not None
         v0 = boundary.initial_velocity_km_s
@@ -358,6 +410,8 @@ class LegTranscription:
             "initial_heading_cross": (0.0, 0.0) if heading_imposed else free,
             "initial_heading_along": (0.0, np.inf) if heading_imposed else free,
             "initial_speed": (v0_ratio_sq, v0_ratio_sq) if v0 is not None else free,
+            "event_durations": (1.0, 1.0),
+            "signature_limit": (-np.inf, 0.0),
         }
         lower = [np.full(size, table[name][0]) for name, size in self._g_names]
         upper = [np.full(size, table[name][1]) for name, size in self._g_names]
@@ -437,9 +491,15 @@ class LegTranscription:
             iterations=int(stats.get("iter_count", -1)),
             solve_time_s=elapsed,
             cost=float(out["f"]) * length / vehicle.speed_max_km_s,
-            final_time_s=float(x[-1]) * length / vehicle.speed_max_km_s,
+            final_time_s=float(x[2 * p]) * length / vehicle.speed_max_km_s,
             coefficients_north=boundary.start_km[0] + length * x[:p],
             coefficients_east=boundary.start_km[1] + length * x[p : 2 * p],
+            event_times_s=np.cumsum(np.concatenate([[0.0], x[2 * p + 1 : -1]]))
+            * float(x[2 * p])
+            * length
+            / vehicle.speed_max_km_s
+            if self.shape.temporal_events
+            else np.zeros(0),
             x=x,
             lam_g=np.asarray(out["lam_g"], dtype=float).ravel(),
             lam_x=np.asarray(out["lam_x"], dtype=float).ravel(),
@@ -462,7 +522,8 @@ class LegTranscription:
         xi_e = self.basis.fit(tau, (east - e0) / length)
         xi_n[0] = xi_e[0] = 0.0
         path = float(np.sum(np.hypot(np.diff(north), np.diff(east))))
-        return np.concatenate([xi_n, xi_e, [path / length]])
+        events = np.full(self.shape.temporal_events, 1.0 / max(self.shape.temporal_events, 1))
+        return np.concatenate([xi_n, xi_e, [path / length], events])
 
 
 _TRANSCRIPTIONS: dict[LegShape, LegTranscription] = {}

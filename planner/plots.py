@@ -75,13 +75,14 @@ def plot_mission(plan: MissionPlan, path: Path) -> Path:
     ax_t.set(xlabel="mission time (s)", ylabel="PND", ylim=(-0.02, 1.02))
     ax_s = ax_t.twinx()
     if scenario.radars:
-        ax_s.semilogy(
-            samples.t_s,
-            profile.signature.max(axis=0),
-            color="purple",
-            lw=0.8,
-            label="max signature",
-        )
+        # The signature counts only where a radar can engage: the max over radars whose zone
+        # the aircraft is in (gaps elsewhere).
+        radii = np.array([[r.engagement_radius_km] for r in scenario.radars])
+        engaged = np.where(profile.horizontal_range_km <= radii, profile.signature, np.nan)
+        shown = np.full(samples.t_s.size, np.nan)
+        any_engaged = ~np.all(np.isnan(engaged), axis=0)
+        shown[any_engaged] = np.nanmax(engaged[:, any_engaged], axis=0)
+        ax_s.semilogy(samples.t_s, shown, color="purple", lw=0.8, label="max signature in zones")
     ax_s.set_ylim(1e-5, 2.0)
     ax_s.set_ylabel("max signature s", color="purple")
     ax_t.grid(alpha=0.3)

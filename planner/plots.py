@@ -13,7 +13,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.patches import Circle
 
-from planner.evaluation import detection_profile, resample_polyline
+from planner.evaluation import detection_profile
 from planner.mission import MissionPlan
 
 
@@ -92,4 +92,4 @@ def plot_mission(plan: MissionPlan, path: Path) -> Path:
     return path
 
 
-__all__ = ["plot_mission", "resample_polyline"]
+__all__ = ["plot_mission"]

@@ -245,7 +245,6 @@ class LegTranscription:
         integral = final_time * ca.mtimes(ca.DM(weights).T, running.T)
         cost = (pv("time_weight") * final_time + integral) / t_ref
         self._nlp = {"x": x, "p": par, "f": cost, "g": ca.vertcat(*g)}
-        self._cost_terms = ca.Function("cost_terms", [x, par], [final_time, integral])
         self.n_x = int(x.numel())
         self.n_g = int(self._nlp["g"].numel())
         self._solvers: dict[tuple[tuple[str, Any], ...], ca.Function] = {}

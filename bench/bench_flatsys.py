@@ -22,13 +22,13 @@ import control.flatsys as fs
 import numpy as np
 from scipy.optimize import NonlinearConstraint
 
+from planner.detection import PD_LOG_CAP
 from planner.evaluation import TrackSamples, evaluate_track
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
 from planner.mission import lateral_offsets, leg_boundary, reference_cost, sample_leg
 from planner.scenario import load_scenario
 from planner.transcription import (
-    PD_LOG_CAP,
     ZONE_EDGE_WIDTH_KM,
     LegProblem,
     LegShape,

@@ -9,6 +9,9 @@ from numpy.typing import ArrayLike, NDArray
 
 #: Engagement radius that fits the paper's three figures (FACTS.md 4).
 DEFAULT_ENGAGEMENT_RADIUS_KM = 40.0
+#: PD is capped here before -ln(1 - PD) in the cumulative detection (one scan never detects for
+#: sure; the table's top column). The evaluator and the optimiser's integrand both use it.
+PD_LOG_CAP = 0.99
 
 
 def engagement_masked_pd(

@@ -16,13 +16,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.detection import engagement_masked_pd
+from planner.detection import PD_LOG_CAP, engagement_masked_pd
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
 from planner.scenario import Radar
 
 FloatArray = NDArray[np.float64]
-PD_LOG_CAP = 0.99
 MAX_SAMPLE_SPACING_S = 1.0
 
 

@@ -18,6 +18,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from planner.detection import PD_LOG_CAP
 from planner.flat_basis import FlatBasis, FloatArray
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
@@ -25,8 +26,6 @@ from planner.scenario import Objective, Radar, SolverOptions, Temporal, Vehicle
 
 #: Width (km) of the smooth step that stands in for the engagement zone's edge in the optimiser.
 ZONE_EDGE_WIDTH_KM = 0.5
-#: PD is capped here before the log, as in the evaluator (one scan never detects for sure).
-PD_LOG_CAP = 0.99
 _RADAR_FIELDS = 5  # north, east, up, engagement radius, scan period
 #: Width (in tau) of the smooth steps that switch the signature limit at event times.
 EVENT_EDGE_WIDTH_TAU = 0.01
@@ -294,6 +293,7 @@ class LegTranscription:
                 "detection_at_point",
                 [pn, pe, pdn, pde, alt, radar],
                 [
+                    # 0.99 PD: a smooth stand-in for the evaluator's min(PD, 0.99).
                     -ca.log(1 - PD_LOG_CAP * pd_zone) / scan,
                     ca.log(1 - pd_zone),
                     inside,

@@ -40,15 +40,32 @@ def _guidance_fit(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else default_weights_path()
     config = TrainingConfig(seed=args.seed, restarts=args.restarts)
-    with tqdm(total=len(datasets()), desc="training guidance networks", unit="net") as bar:
+    known = list(datasets())
+    only = args.only or known
+    unknown = [k for k in only if k not in known]
+    if unknown:
+        print(
+            f"lowobs guidance fit: --only got {unknown}, expected some of {known}", file=sys.stderr
+        )
+        return 2
+    with tqdm(total=len(only), desc="training guidance networks", unit="net") as bar:
 
         def progress(key: str) -> None:
             bar.set_postfix_str(key)
             bar.update(1)
 
-        document = train_all(config, progress=progress)
+        document = train_all(config, progress=progress, only=only)
+    if args.only and out.exists():
+        # Retrain some networks, keep the others: merge into the existing file.
+        merged = json.loads(out.read_text(encoding="utf-8"))
+        merged["networks"].update(document["networks"])
+        merged["trained_with"] = {
+            **merged.get("trained_with", {}),
+            "last_update": document["trained_with"],
+        }
+        document = merged
     write_weights(document, out)
-    print(f"wrote {out} ({document['trained_with']['seconds']} s)", file=sys.stderr)
+    print(f"wrote {out}", file=sys.stderr)
     return 0
 
 
@@ -114,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--out", metavar="PATH", help="weights file (default: the shipped one)")
     fit.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     fit.add_argument("--restarts", type=int, default=8, help="initialisations per network")
+    fit.add_argument(
+        "--only", action="append", metavar="KEY",
+        help="retrain only this network (repeatable), keeping the others in the file",
+    )  # fmt: skip
     fit.set_defaults(handler=_guidance_fit)
 
     plan = commands.add_parser("plan", help="plan a mission (built-in name or JSON path)")

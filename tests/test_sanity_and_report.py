@@ -91,6 +91,7 @@ def test_paper_fit_measures_are_met(report: dict[str, Any]) -> None:
     B-spline 'on the order of 1e-7'. Measured here at the table entries."""
     m = report["models"]
     assert m["ann"]["signature"]["sse"] < 1e-6
+    assert m["ann"]["pd"]["sse"] < 2e-7  # "on the order of 1e-7"
     assert m["ann_log"]["signature"]["sse"] < 1e-6
     assert m["ann_log"]["pd"]["sse"] < 1e-7
     assert m["bspline"]["signature"]["sse"] < 1e-7

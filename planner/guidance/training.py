@@ -20,6 +20,7 @@ Data sets (all derived from Tables 1-2; "reference" means the reference evaluato
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import platform
@@ -155,10 +156,17 @@ class StepHint:
 
 @dataclass(frozen=True)
 class NetworkSpec:
-    """Hidden layer sizes (the paper's: 7-5 for s, 5-3 for PD) and step-initialised units."""
+    """How one network is trained.
+
+    Hidden layer sizes (the paper's: 7-5 for s, 5-3 for PD), step-initialised units, and
+    per-network overrides of the optimiser budget (evaluations per restart, restarts, seed offset).
+    """
 
     hidden: tuple[int, ...]
     steps: tuple[StepHint, ...] = ()
+    max_evaluations: int | None = None
+    restarts: int | None = None
+    seed_offset: int = 0
 
 
 _JUMPS_DEG = (30.5, 159.5)
@@ -180,7 +188,11 @@ _SIGNATURE_DECADE_STEPS = tuple(
 
 NETWORKS: dict[str, NetworkSpec] = {
     "ann.signature": NetworkSpec((7, 5), _AZIMUTH_STEPS),
-    "ann.pd": NetworkSpec((5, 3), _SIGNATURE_DECADE_STEPS),
+    # 37 parameters for 28 samples on raw s: LM/TRF needs a long run to get to the paper's 1e-7
+    # (measured: best SSE 2.9e-4 after 2,000 evaluations per restart, 1.0e-7 after 20,000).
+    "ann.pd": NetworkSpec(
+        (5, 3), _SIGNATURE_DECADE_STEPS, max_evaluations=20000, restarts=12, seed_offset=100
+    ),
     "ann_log.signature": NetworkSpec((7, 5), _COS_AZIMUTH_STEPS),
     "ann_log.pd": NetworkSpec((5, 3)),
 }
@@ -285,8 +297,12 @@ def train_tanh_network(
 
     best: tuple[float, FloatArray] = (float("inf"), np.zeros(0))
     losses = []
+    if spec.max_evaluations is not None:
+        config = dataclasses.replace(config, max_evaluations=spec.max_evaluations)
+    if spec.restarts is not None:
+        config = dataclasses.replace(config, restarts=spec.restarts)
     for restart in range(config.restarts):
-        torch.manual_seed(config.seed + restart)
+        torch.manual_seed(config.seed + spec.seed_offset + restart)
         # torch's default Linear initialisation, flattened layer by layer as _unflatten reads it.
         init = [torch.nn.Linear(a, b, dtype=torch.float64) for a, b in itertools.pairwise(sizes)]
         with torch.no_grad():
@@ -388,7 +404,11 @@ def train_all(
         else:
             mono, info = train_monotone_detection(all_data[key], config)
             entry = mono.to_json()
+        spec = NETWORKS.get(key)
         entry["training"] = {
+            "seed": config.seed + (spec.seed_offset if spec else 0),
+            "restarts": (spec.restarts if spec else None) or config.restarts,
+            "max_evaluations": (spec.max_evaluations if spec else None) or config.max_evaluations,
             **info,
             "samples": int(all_data[key].target.size),
             "seconds": round(time.perf_counter() - t0, 2),

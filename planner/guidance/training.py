@@ -390,7 +390,7 @@ def train_all(
     import torch
 
     config = config or TrainingConfig()
-    torch.set_num_threads(1)  # bitwise-reproducible reductions
+    torch.set_num_threads(1)  # one reduction order per run (reruns still differ at ~1e-13)
     torch.use_deterministic_algorithms(True)
     all_data = datasets()
     keys = list(only) if only is not None else list(all_data)

@@ -1,0 +1,35 @@
+"""`lowobs plan`: the plan JSON document and the figure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.cli import main
+
+
+def test_plan_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out, png = tmp_path / "plan.json", tmp_path / "fig8.png"
+    assert main(["plan", "fig8", "--json", str(out), "--plot", str(png)]) == 0
+    assert "mission:" in capsys.readouterr().out
+    plan = json.loads(out.read_text())
+    assert set(plan) >= {"legs", "metrics", "straight_line_metrics", "scenario"}
+    for leg in plan["legs"]:
+        assert set(leg) >= {
+            "status", "ipopt_status", "iterations", "solve_time_s", "final_time_s", "samples",
+            "metrics",
+        }  # fmt: skip
+        samples = leg["samples"]
+        assert set(samples) == {"t_s", "north_km", "east_km", "speed_km_s", "heading_rad"}
+        t = np.array(samples["t_s"])
+        assert t[0] == 0.0 and np.all(np.diff(t) > 0) and np.max(np.diff(t)) <= 1.0
+        assert t[-1] == pytest.approx(leg["final_time_s"])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_rejects_a_missing_scenario(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "no-such-scenario.json"]) == 2
+    assert "expected a built-in name" in capsys.readouterr().err

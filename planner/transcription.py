@@ -289,6 +289,7 @@ class LegTranscription:
             pd = model.pd_function(signature, geo.slant_range_km)
             inside = 0.5 * (1 + ca.tanh((radius - horizontal) / ZONE_EDGE_WIDTH_KM))
             pd_zone = ca.fmin(ca.fmax(pd, 0.0), 1.0) * inside
+            step = ca.fmin(ca.fmax((radius - horizontal) / ZONE_EDGE_WIDTH_KM, 0.0), 1.0)
             point = ca.Function(
                 "detection_at_point",
                 [pn, pe, pdn, pde, alt, radar],
@@ -296,7 +297,10 @@ class LegTranscription:
                     # 0.99 PD: a smooth stand-in for the evaluator's min(PD, 0.99).
                     -ca.log(1 - PD_LOG_CAP * pd_zone) / scan,
                     ca.log(1 - pd_zone),
-                    inside,
+                    # For the signature limit the zone indicator must be exactly 0 outside the
+                    # zone (a tanh tail times a beam signature would make any nearby flight
+                    # infeasible): a C1 smoothstep from the edge to 0.5 km inside.
+                    step**2 * (3 - 2 * step),
                     ca.log10(ca.fmax(signature, 1e-6)),
                 ],
             )

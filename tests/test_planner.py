@@ -130,3 +130,44 @@ def test_fig9_enters_zones_nose_in_and_leaves_tail_in() -> None:
     # Detection: fewer expected detecting scans and less time in zones than the straight route.
     assert plan.metrics.expected_detections < 0.5 * plan.straight_line_metrics.expected_detections
     assert plan.metrics.time_in_zones_s < 0.5 * plan.straight_line_metrics.time_in_zones_s
+
+
+def test_temporal_events_are_consistent_decision_variables() -> None:
+    """With temporal events on, the event durations fill the leg, low-PND periods respect their
+    bound, and the NLP's derivatives with respect to them match finite differences."""
+    document: dict[str, Any] = load_scenario("fig8").model_dump()
+    document["temporal"] = {"enabled": True, "low_pnd_max_fraction": 0.15}
+    scenario = Scenario.model_validate(document)
+    plan = plan_mission(scenario)
+    leg = plan.legs[0]
+    assert leg.ipopt_status == "Solve_Succeeded"
+    events = leg.solution.event_times_s if leg.solution is not None else np.zeros(0)
+    assert events.size == 6 and events[0] == 0.0 and np.all(np.diff(events) >= -1e-9)
+    durations = np.diff(np.concatenate([events, [leg.final_time_s]]))
+    assert durations.sum() == pytest.approx(leg.final_time_s, rel=1e-6)
+    assert np.all(durations[1::2] <= 0.15 * leg.final_time_s * (1 + 1e-6))
+    assert min(r.closest_horizontal_km for r in plan.metrics.radars) >= 40.0
+
+    shape = LegShape.of(
+        len(scenario.radars), scenario.solver, scenario.guidance, scenario.objective,
+        scenario.temporal,
+    )  # fmt: skip
+    tr = LegTranscription(shape)
+    boundary = leg_boundary(scenario, 0, None)
+    problem = LegProblem(
+        boundary, scenario.vehicle, scenario.radars, scenario.objective, scenario.solver,
+        scenario.temporal,
+    )  # fmt: skip
+    par = tr.parameters(problem)
+    nlp: dict[str, Any] = tr._nlp
+    g = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
+    jac = ca.Function("j", [nlp["x"], nlp["p"]], [ca.jacobian(nlp["g"], nlp["x"])])
+    x0 = tr.guess(boundary, 30.0)
+    columns = slice(tr.n_x - 6, tr.n_x)
+    exact = np.asarray(jac(x0, par))[:, columns]
+
+    def constraints_of_events(d: np.ndarray) -> np.ndarray:
+        return np.asarray(g(np.concatenate([x0[: tr.n_x - 6], d]), par)).ravel()
+
+    fd = nd.Jacobian(constraints_of_events)(x0[columns])
+    np.testing.assert_allclose(exact, fd, rtol=1e-5, atol=1e-7)

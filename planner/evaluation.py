@@ -15,11 +15,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.integrate import trapezoid
 
 from planner.detection import PD_LOG_CAP, engagement_masked_pd
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
-from planner.scenario import Radar
+from planner.scenario import Radar, Scenario
 
 FloatArray = NDArray[np.float64]
 MAX_SAMPLE_SPACING_S = 1.0
@@ -101,8 +102,15 @@ class FlightMetrics:
         return asdict(self)
 
 
-def _trapezoid(values: FloatArray, t: FloatArray) -> float:
-    return float(np.sum(0.5 * (values[1:] + values[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+def time_integral(values: FloatArray, t: FloatArray) -> float:
+    """Trapezoidal integral of sampled ``values`` over the sample times ``t``."""
+    return float(trapezoid(values, t)) if t.size > 1 else 0.0
+
+
+def score_track(samples: TrackSamples, scenario: Scenario) -> FlightMetrics:
+    """:func:`evaluate_track` with the scenario's radars, altitude and turn limit."""
+    vehicle = scenario.vehicle
+    return evaluate_track(samples, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km)
 
 
 def curvature_per_km(samples: TrackSamples) -> FloatArray:
@@ -186,12 +194,12 @@ def evaluate_track(
                 name=radar.name or f"R{k + 1}",
                 max_pd=float(np.max(pd)) if pd.size else 0.0,
                 closest_horizontal_km=float(np.min(profile.horizontal_range_km[k])),
-                time_in_zone_s=_trapezoid(inside.astype(float), t),
-                expected_detections=_trapezoid(hazard, t),
+                time_in_zone_s=time_integral(inside.astype(float), t),
+                expected_detections=time_integral(hazard, t),
             )
         )
     pnd = profile.pnd
-    expected = _trapezoid(hazard_total, t)
+    expected = time_integral(hazard_total, t)
     speed = samples.speed_km_s
     return FlightMetrics(
         mission_time_s=float(t[-1] - t[0]) if t.size else 0.0,
@@ -199,8 +207,8 @@ def evaluate_track(
         detection_probability=float(1 - np.exp(-expected)),
         expected_detections=expected,
         pnd_min=float(np.min(pnd)),
-        pnd_mean=_trapezoid(pnd, t) / max(float(t[-1] - t[0]), 1e-12) if t.size > 1 else 1.0,
-        time_in_zones_s=_trapezoid(in_any.astype(float), t),
+        pnd_mean=time_integral(pnd, t) / max(float(t[-1] - t[0]), 1e-12) if t.size > 1 else 1.0,
+        time_in_zones_s=time_integral(in_any.astype(float), t),
         speed_min_km_s=float(np.min(speed)),
         speed_max_km_s=float(np.max(speed)),
         max_curvature_per_km=float(np.max(curvature_per_km(samples))),

@@ -12,8 +12,9 @@ import numpy as np
 from planner.evaluation import (
     FlightMetrics,
     TrackSamples,
-    evaluate_track,
     resample_polyline,
+    score_track,
+    time_integral,
 )
 from planner.scenario import Scenario
 from planner.transcription import (
@@ -203,9 +204,7 @@ def reference_cost(scenario: Scenario, metrics: FlightMetrics, samples: TrackSam
         )
     # Paper: W_t T + integral (W_u v^2 - W_p PND) dt, PND from the tables.
     pnd_integral = metrics.pnd_mean * metrics.mission_time_s
-    speed_sq = samples.speed_km_s**2
-    t = samples.t_s
-    speed_integral = float(np.sum(0.5 * (speed_sq[1:] + speed_sq[:-1]) * np.diff(t)))
+    speed_integral = time_integral(samples.speed_km_s**2, samples.t_s)
     return (
         objective.time_weight * metrics.mission_time_s
         + objective.speed_weight * speed_integral
@@ -233,9 +232,7 @@ def plan_leg(
     vehicle = scenario.vehicle
     offsets = lateral_offsets(scenario, boundary) if scenario.solver.multistart else [0.0]
     straight = resample_polyline([boundary.start_km, boundary.end_km], vehicle.speed_max_km_s, t0_s)
-    straight_metrics = evaluate_track(
-        straight, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km
-    )
+    straight_metrics = score_track(straight, scenario)
     straight_cost = reference_cost(scenario, straight_metrics, straight)
     attempts: list[Attempt] = []
     best: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
@@ -246,9 +243,7 @@ def plan_leg(
     for offset in offsets:
         solution = transcription.solve(problem, transcription.guess(boundary, offset))
         samples = sample_leg(transcription, solution, t0_s)
-        metrics = evaluate_track(
-            samples, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km
-        )
+        metrics = score_track(samples, scenario)
         cost = reference_cost(scenario, metrics, samples)
         attempts.append(
             Attempt(offset, solution.ipopt_status, solution.iterations, solution.solve_time_s, cost)
@@ -297,13 +292,9 @@ def plan_mission(scenario: Scenario, progress: Progress | None = None) -> Missio
         t0 = float(leg.samples.t_s[-1])
     vehicle = scenario.vehicle
     flight = TrackSamples.concatenate([leg.samples for leg in legs])
-    metrics = evaluate_track(
-        flight, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km
-    )
+    metrics = score_track(flight, scenario)
     straight = resample_polyline(
         [(p.north_km, p.east_km) for p in scenario.route], vehicle.speed_max_km_s
     )
-    straight_metrics = evaluate_track(
-        straight, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km
-    )
+    straight_metrics = score_track(straight, scenario)
     return MissionPlan(scenario, legs, metrics, straight_metrics)

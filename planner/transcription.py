@@ -149,8 +149,8 @@ class LegSolution:
 class LegTranscription:
     """The compiled NLP of one leg shape.
 
-    Build once (``LegTranscription(shape)``, about a second for three radars), then call
-    :meth:`solve` with each leg's data.
+    Build once (``LegTranscription(shape)`` and its IPOPT solver: 0.8-1.1 s for fig7/fig8's two
+    radars in ``bench/bench_legs.py``), then call :meth:`solve` with each leg's data.
     """
 
     def __init__(self, shape: LegShape) -> None:

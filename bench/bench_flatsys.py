@@ -1,14 +1,20 @@
 """lowobs vs python-control's flatsys on a fixed-final-time fig7 leg (a script, not a test).
 
-Both solve the same problem: the fig7 leg with the final time fixed to lowobs' optimum, the same
-initial and final position, the same B-spline space (10 intervals, order 5, smoothness 4: 14
-coefficients per output), the same 50 cost points, speed and turn-radius limits at the same points,
-and the same integrand W_t + W_r sum_k -ln(1 - 0.99 PD_k) / scan_k with the ann_log guidance and the
-smooth zone edge. flatsys needs the final velocity too; it gets lowobs' own. flatsys runs scipy
-SLSQP with finite-difference gradients; lowobs runs IPOPT with exact derivatives. lowobs starts
-from its bowed guess; flatsys' point_to_point takes no initial guess (NotImplementedError in
-0.10.2) and starts from its own minimum-norm solution of the endpoint conditions. Each result is
-then scored by the reference evaluator.
+Both solve the same problem from the same start: the fig7 leg with the final time fixed to lowobs'
+free-time optimum, the same initial and final position, the same B-spline space (10 intervals,
+order 5, smoothness 4: 14 coefficients per output), the same 50 cost points, speed and turn-radius
+limits at the same points, and the same integrand W_t + W_r sum_k -ln(1 - 0.99 PD_k) / scan_k with
+the ann_log guidance and the smooth zone edge. flatsys runs scipy SLSQP with finite-difference
+gradients; lowobs runs IPOPT with exact derivatives. Each result is scored by the reference
+evaluator.
+
+The common start is lowobs' bowed guess. flatsys' point_to_point takes no initial guess
+(NotImplementedError in 0.10.2): it starts from the minimum-norm coefficients that meet the
+endpoint conditions. So flatsys gets a basis of the *same* 14-dimensional spline space in which one
+B-spline is replaced by the guess curve itself, scaled by 1e3: the guess meets the endpoint
+conditions with coefficient 1e-3 there and 0 elsewhere, so the minimum-norm start is the guess
+(to ~1e-6 km). The endpoint conditions flatsys needs (velocity, and acceleration 0 at both ends)
+are the guess's own; lowobs gets the same initial velocity and keeps its final heading bound.
 
 Run: .venv/bin/python bench/bench_flatsys.py   (needs: pip install control)
 """
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import Any
 
 import control.flatsys as fs
 import numpy as np
@@ -28,42 +35,79 @@ from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
 from planner.mission import lateral_offsets, leg_boundary, reference_cost, sample_leg
 from planner.scenario import load_scenario
-from planner.transcription import (
-    ZONE_EDGE_WIDTH_KM,
-    LegProblem,
-    LegShape,
-    LegTranscription,
-)
+from planner.transcription import ZONE_EDGE_WIDTH_KM, LegProblem, LegShape, LegTranscription
+
+GUESS_SCALE = 1e3
+
+
+class GuessSpanBasis(fs.BasisFamily):  # type: ignore[misc]
+    """A B-spline family with one function per output replaced by a fixed curve in its span."""
+
+    def __init__(self, inner: Any, guess_coefficients: list[np.ndarray]) -> None:
+        super().__init__(inner.N)
+        self.inner = inner
+        self.nvars = len(guess_coefficients)
+        self.coef_offset = [inner.N * i for i in range(self.nvars)]
+        self.coef_length = [inner.N] * self.nvars
+        self.guess = guess_coefficients
+        # Replace the B-spline the guess leans on most (the set still spans the same space).
+        self.replaced = [1 + int(np.argmax(np.abs(c[1:-1]))) for c in guess_coefficients]
+
+    def eval_deriv(self, i: int, k: int, t: Any, var: int | None = None) -> Any:
+        """k-th derivative of basis function ``i`` of output ``var`` at ``t``."""
+        var = 0 if var is None else var
+        if i != self.replaced[var]:
+            return self.inner.eval_deriv(i, k, t)
+        coef = self.guess[var]
+        return GUESS_SCALE * sum(c * self.inner.eval_deriv(j, k, t) for j, c in enumerate(coef))
 
 
 def main() -> None:
+    """Run both solvers and print the comparison."""
     scenario = load_scenario("fig7")
     solver = scenario.solver
+    vehicle = scenario.vehicle
     shape = LegShape.of(len(scenario.radars), solver, scenario.guidance, scenario.objective)
     tr = LegTranscription(shape)
+    p = tr.basis.n_coefficients
     boundary = leg_boundary(scenario, 0, None)
     offset = next(o for o in lateral_offsets(scenario, boundary) if o > 0)
-    free = LegProblem(boundary, scenario.vehicle, scenario.radars, scenario.objective, solver)
+    free = LegProblem(boundary, vehicle, scenario.radars, scenario.objective, solver)
     reference = tr.solve(free, tr.guess(boundary, offset))
     final_time = reference.final_time_s
-    # lowobs on the fixed-final-time problem: T pinned, final position exact (1 m).
-    fixed_solver = solver.model_copy(update={"final_radius_km": 0.001})
-    fixed = dataclasses.replace(free, solver=fixed_solver)
-    lbx, ubx, lbg, ubg = tr.bounds(fixed)
-    theta = final_time / (boundary.length_km / scenario.vehicle.speed_max_km_s)
-    p = tr.basis.n_coefficients
-    nlpsol = tr.solver(fixed_solver)
+    length = boundary.length_km
+    theta = final_time / (length / vehicle.speed_max_km_s)
+
+    # The common start: the bowed guess, flown in the fixed final time.
     guess = tr.guess(boundary, offset)
     guess[2 * p] = theta
+    xi_n, xi_e = guess[:p], guess[p : 2 * p]
+    cn = boundary.start_km[0] + length * xi_n
+    ce = boundary.start_km[1] + length * xi_e
+    d1 = tr.basis.matrix(np.array([0.0, 1.0]), 1) / final_time
+    v0, vf = (float(d1[0] @ cn), float(d1[0] @ ce)), (float(d1[1] @ cn), float(d1[1] @ ce))
+
+    # lowobs on the fixed-final-time problem: T pinned, final position exact (1 m), initial
+    # velocity the guess's.
+    fixed_solver = solver.model_copy(update={"final_radius_km": 0.001})
+    fixed = dataclasses.replace(
+        free,
+        boundary=dataclasses.replace(boundary, initial_velocity_km_s=v0),
+        solver=fixed_solver,
+    )
+    lbx, ubx, lbg, ubg = tr.bounds(fixed)
     lbx[2 * p] = ubx[2 * p] = theta
+    nlpsol = tr.solver(fixed_solver)
+    nlpsol(x0=guess, p=tr.parameters(fixed), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)  # warm-up
     t0 = time.perf_counter()
     out = nlpsol(x0=guess, p=tr.parameters(fixed), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     ours_s = time.perf_counter() - t0
+    ours_status = str(nlpsol.stats()["return_status"])
     x = np.asarray(out["x"]).ravel()
     ours = dataclasses.replace(
         reference,
-        coefficients_north=boundary.start_km[0] + boundary.length_km * x[:p],
-        coefficients_east=boundary.start_km[1] + boundary.length_km * x[p : 2 * p],
+        coefficients_north=boundary.start_km[0] + length * x[:p],
+        coefficients_east=boundary.start_km[1] + length * x[p : 2 * p],
         final_time_s=final_time,
     )
     ours_samples = sample_leg(tr, ours, 0.0)
@@ -84,24 +128,11 @@ def main() -> None:
         hazard = 0.0
         for radar in scenario.radars:
             geo = radar_geometry(
-                state[0],
-                state[1],
-                scenario.vehicle.altitude_km,
-                state[2],
-                state[3],
-                radar.north_km,
-                radar.east_km,
-                radar.up_km,
-            )
-            pd = float(
-                np.clip(
-                    model.pd(
-                        model.signature(geo.elevation_rad, geo.azimuth_rad), geo.slant_range_km
-                    ),
-                    0,
-                    1,
-                )
-            )
+                state[0], state[1], vehicle.altitude_km, state[2], state[3],
+                radar.north_km, radar.east_km, radar.up_km,
+            )  # fmt: skip
+            signature = model.signature(geo.elevation_rad, geo.azimuth_rad)
+            pd = float(np.clip(model.pd(signature, geo.slant_range_km), 0, 1))
             inside = 0.5 * (
                 1
                 + np.tanh(
@@ -111,8 +142,8 @@ def main() -> None:
             hazard += -np.log(1 - PD_LOG_CAP * pd * inside) / radar.scan_period_s
         return weights.time_weight + weights.risk_weight * hazard
 
-    vmin, vmax = scenario.vehicle.speed_min_km_s, scenario.vehicle.speed_max_km_s
-    radius = scenario.vehicle.min_turn_radius_km
+    vmin, vmax = vehicle.speed_min_km_s, vehicle.speed_max_km_s
+    radius = vehicle.min_turn_radius_km
 
     def limits(state: np.ndarray, inp: np.ndarray) -> np.ndarray:
         vn, ve, an, ae = state[2], state[3], inp[0], inp[1]
@@ -120,34 +151,36 @@ def main() -> None:
         return np.array([speed_sq, (vn * ae - ve * an) * radius / speed_sq**1.5])
 
     constraint = (NonlinearConstraint, limits, [vmin**2, -1.0], [vmax**2, 1.0])
-    basis = fs.BSplineFamily(
+    # flatsys' B-splines in time t (ours are in tau = t / T): the guess coefficients carry over
+    # unchanged, since both are the same splines on the same breakpoints, scaled in time.
+    inner = fs.BSplineFamily(
         np.linspace(0, final_time, solver.intervals + 1), solver.order - 1, solver.smoothness - 1
     )
-    v0 = ours_samples.velocity_north_km_s[0], ours_samples.velocity_east_km_s[0]
-    vf = ours_samples.velocity_north_km_s[-1], ours_samples.velocity_east_km_s[-1]
+    basis = GuessSpanBasis(inner, [cn / GUESS_SCALE, ce / GUESS_SCALE])
     x0 = [boundary.start_km[0], boundary.start_km[1], *v0]
     xf = [boundary.end_km[0], boundary.end_km[1], *vf]
     timepts = np.linspace(0, final_time, solver.collocation_points)
+    start = fs.point_to_point(system, timepts, x0, [0, 0], xf, [0, 0], basis=basis)
+    t_check = np.linspace(0, final_time, 200)
+    start_states, _ = start.eval(t_check)
+    tau_check = t_check / final_time
+    gap_km = np.max(
+        np.hypot(
+            start_states[0] - tr.basis.evaluate(cn, tau_check),
+            start_states[1] - tr.basis.evaluate(ce, tau_check),
+        )
+    )
     t0 = time.perf_counter()
     trajectory = fs.point_to_point(
-        system,
-        timepts,
-        x0,
-        [0, 0],
-        xf,
-        [0, 0],
-        integral_cost=integrand,
-        basis=basis,
-        trajectory_constraints=[constraint],
-        minimize_method="SLSQP",
-        minimize_options={"maxiter": 300},
-    )
+        system, timepts, x0, [0, 0], xf, [0, 0],
+        integral_cost=integrand, basis=basis, trajectory_constraints=[constraint],
+        minimize_method="SLSQP", minimize_options={"maxiter": 300},
+    )  # fmt: skip
     theirs_s = time.perf_counter() - t0
     t = np.unique(np.concatenate([np.arange(0, final_time, 1.0), [final_time]]))
     states, _ = trajectory.eval(t)
     theirs_samples = TrackSamples(t, states[0], states[1], states[2], states[3])
 
-    vehicle = scenario.vehicle
     rows = []
     for name, samples, seconds in (
         ("lowobs (IPOPT)", ours_samples, ours_s),
@@ -156,6 +189,7 @@ def main() -> None:
         metrics = evaluate_track(samples, scenario.radars, vehicle.altitude_km, radius)
         rows.append((name, seconds, reference_cost(scenario, metrics, samples), metrics))
     print(f"fixed-final-time fig7 leg, T = {final_time:.1f} s, {p} coefficients per output")
+    print(f"flatsys' start is the guess to within {gap_km:.2e} km")
     print(
         f"{'solver':<18}{'time s':>10}{'ref cost':>12}{'P(detect)':>11}{'min sep km':>12}"
         f"{'v max':>8}{'k max':>8}"
@@ -166,6 +200,7 @@ def main() -> None:
             f"{name:<18}{seconds:>10.3f}{cost:>12.1f}{m.detection_probability:>11.3g}{sep:>12.1f}"
             f"{m.speed_max_km_s:>8.4f}{m.max_curvature_per_km:>8.4f}"
         )
+    print(f"lowobs status: {ours_status}; free-T reference solve: {reference.ipopt_status}")
     print(f"flatsys status: {trajectory.success} {getattr(trajectory, 'message', '')}")
     print(
         f"time ratio flatsys / lowobs: {rows[1][1] / rows[0][1]:.1f}x; "

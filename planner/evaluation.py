@@ -58,6 +58,19 @@ class TrackSamples:
             "heading_rad": self.heading_rad.tolist(),
         }
 
+    @classmethod
+    def from_json(cls, document: dict[str, list[float]]) -> TrackSamples:
+        """Read the ``samples`` object of the plan JSON back (velocity from speed and heading)."""
+        speed = np.asarray(document["speed_km_s"], dtype=float)
+        heading = np.asarray(document["heading_rad"], dtype=float)
+        return cls(
+            np.asarray(document["t_s"], dtype=float),
+            np.asarray(document["north_km"], dtype=float),
+            np.asarray(document["east_km"], dtype=float),
+            speed * np.cos(heading),
+            speed * np.sin(heading),
+        )
+
     @staticmethod
     def concatenate(parts: list[TrackSamples]) -> TrackSamples:
         """Join legs end to end (a shared endpoint sample is kept once)."""

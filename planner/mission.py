@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -29,6 +30,10 @@ from planner.transcription import (
 #: Lateral clearance (km) beyond a zone's edge that the side-stepping initial guesses aim for.
 GUESS_CLEARANCE_KM = 15.0
 MAX_STARTS = 5
+#: A radar left out of a leg's NLP must stay this far (km) beyond its zone's edge, or the leg is
+#: solved again with every radar. The optimiser's zone edge is a tanh 0.5 km wide, so at 5 km its
+#: contribution is below e^-20.
+OMITTED_RADAR_MARGIN_KM = 5.0
 
 LegStatus = Literal["succeeded", "failed", "worse_than_straight_line"]
 Progress = Callable[[str], None]
@@ -157,20 +162,55 @@ def leg_boundary(scenario: Scenario, index: int, previous: LegResult | None) -> 
     )
 
 
-def lateral_offsets(scenario: Scenario, boundary: LegBoundary) -> list[float]:
-    """Initial-guess bows: straight, then either side of every radar whose zone is near the leg."""
+def _distance_to_leg_km(boundary: LegBoundary, north_km: float, east_km: float) -> float:
+    (n0, e0), (nf, ef) = boundary.start_km, boundary.end_km
+    length = boundary.length_km
+    along = min(max(((north_km - n0) * (nf - n0) + (east_km - e0) * (ef - e0)) / length, 0), length)
+    return math.hypot(
+        n0 + along * (nf - n0) / length - north_km, e0 + along * (ef - e0) / length - east_km
+    )
+
+
+def relevant_radars(scenario: Scenario, boundary: LegBoundary) -> list[int]:
+    """Return the indices of the radars a leg's NLP models (zones reaching into its corridor).
+
+    The corridor bounds the track's distance from the leg's line, so a zone farther than that
+    cannot be entered by a track that stays between the leg's ends; :func:`plan_leg` checks the
+    solved track against the others and re-solves with every radar if it came near one.
+    """
+    reach = scenario.solver.corridor_km
+    return [
+        k
+        for k, radar in enumerate(scenario.radars)
+        if _distance_to_leg_km(boundary, radar.north_km, radar.east_km)
+        <= radar.engagement_radius_km + reach
+    ]
+
+
+def lateral_offsets(
+    scenario: Scenario, boundary: LegBoundary, radar_indices: list[int] | None = None
+) -> list[float]:
+    """Initial-guess bows: straight, then either side of every radar whose zone is near the leg.
+
+    Bows are clipped to 95 % of the corridor so that every guess satisfies it.
+    """
     (n0, e0), (nf, ef) = boundary.start_km, boundary.end_km
     length = boundary.length_km
     un, ue = (nf - n0) / length, (ef - e0) / length
+    limit = 0.95 * scenario.solver.corridor_km
     offsets = [0.0]
-    for radar in scenario.radars:
+    indices = range(len(scenario.radars)) if radar_indices is None else radar_indices
+    for radar in (scenario.radars[k] for k in indices):
         along = (radar.north_km - n0) * un + (radar.east_km - e0) * ue
         right = -(radar.north_km - n0) * ue + (radar.east_km - e0) * un  # right of travel > 0
         reach = radar.engagement_radius_km + GUESS_CLEARANCE_KM
         if -reach < along < length + reach and abs(right) < reach:
             # A half-sine bow of amplitude a passes the radar at about a * sin(pi * along / L).
             bulge = max(math.sin(math.pi * min(max(along / length, 0.1), 0.9)), 0.3)
-            offsets += [(right + reach) / bulge, (right - reach) / bulge]
+            offsets += [
+                min(max(o, -limit), limit)
+                for o in ((right + reach) / bulge, (right - reach) / bulge)
+            ]
     unique: list[float] = []
     for o in offsets:
         if all(abs(o - u) > 5.0 for u in unique):
@@ -212,52 +252,84 @@ def reference_cost(scenario: Scenario, metrics: FlightMetrics, samples: TrackSam
     )
 
 
+def _lower_bound_cost(scenario: Scenario, boundary: LegBoundary) -> float:
+    """Return a reference cost no track of the leg can beat (top speed, no detection)."""
+    objective, vehicle = scenario.objective, scenario.vehicle
+    reach_km = max(boundary.length_km - scenario.solver.final_radius_km, 0.0)
+    fastest_s = reach_km / vehicle.speed_max_km_s
+    if objective.kind == "risk":
+        return objective.time_weight * fastest_s
+    return objective.time_weight * fastest_s - objective.pnd_weight * (
+        reach_km / vehicle.speed_min_km_s
+    )
+
+
 def plan_leg(
     scenario: Scenario,
     index: int,
     previous: LegResult | None,
     t0_s: float,
     progress: Progress | None = None,
+    all_radars: bool = False,
 ) -> LegResult:
-    """Solve leg ``index`` from each initial guess and keep the best reference-scored success."""
+    """Solve leg ``index`` from each initial guess and keep the best reference-scored success.
+
+    The NLP models the radars of :func:`relevant_radars` (or all with ``all_radars``); every
+    attempt is scored against all of them. Starts run ``solver.parallel_starts`` at a time; once
+    one succeeds at the leg's lower-bound cost (straight at top speed, unseen) the rest are
+    skipped.
+    """
     boundary = leg_boundary(scenario, index, previous)
+    indices = (
+        list(range(len(scenario.radars))) if all_radars else relevant_radars(scenario, boundary)
+    )
+    radars = [scenario.radars[k] for k in indices]
     shape = LegShape.of(
-        len(scenario.radars),
-        scenario.solver,
-        scenario.guidance,
-        scenario.objective,
-        scenario.temporal,
+        len(radars), scenario.solver, scenario.guidance, scenario.objective, scenario.temporal
     )
     transcription = transcription_for(shape)
     vehicle = scenario.vehicle
-    offsets = lateral_offsets(scenario, boundary) if scenario.solver.multistart else [0.0]
+    offsets = lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
     straight = resample_polyline([boundary.start_km, boundary.end_km], vehicle.speed_max_km_s, t0_s)
     straight_metrics = score_track(straight, scenario)
     straight_cost = reference_cost(scenario, straight_metrics, straight)
-    attempts: list[Attempt] = []
-    best: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
-    fallback: tuple[float, LegSolution, TrackSamples, FlightMetrics] | None = None
+    floor = _lower_bound_cost(scenario, boundary)
     problem = LegProblem(
-        boundary, vehicle, scenario.radars, scenario.objective, scenario.solver, scenario.temporal
+        boundary, vehicle, radars, scenario.objective, scenario.solver, scenario.temporal
     )
-    for offset in offsets:
+    Candidate = tuple[float, LegSolution, TrackSamples, FlightMetrics]
+
+    def attempt(offset: float) -> Candidate:
         solution = transcription.solve(problem, transcription.guess(boundary, offset))
         samples = sample_leg(transcription, solution, t0_s)
         metrics = score_track(samples, scenario)
-        cost = reference_cost(scenario, metrics, samples)
-        attempts.append(
-            Attempt(offset, solution.ipopt_status, solution.iterations, solution.solve_time_s, cost)
-        )
-        candidate = (cost, solution, samples, metrics)
-        if solution.success and (best is None or cost < best[0]):
-            best = candidate
-        if fallback is None or cost < fallback[0]:
-            fallback = candidate
-        if progress:
-            progress(f"leg {index + 1} start {len(attempts)}/{len(offsets)}")
-    chosen = best if best is not None else fallback
-    assert chosen is not None  # at least one start always runs
+        return reference_cost(scenario, metrics, samples), solution, samples, metrics
+
+    candidates: list[tuple[float, Candidate]] = []
+    width = max(1, min(scenario.solver.parallel_starts, len(offsets)))
+    with ThreadPoolExecutor(width) if width > 1 else _Inline() as pool:
+        for at in range(0, len(offsets), width):
+            batch = offsets[at : at + width]
+            candidates += zip(batch, pool.map(attempt, batch), strict=True)
+            if progress:
+                progress(f"leg {index + 1} start {len(candidates)}/{len(offsets)}")
+            if any(c[1].success and c[0] <= floor * (1 + 1e-3) for _, c in candidates):
+                break  # nothing can beat this one
+    attempts = [
+        Attempt(offset, c[1].ipopt_status, c[1].iterations, c[1].solve_time_s, c[0])
+        for offset, c in candidates
+    ]
+    successes = [c for _, c in candidates if c[1].success]
+    best = min(successes, key=lambda c: c[0]) if successes else None
+    chosen = best if best is not None else min((c for _, c in candidates), key=lambda c: c[0])
     cost, solution, samples, metrics = chosen
+    omitted = [k for k in range(len(scenario.radars)) if k not in indices]
+    if any(
+        metrics.radars[k].closest_horizontal_km
+        < scenario.radars[k].engagement_radius_km + OMITTED_RADAR_MARGIN_KM
+        for k in omitted
+    ):
+        return plan_leg(scenario, index, previous, t0_s, progress, all_radars=True)
     status: LegStatus
     if best is None:
         status = "failed"
@@ -280,6 +352,20 @@ def plan_leg(
         attempts=attempts,
         solution=solution,
     )
+
+
+class _Inline:
+    """The ``map`` of a one-thread pool, run in the calling thread."""
+
+    def __enter__(self) -> _Inline:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    @staticmethod
+    def map(fn: Callable[[float], Any], items: list[float]) -> list[Any]:
+        return [fn(item) for item in items]
 
 
 def plan_mission(scenario: Scenario, progress: Progress | None = None) -> MissionPlan:

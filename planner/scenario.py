@@ -101,13 +101,15 @@ class SolverOptions(_Strict):
     order: Annotated[int, Field(ge=3, le=8)] = 5
     smoothness: Annotated[int, Field(ge=1, le=7)] = 4
     collocation_points: Annotated[int, Field(ge=10, le=1000)] = 50
-    constraint_points: Annotated[int, Field(ge=10, le=2000)] = 150
+    constraint_points: Annotated[int, Field(ge=10, le=2000)] = 100
     corridor_km: Annotated[float, Field(gt=0)] = 80.0
     final_radius_km: Annotated[float, Field(gt=0)] = 0.5
     final_heading_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 60.0
     max_iterations: Annotated[int, Field(ge=1)] = 500
     max_wall_time_s: Annotated[float, Field(gt=0)] = 5.0
     multistart: bool = True
+    #: Initial guesses solved at the same time (threads; CasADi releases the GIL while solving).
+    parallel_starts: Annotated[int, Field(ge=1, le=64)] = 2
     ipopt: dict[str, float | int | str] = Field(default_factory=dict)
 
     @model_validator(mode="after")

@@ -11,7 +11,10 @@ parameters, so one compiled problem serves every leg of the same shape.
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -159,35 +162,48 @@ class LegTranscription:
         self.basis = FlatBasis.ntg(shape.intervals, shape.order, shape.smoothness)
         self.tau = np.linspace(0.0, 1.0, shape.collocation_points)  # cost quadrature
         # Kinematic limits are cheap to check, so they get a finer grid than the detection cost:
-        # a spline can overshoot a bound between points (seen: 2 % in speed at 16 s spacing).
+        # a spline can overshoot a bound between points (seen: 2 % in speed at 16 s spacing;
+        # 100 points keep fig7-9 within 0.1 %).
         self.tau_limits = np.linspace(0.0, 1.0, shape.constraint_points)
         self._params = self._parameter_layout()
         self._model = load_guidance(shape.guidance)
         p = self.basis.n_coefficients
+        n_pts = shape.collocation_points
         # Scaled unknowns: c = start + L * xi (km), T = (L / v_max) * theta (s), all O(1).
-        # x = [xi_n (p), xi_e (p), theta, event durations (temporal_events, fractions of the leg)]
-        x = ca.MX.sym("x", 2 * p + 1 + shape.temporal_events)
+        # x = [xi_n (p), xi_e (p), theta, event durations (temporal_events, fractions of the leg),
+        #      lifted (n, e, dn/dtau, de/dtau) / L at each cost point (4 per point, with radars)]
+        self.event_slice = slice(2 * p + 1, 2 * p + 1 + shape.temporal_events)
+        n_core = self.event_slice.stop
+        self.n_lifted = 4 * n_pts if shape.n_radars else 0
+        x = ca.MX.sym("x", n_core + self.n_lifted)
         par = ca.MX.sym("par", self._params["size"])
         pv = self._getter(par)
         length, t_ref = pv("length_scale"), pv("time_scale")
-        cn = pv("start_n") + length * x[:p]
-        ce = pv("start_e") + length * x[p : 2 * p]
+        xi_n, xi_e = x[:p], x[p : 2 * p]
         final_time = t_ref * x[2 * p]
+        start_n, start_e, end_n, end_e = pv("start_n"), pv("start_e"), pv("end_n"), pv("end_e")
 
         # Sparse: each point sees only the order-many coefficients around it, which keeps the
         # Jacobian and Hessian banded (a dense DM here would make IPOPT factor a dense KKT).
-        def outputs(tau: FloatArray) -> tuple[Any, ...]:
-            """n, e and their first two tau-derivatives at ``tau``, as rows."""
+        def scaled_outputs(tau: FloatArray) -> tuple[Any, ...]:
+            """(n - n0)/L, (e - e0)/L and their first two tau-derivatives at ``tau``, as rows."""
             rows = []
             for d in range(3):
                 basis = ca.sparsify(ca.DM(self.basis.matrix(tau, d)))
-                rows += [ca.mtimes(basis, cn).T, ca.mtimes(basis, ce).T]
+                rows += [ca.mtimes(basis, xi_n).T, ca.mtimes(basis, xi_e).T]
             return tuple(rows)
+
+        def outputs(tau: FloatArray) -> tuple[Any, ...]:
+            """n, e (km) and their first two tau-derivatives (km) at ``tau``, as rows."""
+            sn, se, *derivatives = scaled_outputs(tau)
+            return (
+                start_n + length * sn,
+                start_e + length * se,
+                *(length * d for d in derivatives),
+            )
 
         n, e, dn, de, ddn, dde = outputs(self.tau_limits)
         speed_sq = (dn**2 + de**2) / final_time**2  # (km/s)^2
-
-        start_n, start_e, end_n, end_e = pv("start_n"), pv("start_e"), pv("end_n"), pv("end_e")
         un, ue = (end_n - start_n) / length, (end_e - start_e) / length
         vmax_sq = pv("speed_max") ** 2
 
@@ -202,6 +218,9 @@ class LegTranscription:
         # Every constraint is scaled to O(1), as the paper's W_v, W_c, W_r, W_f do.
         add("speed", speed_sq / vmax_sq)
         add("curvature", (dn * dde - de * ddn) * pv("turn_radius") / (dn**2 + de**2) ** 1.5)
+        # Corridor on the control polygon: a B-spline lies in the convex hull of its coefficients,
+        # so bounding the coefficients' offset bounds the whole curve's (p rows instead of one per
+        # point, and no overshoot between points).
         add("corridor", ((n - start_n) * ue - (e - start_e) * un) / pv("corridor"))
         add(
             "final_position",
@@ -216,12 +235,25 @@ class LegTranscription:
         add("initial_heading_along", (dn[0] * h_n + de[0] * h_e) / speed_start)
         add("initial_speed", speed_sq[0] / vmax_sq)
 
-        qn, qe, qdn, qde, _, _ = outputs(self.tau)
+        if self.n_lifted:
+            # Lifting (as in lifted Newton / direct multiple shooting): the detection cost sees
+            # per-point copies of position and velocity tied to the coefficients by linear
+            # equalities, so its Hessian is block-diagonal (4x4 per point) instead of a dense
+            # coupling of all coefficients; IPOPT's sparse KKT absorbs the extra rows. Measured on
+            # fig7: Hessian evaluation 700k -> see bench/bench_legs.py.
+            lifted = ca.reshape(x[n_core:], 4, n_pts)
+            sn, se, sdn, sde, _, _ = scaled_outputs(self.tau)
+            add("lift", lifted - ca.vertcat(sn, se, sdn, sde))
+            qn = start_n + length * lifted[0, :]
+            qe = start_e + length * lifted[1, :]
+            qdn, qde = length * lifted[2, :], length * lifted[3, :]
+        else:
+            qn, qe, qdn, qde, _, _ = outputs(self.tau)
         running, signature_rows = self._running_cost(
             qn, qe, qdn, qde, (qdn**2 + qde**2) / final_time**2, pv
         )
         if shape.temporal_events:
-            durations = x[2 * p + 1 :]
+            durations = x[self.event_slice]
             add("event_durations", ca.sum1(durations))
             # Sec. III.C: periods alternate high-PND (signature held below the limit) and
             # low-PND (any signature). A smooth indicator of "in a low-PND period" relaxes the
@@ -246,7 +278,9 @@ class LegTranscription:
         self._nlp = {"x": x, "p": par, "f": cost, "g": ca.vertcat(*g)}
         self.n_x = int(x.numel())
         self.n_g = int(self._nlp["g"].numel())
-        self._solvers: dict[tuple[tuple[str, Any], ...], ca.Function] = {}
+        self._solvers: dict[tuple[tuple[str, Any], ...], list[ca.Function]] = {}
+        self._lock = threading.Lock()
+        self._build_lock = threading.Lock()
         self.build_time_s = time.perf_counter() - t0
 
     def _getter(self, par: Any) -> Any:
@@ -401,7 +435,14 @@ class LegTranscription:
         ratio_sq = (vehicle.speed_min_km_s / vehicle.speed_max_km_s) ** 2
         heading_imposed = self._initial_heading(boundary) is not None
         v0 = boundary.initial_velocity_km_s
-        v0_ratio_sq = (math.hypot(*v0) / vehicle.speed_max_km_s) ** 2 if v0 is not None else 0.0
+        # The previous leg's end speed may sit a hair outside the bounds (they hold at the
+        # constraint points, not between them); an equality outside the bound at the same point
+        # would make the leg infeasible, so the imposed speed is clipped into them.
+        v0_ratio_sq = (
+            min(max(math.hypot(*v0) / vehicle.speed_max_km_s, math.sqrt(ratio_sq)), 1.0) ** 2
+            if v0 is not None
+            else 0.0
+        )
         cos_tol = math.cos(math.radians(solver.final_heading_tolerance_deg))
         free = (-np.inf, np.inf)
         table = {
@@ -415,18 +456,14 @@ class LegTranscription:
             "initial_speed": (v0_ratio_sq, v0_ratio_sq) if v0 is not None else free,
             "event_durations": (1.0, 1.0),
             "signature_limit": (-np.inf, 0.0),
+            "lift": (0.0, 0.0),
         }
         lower = [np.full(size, table[name][0]) for name, size in self._g_names]
         upper = [np.full(size, table[name][1]) for name, size in self._g_names]
         return lbx, ubx, np.concatenate(lower), np.concatenate(upper)
 
-    def solver(self, solver: SolverOptions, warm: bool = False) -> ca.Function:
-        """Return the IPOPT solver for these options (cached per option set).
-
-        ``warm`` starts from the given primal-dual point with a small barrier parameter, so a
-        re-solve near a previous solution takes a few iterations instead of re-entering the
-        interior from scratch.
-        """
+    def _options(self, solver: SolverOptions, warm: bool) -> dict[str, Any]:
+        """IPOPT options of a solve; ``warm`` adds the warm-start ones."""
         warm_options: dict[str, Any] = (
             {
                 "warm_start_init_point": "yes",
@@ -440,7 +477,7 @@ class LegTranscription:
             if warm
             else {}
         )
-        options: dict[str, Any] = {
+        return {
             "print_level": 0,
             "sb": "yes",
             "max_iter": solver.max_iterations,
@@ -451,16 +488,44 @@ class LegTranscription:
             **warm_options,
             **solver.ipopt,
         }
+
+    def _new_solver(self, options: dict[str, Any]) -> ca.Function:
+        return ca.nlpsol(
+            "leg",
+            "ipopt",
+            self._nlp,
+            # SX evaluation is several times faster; the B-spline node exists only in MX.
+            {"ipopt": options, "print_time": False, "expand": not self._model._needs_mx},
+        )
+
+    def solver(self, solver: SolverOptions, warm: bool = False) -> ca.Function:
+        """Return an IPOPT solver for these options (built once per option set).
+
+        ``warm`` starts from the given primal-dual point with a small barrier parameter, so a
+        re-solve near a previous solution takes a few iterations instead of re-entering the
+        interior from scratch. One solver instance must not run in two threads at once (IPOPT's
+        memory is per instance); :meth:`solve` checks instances out of a pool for that.
+        """
+        with self._checkout(solver, warm) as nlpsol:
+            return nlpsol
+
+    @contextmanager
+    def _checkout(self, solver: SolverOptions, warm: bool) -> Iterator[ca.Function]:
+        """Lend a solver instance that no other thread is using (building one if none is free)."""
+        options = self._options(solver, warm)
         key = tuple(sorted(options.items()))
-        if key not in self._solvers:
-            self._solvers[key] = ca.nlpsol(
-                "leg",
-                "ipopt",
-                self._nlp,
-                # SX evaluation is several times faster; the B-spline node exists only in MX.
-                {"ipopt": options, "print_time": False, "expand": not self._model._needs_mx},
-            )
-        return self._solvers[key]
+        with self._lock:
+            free = self._solvers.setdefault(key, [])
+            nlpsol = free.pop() if free else None
+        if nlpsol is None:
+            # Building from the shared MX graph is not thread-safe (seen: segfaults); solving is.
+            with self._build_lock:
+                nlpsol = self._new_solver(options)
+        try:
+            yield nlpsol
+        finally:
+            with self._lock:
+                self._solvers[key].append(nlpsol)
 
     def solve(
         self, problem: LegProblem, x0: FloatArray, warm: LegSolution | None = None
@@ -472,7 +537,6 @@ class LegTranscription:
                 "transcription"
             )
         boundary, vehicle = problem.boundary, problem.vehicle
-        nlpsol = self.solver(problem.solver, warm=warm is not None)
         lbx, ubx, lbg, ubg = self.bounds(problem)
         args: dict[str, Any] = {
             "x0": warm.x if warm is not None else x0,
@@ -481,10 +545,11 @@ class LegTranscription:
         }  # fmt: skip
         if warm is not None:
             args["lam_g0"], args["lam_x0"] = warm.lam_g, warm.lam_x
-        t0 = time.perf_counter()
-        out = nlpsol(**args)
-        elapsed = time.perf_counter() - t0
-        stats = nlpsol.stats()
+        with self._checkout(problem.solver, warm is not None) as nlpsol:
+            t0 = time.perf_counter()
+            out = nlpsol(**args)
+            elapsed = time.perf_counter() - t0
+            stats = nlpsol.stats()
         x = np.asarray(out["x"], dtype=float).ravel()
         p, length = self.basis.n_coefficients, boundary.length_km
         status = str(stats.get("return_status", "unknown"))
@@ -497,7 +562,7 @@ class LegTranscription:
             final_time_s=float(x[2 * p]) * length / vehicle.speed_max_km_s,
             coefficients_north=boundary.start_km[0] + length * x[:p],
             coefficients_east=boundary.start_km[1] + length * x[p : 2 * p],
-            event_times_s=np.cumsum(np.concatenate([[0.0], x[2 * p + 1 : -1]]))
+            event_times_s=np.cumsum(np.concatenate([[0.0], x[self.event_slice][:-1]]))
             * float(x[2 * p])
             * length
             / vehicle.speed_max_km_s
@@ -521,19 +586,43 @@ class LegTranscription:
         bow = lateral_offset_km * np.sin(np.pi * tau)
         north = n0 + tau * (nf - n0) - bow * ue
         east = e0 + tau * (ef - e0) + bow * un
-        xi_n = self.basis.fit(tau, (north - n0) / length)
-        xi_e = self.basis.fit(tau, (east - e0) / length)
-        xi_n[0] = xi_e[0] = 0.0
         path = float(np.sum(np.hypot(np.diff(north), np.diff(east))))
+        return self.initial_point(
+            boundary, north_km=north, east_km=east, tau=tau, theta=path / length
+        )
+
+    def initial_point(
+        self,
+        boundary: LegBoundary,
+        north_km: FloatArray,
+        east_km: FloatArray,
+        tau: FloatArray,
+        theta: float,
+    ) -> FloatArray:
+        """Return the unknowns of the spline closest to a path sampled at ``tau``.
+
+        ``theta`` is T in units of L / v_max; event durations start equal; lifted copies are
+        set consistent with the coefficients.
+        """
+        (n0, e0), length = boundary.start_km, boundary.length_km
+        xi_n = self.basis.fit(tau, (np.asarray(north_km) - n0) / length)
+        xi_e = self.basis.fit(tau, (np.asarray(east_km) - e0) / length)
+        xi_n[0] = xi_e[0] = 0.0
         events = np.full(self.shape.temporal_events, 1.0 / max(self.shape.temporal_events, 1))
-        return np.concatenate([xi_n, xi_e, [path / length], events])
+        lifted = np.zeros((0, self.tau.size))
+        if self.n_lifted:
+            b0, b1 = self.basis.matrix(self.tau), self.basis.matrix(self.tau, 1)
+            lifted = np.vstack([b0 @ xi_n, b0 @ xi_e, b1 @ xi_n, b1 @ xi_e])
+        return np.concatenate([xi_n, xi_e, [theta], events, lifted.ravel(order="F")])
 
 
 _TRANSCRIPTIONS: dict[LegShape, LegTranscription] = {}
+_TRANSCRIPTIONS_LOCK = threading.Lock()
 
 
 def transcription_for(shape: LegShape) -> LegTranscription:
     """Return the cached transcription of ``shape`` (built on first use)."""
-    if shape not in _TRANSCRIPTIONS:
-        _TRANSCRIPTIONS[shape] = LegTranscription(shape)
-    return _TRANSCRIPTIONS[shape]
+    with _TRANSCRIPTIONS_LOCK:
+        if shape not in _TRANSCRIPTIONS:
+            _TRANSCRIPTIONS[shape] = LegTranscription(shape)
+        return _TRANSCRIPTIONS[shape]

@@ -163,11 +163,14 @@ def test_temporal_events_are_consistent_decision_variables() -> None:
     g = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
     jac = ca.Function("j", [nlp["x"], nlp["p"]], [ca.jacobian(nlp["g"], nlp["x"])])
     x0 = tr.guess(boundary, 30.0)
-    columns = slice(tr.n_x - 6, tr.n_x)
+    columns = tr.event_slice
+    assert columns.stop - columns.start == 6
     exact = np.asarray(jac(x0, par))[:, columns]
 
     def constraints_of_events(d: np.ndarray) -> np.ndarray:
-        return np.asarray(g(np.concatenate([x0[: tr.n_x - 6], d]), par)).ravel()
+        x = x0.copy()
+        x[columns] = d
+        return np.asarray(g(x, par)).ravel()
 
     fd = nd.Jacobian(constraints_of_events)(x0[columns])
     np.testing.assert_allclose(exact, fd, rtol=1e-5, atol=1e-7)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 
 def _guidance_report(args: argparse.Namespace) -> int:
@@ -112,6 +114,104 @@ def _plan(args: argparse.Namespace) -> int:
     return 0 if plan.succeeded else 1
 
 
+def _read_plan(path: str) -> Any:
+    from service.mission_items import ConversionError, PlannedTrack
+
+    try:
+        document = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConversionError(f"PLAN_JSON: cannot read {path!r} as JSON ({exc})") from exc
+    if not isinstance(document, dict):
+        raise ConversionError(f"PLAN_JSON: got a {type(document).__name__}, expected an object")
+    return PlannedTrack.from_json(document)
+
+
+def _signing_key(passphrase: str | None) -> bytes | None:
+    from service.mavlink_link import signing_key
+
+    passphrase = passphrase or os.environ.get("LOWOBS_SIGNING_PASSPHRASE")
+    return signing_key(passphrase) if passphrase else None
+
+
+def _upload(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+    from tqdm import tqdm
+
+    from service.mavlink_link import ConnectionStringError, MavlinkError
+    from service.mission_items import ConversionError
+    from service.upload import UploadRequest, upload_plan
+
+    try:
+        plan = _read_plan(args.plan_json)
+        request = UploadRequest(
+            connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
+            verify=args.verify, start=args.start, key=_signing_key(args.signing_passphrase),
+        )  # fmt: skip
+        with tqdm(desc="uploading", unit="item") as bar:
+
+            def progress(done: int, total: int) -> None:
+                bar.total = total
+                bar.n = done
+                bar.refresh()
+
+            outcome = upload_plan(plan, request, progress)
+    except (ConversionError, ConnectionStringError, ValidationError, ValueError) as exc:
+        print(f"lowobs upload: {exc}", file=sys.stderr)
+        return 2
+    except MavlinkError as exc:
+        print(f"lowobs upload: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(outcome.to_json(), indent=2))
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from service.mission_export import export_text
+    from service.mission_items import ConversionError, ConversionOptions, convert_plan
+
+    try:
+        plan = _read_plan(args.plan_json)
+        conversion = convert_plan(plan, ConversionOptions(args.profile, args.tolerance_m))
+    except (ConversionError, ValueError) as exc:
+        print(f"lowobs mission export: {exc}", file=sys.stderr)
+        return 2
+    text = export_text(plan, conversion, args.format)
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _mock_vehicle(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from sitl_mock.vehicle import MockVehicle, VehicleConfig
+
+    config = VehicleConfig(
+        autopilot=args.autopilot, capacity=args.capacity, time_scale=args.time_scale,
+        max_bank_deg=args.max_bank_deg,
+    )  # fmt: skip
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    with MockVehicle(args.connection, config, _signing_key(args.signing_passphrase)) as vehicle:
+        print(
+            f"mock {args.autopilot} vehicle on {args.connection} (time x{args.time_scale}); "
+            "Ctrl-C to stop",
+            flush=True,
+        )
+        try:
+            while not done.wait(0.5):
+                if args.exit_when_complete and vehicle.complete:
+                    break
+        except KeyboardInterrupt:
+            pass
+        if args.record:
+            vehicle.write_track(Path(args.record))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``lowobs`` command."""
     parser = argparse.ArgumentParser(
@@ -143,6 +243,39 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--json", metavar="OUT", help="write the plan JSON here")
     plan.add_argument("--plot", metavar="OUT.png", help="write the ground-track figure here")
     plan.set_defaults(handler=_plan)
+
+    upload = commands.add_parser("upload", help="upload a plan to a vehicle over MAVLink")
+    upload.add_argument("plan_json", metavar="PLAN_JSON", help="what `lowobs plan --json` wrote")
+    upload.add_argument("--connection", required=True, help="pymavlink connection string")
+    upload.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
+    upload.add_argument("--tolerance-m", type=float, default=100.0, help="decimation tolerance")
+    upload.add_argument("--verify", action="store_true", help="read the mission back and compare")
+    upload.add_argument("--start", action="store_true", help="start the mission after upload")
+    upload.add_argument(
+        "--signing-passphrase", help="MAVLink 2 signing (or env LOWOBS_SIGNING_PASSPHRASE)"
+    )
+    upload.set_defaults(handler=_upload)
+
+    mission = commands.add_parser("mission", help="mission files")
+    mission_commands = mission.add_subparsers(dest="mission_command", required=True)
+    export = mission_commands.add_parser("export", help="export a plan as a mission file")
+    export.add_argument("plan_json", metavar="PLAN_JSON")
+    export.add_argument("--format", choices=["wpl", "plan", "geojson"], required=True)
+    export.add_argument("-o", "--output", metavar="FILE", help="default: standard output")
+    export.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
+    export.add_argument("--tolerance-m", type=float, default=100.0)
+    export.set_defaults(handler=_export)
+
+    mock = commands.add_parser("mock-vehicle", help="run the mock MAVLink vehicle")
+    mock.add_argument("--connection", required=True, help="e.g. udpin:0.0.0.0:14550")
+    mock.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
+    mock.add_argument("--time-scale", type=float, default=1.0, help="sim seconds per wall second")
+    mock.add_argument("--capacity", type=int, default=724, help="most items it stores")
+    mock.add_argument("--max-bank-deg", type=float, default=60.0)
+    mock.add_argument("--record", metavar="FILE.json", help="write the flown track here on exit")
+    mock.add_argument("--exit-when-complete", action="store_true")
+    mock.add_argument("--signing-passphrase")
+    mock.set_defaults(handler=_mock_vehicle)
     return parser
 
 

@@ -1,0 +1,244 @@
+"""One MAVLink 2 link over pymavlink: connection strings, signing, heartbeats, typed timeouts.
+
+Both the uploader and the mock vehicle talk through :class:`MavlinkLink`, so the two facts that
+bite (FACTS.md) live here once: MAVLINK20 must be set before mavutil is imported, and
+``recv_match`` returns None on timeout instead of raising; :meth:`MavlinkLink.recv` turns that
+into :class:`LinkTimeoutError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import re
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # before mavutil: else mission_type is not on the wire
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = [
+    "ConnectionStringError", "Heartbeat", "LinkTimeoutError", "MavlinkError", "MavlinkLink",
+    "check_connection_string", "mavlink", "signing_key",
+]  # fmt: skip
+
+#: pymavlink connection strings this service accepts (udpin/udpout/udp/tcp/tcpin, or a serial
+#: device with an optional ",baud").
+_CONNECTION = re.compile(
+    r"^(?:(?:udpin|udpout|udp|udpbcast|tcp|tcpin):[A-Za-z0-9.\-]+:\d{1,5}"
+    r"|/dev/[A-Za-z0-9_./\-]+(?:,\d{3,7})?|COM\d{1,3}(?:,\d{3,7})?)$"
+)
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+
+class MavlinkError(Exception):
+    """Base of every error raised by the MAVLink side of lowobs."""
+
+
+class LinkTimeoutError(MavlinkError):
+    """Nothing of the awaited kind arrived in time (pymavlink's ``recv_match`` gave None)."""
+
+    def __init__(self, awaited: Sequence[str], timeout_s: float) -> None:
+        super().__init__(f"timeout: no {'/'.join(awaited)} within {timeout_s:.3g} s")
+        self.awaited = tuple(awaited)
+        self.timeout_s = timeout_s
+
+
+class ConnectionStringError(ValueError):
+    """A connection string pymavlink would not open, or that this service does not allow."""
+
+
+def check_connection_string(connection: str) -> str:
+    """Return ``connection`` if it is a pymavlink connection string of an accepted kind.
+
+    Raises
+    ------
+    ConnectionStringError
+        Naming the value and what was expected.
+    """
+    if not isinstance(connection, str) or not _CONNECTION.match(connection):
+        raise ConnectionStringError(
+            f"connection: got {connection!r}, expected a pymavlink connection string such as "
+            "'udpin:0.0.0.0:14550', 'udpout:127.0.0.1:14550', 'tcp:127.0.0.1:5760', "
+            "'tcpin:0.0.0.0:5760' or '/dev/ttyUSB0,57600'"
+        )
+    port = connection.rsplit(":", 1)[-1]
+    if ":" in connection and not 0 < int(port) < 65536:
+        raise ConnectionStringError(
+            f"connection: got port {port} in {connection!r}, expected 1-65535"
+        )
+    return connection
+
+
+def signing_key(passphrase: str) -> bytes:
+    """Return the 32-byte MAVLink 2 signing key of a passphrase (SHA-256, as MAVProxy does)."""
+    if not passphrase:
+        raise ValueError("signing passphrase: got an empty string, expected a shared secret")
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """What a link announces at 1 Hz."""
+
+    mav_type: int = mavlink.MAV_TYPE_GCS
+    autopilot: int = mavlink.MAV_AUTOPILOT_INVALID
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = mavlink.MAV_STATE_ACTIVE
+
+
+class MavlinkLink:
+    """A pymavlink connection with a send lock, a heartbeat thread and typed receive timeouts.
+
+    Parameters
+    ----------
+    connection
+        pymavlink connection string (checked by :func:`check_connection_string`).
+    source_system, source_component
+        Our MAVLink ids.
+    key
+        MAVLink 2 signing key (32 bytes): outgoing messages are signed and unsigned incoming ones
+        are dropped. None: no signing.
+    heartbeat
+        What to announce at 1 Hz (None: no heartbeats).
+    """
+
+    def __init__(
+        self,
+        connection: str,
+        source_system: int = GCS_SYSTEM_ID,
+        source_component: int = GCS_COMPONENT_ID,
+        key: bytes | None = None,
+        heartbeat: Heartbeat | None = Heartbeat(),
+    ) -> None:
+        self.connection = check_connection_string(connection)
+        self._conn: Any = mavutil.mavlink_connection(
+            connection,
+            source_system=source_system,
+            source_component=source_component,
+            dialect="common",
+            autoreconnect=True,
+        )
+        if key is not None:
+            if len(key) != 32:
+                raise ValueError(f"key: got {len(key)} bytes, expected a 32-byte signing key")
+            self._conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+        self._send_lock = threading.Lock()
+        self._recv_lock = threading.Lock()
+        self.target_system = 0
+        self.target_component = 0
+        self.last_heard = -math.inf
+        self._heartbeat = heartbeat
+        self._closed = threading.Event()
+        self._thread: threading.Thread | None = None
+        if heartbeat is not None:
+            self._thread = threading.Thread(target=self._beat, name="heartbeat", daemon=True)
+            self._thread.start()
+
+    @property
+    def mav(self) -> Any:
+        """Pymavlink's MAVLink object (for encoding); send through :meth:`send`."""
+        return self._conn.mav
+
+    def send(self, name: str, *args: Any) -> None:
+        """Send message ``name`` (pymavlink's ``<name>_send`` arguments), one writer at a time."""
+        with self._send_lock:
+            getattr(self._conn.mav, f"{name}_send")(*args)
+
+    def send_message(self, message: Any) -> None:
+        """Send an already built pymavlink message."""
+        with self._send_lock:
+            self._conn.mav.send(message)
+
+    def _beat(self) -> None:
+        hb = self._heartbeat
+        assert hb is not None
+        while not self._closed.is_set():
+            try:
+                self.send(
+                    "heartbeat", hb.mav_type, hb.autopilot, hb.base_mode, hb.custom_mode,
+                    hb.system_status,
+                )  # fmt: skip
+            except OSError:
+                pass  # a udpin link cannot send before it has heard its peer
+            self._closed.wait(1.0)
+
+    def set_heartbeat(self, heartbeat: Heartbeat) -> None:
+        """Change what the heartbeat announces (mode changes)."""
+        self._heartbeat = heartbeat
+
+    def recv(self, types: Sequence[str], timeout_s: float) -> Any:
+        """Return the next message of one of ``types`` addressed to us.
+
+        Messages carrying a target system other than ours (or 0, broadcast) are skipped, and so
+        are messages from systems other than :attr:`target_system` once it is set. Every message
+        from the target, of any type, refreshes :attr:`last_heard`.
+
+        Raises
+        ------
+        LinkTimeoutError
+            When nothing matching arrived within ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        own = self._conn.source_system
+        wanted = set(types)
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise LinkTimeoutError(types, timeout_s)
+            with self._recv_lock:
+                msg = self._conn.recv_match(blocking=True, timeout=remaining)
+            if msg is None:
+                raise LinkTimeoutError(types, timeout_s)
+            if msg.get_type() == "BAD_DATA":
+                continue
+            source = msg.get_srcSystem()
+            if self.target_system and source != self.target_system:
+                continue
+            if source != own:
+                self.last_heard = time.monotonic()
+            if msg.get_type() not in wanted:
+                continue
+            if getattr(msg, "target_system", 0) not in (0, own):
+                continue
+            return msg
+
+    def silent_for_s(self) -> float:
+        """Seconds since anything was heard from the target (inf if never)."""
+        return time.monotonic() - self.last_heard
+
+    def wait_heartbeat(self, timeout_s: float = 5.0) -> Any:
+        """Wait for the peer's heartbeat and take its system and component as the target.
+
+        pymavlink's own ``wait_heartbeat`` leaves the target component at 0 (FACTS.md), so the
+        ids come from the message itself.
+        """
+        own = self._conn.source_system
+        deadline = time.monotonic() + timeout_s
+        while True:
+            msg = self.recv(["HEARTBEAT"], max(deadline - time.monotonic(), 1e-3))
+            if msg.get_srcSystem() != own:
+                self.target_system = msg.get_srcSystem()
+                self.target_component = msg.get_srcComponent()
+                return msg
+
+    def close(self) -> None:
+        """Stop the heartbeat and close the connection."""
+        self._closed.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self._conn.close()
+
+    def __enter__(self) -> MavlinkLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,377 @@
+"""Planned track -> MAVLink mission items (MISSION_ITEM_INT) for ArduPilot and PX4.
+
+The planned legs are dense (1 s) samples of smooth curves; an autopilot flies straight segments
+between waypoints. Waypoints are chosen by Douglas-Peucker decimation (shapely/GEOS) of each leg,
+so every planned sample lies within ``tolerance_m`` of the segment that replaces it, and the leg
+ends (the route's waypoints and targets) are always kept. Where the planned speed over the next
+segment differs from the commanded one by more than ``speed_change_threshold_m_s``, a
+DO_CHANGE_SPEED precedes the waypoint.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+import shapely
+
+from planner.evaluation import FlightMetrics, TrackSamples, score_track
+from planner.mission import MissionPlan
+from planner.scenario import Scenario
+from service.geodesy import local_to_geodetic
+
+Profile = Literal["ardupilot", "px4"]
+PROFILES: tuple[Profile, ...] = ("ardupilot", "px4")
+
+# MAVLink enums used here (common.xml); pymavlink is not needed to build items.
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_MISSION_TYPE_MISSION = 0
+#: Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT).
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+#: ArduPilot stores NAV_WAYPOINT's acceptance radius in one byte (FACTS.md).
+ARDUPILOT_MAX_ACCEPTANCE_M = 255.0
+MIN_ACCEPTANCE_M = 30.0
+SPEED_TYPE_GROUNDSPEED = 1.0  # DO_CHANGE_SPEED param1: the plan is ground-referenced (no wind)
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT, field for field (x, y in degE7 for global frames, z in m)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @property
+    def lat_deg(self) -> float:
+        """Latitude of a global-frame item."""
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        """Longitude of a global-frame item."""
+        return self.y / 1e7
+
+
+@dataclass(frozen=True)
+class ConversionOptions:
+    """How a plan becomes mission items.
+
+    Attributes
+    ----------
+    profile
+        ``ardupilot`` (placeholder home at seq 0, nav items in GLOBAL_RELATIVE_ALT_INT) or ``px4``
+        (no home item; DO_CHANGE_SPEED in MAV_FRAME_MISSION, which PX4 requires).
+    tolerance_m
+        Largest distance of a planned sample from the waypoint polyline.
+    speed_change_threshold_m_s
+        Smallest change of segment speed that gets a DO_CHANGE_SPEED.
+    """
+
+    profile: Profile = "ardupilot"
+    tolerance_m: float = 100.0
+    speed_change_threshold_m_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile: got {self.profile!r}, expected one of {list(PROFILES)}")
+        if not self.tolerance_m > 0:
+            raise ValueError(f"tolerance_m: got {self.tolerance_m!r}, expected a positive distance")
+        if not self.speed_change_threshold_m_s > 0:
+            raise ValueError(
+                f"speed_change_threshold_m_s: got {self.speed_change_threshold_m_s!r}, "
+                "expected a positive speed"
+            )
+
+
+class ConversionError(ValueError):
+    """A plan that must not become a mission (e.g. a leg failed to converge)."""
+
+
+@dataclass(frozen=True)
+class PlannedTrack:
+    """What conversion needs of a plan: its scenario and each leg's samples and status."""
+
+    scenario: Scenario
+    legs: list[TrackSamples]
+    statuses: list[str]
+
+    @classmethod
+    def of(cls, plan: MissionPlan) -> PlannedTrack:
+        """Take a plan fresh from the planner."""
+        return cls(
+            plan.scenario, [leg.samples for leg in plan.legs], [leg.status for leg in plan.legs]
+        )
+
+    @classmethod
+    def from_json(cls, document: dict[str, Any]) -> PlannedTrack:
+        """Read the document written by ``lowobs plan --json``."""
+        for key in ("scenario", "legs"):
+            if key not in document:
+                raise ConversionError(f"{key}: missing from the plan document")
+        scenario = Scenario.model_validate(document["scenario"])
+        legs, statuses = [], []
+        for i, leg in enumerate(document["legs"]):
+            try:
+                legs.append(TrackSamples.from_json(leg["samples"]))
+                statuses.append(str(leg["status"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ConversionError(f"legs[{i}]: not a planned leg ({exc!r})") from exc
+        if not legs:
+            raise ConversionError("legs: got an empty list, expected at least one planned leg")
+        return cls(scenario, legs, statuses)
+
+    @property
+    def samples(self) -> TrackSamples:
+        """The whole flight's samples."""
+        return TrackSamples.concatenate(self.legs)
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A kept vertex of the decimated track, in the local frame."""
+
+    north_km: float
+    east_km: float
+    t_s: float
+    #: Planned mean speed over the segment that ends here (None for the first waypoint).
+    speed_m_s: float | None
+    acceptance_m: float
+
+
+@dataclass
+class MissionConversion:
+    """The items for one profile, the waypoints behind them and how the polyline scores."""
+
+    items: list[MissionItem]
+    waypoints: list[Waypoint]
+    options: ConversionOptions
+    #: Reference-evaluated metrics of the waypoint polyline flown at the segment speeds.
+    waypoint_metrics: FlightMetrics
+    #: The same metrics of the optimised track, for comparison.
+    track_metrics: FlightMetrics
+    #: Largest distance (m) of any planned sample from the waypoint polyline.
+    max_deviation_m: float
+    home: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
+
+
+def decimate_leg(samples: TrackSamples, tolerance_m: float) -> list[int]:
+    """Return the indices of the samples Douglas-Peucker keeps at ``tolerance_m``, ends included."""
+    xy = np.column_stack([samples.north_km, samples.east_km]) * 1000.0
+    simplified = shapely.simplify(shapely.LineString(xy), tolerance_m, preserve_topology=False)
+    kept = np.asarray(simplified.coords)
+    # GEOS returns a subset of the input vertices in order; map them back to sample indices.
+    indices: list[int] = []
+    start = 0
+    for point in kept:
+        offsets = np.hypot(*(xy[start:] - point).T)
+        at = start + int(np.argmin(offsets))
+        indices.append(at)
+        start = at
+    if indices[0] != 0:
+        indices.insert(0, 0)
+    if indices[-1] != len(xy) - 1:
+        indices.append(len(xy) - 1)
+    return indices
+
+
+def acceptance_radius_m(turn_angle_rad: float, turn_radius_km: float, profile: Profile) -> float:
+    """Return the acceptance radius for a waypoint where the track turns by ``turn_angle_rad``.
+
+    A turn of angle dpsi on a circle of radius R starts R tan(dpsi / 2) before the vertex, so an
+    autopilot that switches there joins the next segment without overshoot. Floored at 30 m and,
+    for ArduPilot, capped at the 255 m its one-byte storage holds.
+    """
+    radius = turn_radius_km * 1000.0 * math.tan(min(abs(turn_angle_rad), math.pi * 0.99) / 2)
+    radius = max(radius, MIN_ACCEPTANCE_M)
+    if profile == "ardupilot":
+        radius = min(radius, ARDUPILOT_MAX_ACCEPTANCE_M)
+    return radius
+
+
+def _turn_angles(points: np.ndarray) -> np.ndarray:
+    seg = np.diff(points, axis=0)
+    heading = np.arctan2(seg[:, 1], seg[:, 0])
+    turns = np.zeros(len(points))
+    turns[1:-1] = np.angle(np.exp(1j * np.diff(heading)))
+    return turns
+
+
+def plan_waypoints(plan: PlannedTrack, options: ConversionOptions) -> list[Waypoint]:
+    """Decimate every leg of ``plan`` and attach segment speeds and acceptance radii."""
+    chosen: list[tuple[float, float, float]] = []
+    for samples in plan.legs:
+        for k, i in enumerate(decimate_leg(samples, options.tolerance_m)):
+            if chosen and k == 0:
+                continue  # a leg starts where the previous one ended
+            chosen.append(
+                (float(samples.north_km[i]), float(samples.east_km[i]), float(samples.t_s[i]))
+            )
+    points = np.array([(n, e) for n, e, _ in chosen])
+    turns = _turn_angles(points)
+    radius_km = plan.scenario.vehicle.min_turn_radius_km
+    waypoints: list[Waypoint] = []
+    for i, (n, e, t) in enumerate(chosen):
+        speed = None
+        if i:
+            length_m = 1000.0 * math.dist(points[i - 1], points[i])
+            speed = length_m / max(t - chosen[i - 1][2], 1e-9)
+        waypoints.append(
+            Waypoint(n, e, t, speed, acceptance_radius_m(turns[i], radius_km, options.profile))
+        )
+    return waypoints
+
+
+def _max_deviation_m(samples: TrackSamples, waypoints: list[Waypoint]) -> float:
+    line = shapely.LineString([(w.north_km * 1000.0, w.east_km * 1000.0) for w in waypoints])
+    pts = shapely.points(samples.north_km * 1000.0, samples.east_km * 1000.0)
+    return float(np.max(shapely.distance(line, pts)))
+
+
+def fly_waypoints(waypoints: list[Waypoint], t0_s: float = 0.0) -> TrackSamples:
+    """Fly the waypoint polyline at each segment's planned speed, sampled at 1 s or finer."""
+    pieces: list[TrackSamples] = []
+    t = t0_s
+    for a, b in itertools.pairwise(waypoints):
+        speed_km_s = (b.speed_m_s or 0.0) / 1000.0
+        length_km = math.dist((a.north_km, a.east_km), (b.north_km, b.east_km))
+        if length_km <= 0 or speed_km_s <= 0:
+            continue
+        duration = length_km / speed_km_s
+        n_steps = max(math.ceil(duration), 1)
+        frac = np.linspace(0.0, 1.0, n_steps + 1)
+        vn = (b.north_km - a.north_km) / duration
+        ve = (b.east_km - a.east_km) / duration
+        pieces.append(
+            TrackSamples(
+                t + frac * duration,
+                a.north_km + frac * (b.north_km - a.north_km),
+                a.east_km + frac * (b.east_km - a.east_km),
+                np.full(frac.size, vn),
+                np.full(frac.size, ve),
+            )
+        )
+        t += duration
+    return TrackSamples.concatenate(pieces)
+
+
+def _item(
+    seq: int, frame: int, command: int, params: tuple[float, float, float, float], x: int, y: int,
+    z: float,
+) -> MissionItem:  # fmt: skip
+    return MissionItem(seq, frame, command, 0, 1, *params, x, y, z)
+
+
+def convert_plan(
+    plan: PlannedTrack | MissionPlan, options: ConversionOptions | None = None
+) -> MissionConversion:
+    """Turn a planned mission into MISSION_ITEM_INT items for ``options.profile``.
+
+    Parameters
+    ----------
+    plan
+        A plan from :func:`planner.mission.plan_mission` or read back from its JSON. A plan with
+        a failed leg is refused (:class:`ConversionError`): its samples must not be flown.
+    options
+        Profile, decimation tolerance and speed-change threshold.
+
+    Returns
+    -------
+    MissionConversion
+        Items (seq from 0, the first marked current), waypoints, and the reference-evaluated
+        metrics of the waypoint polyline beside the optimised track's.
+    """
+    options = options or ConversionOptions()
+    if isinstance(plan, MissionPlan):
+        plan = PlannedTrack.of(plan)
+    failed = [i for i, s in enumerate(plan.statuses) if s == "failed"]
+    if failed:
+        raise ConversionError(
+            f"legs{failed}.status: got 'failed', expected converged legs (a failed leg's samples "
+            "must not be flown; re-plan first)"
+        )
+    scenario: Scenario = plan.scenario
+    waypoints = plan_waypoints(plan, options)
+    origin = scenario.origin
+    geo = local_to_geodetic(
+        origin, [w.north_km for w in waypoints], [w.east_km for w in waypoints], 0.0
+    )
+    lat_e7 = np.rint(geo.lat_deg * 1e7).astype(np.int64)
+    lon_e7 = np.rint(geo.lon_deg * 1e7).astype(np.int64)
+    altitude_m = scenario.vehicle.altitude_km * 1000.0  # above home (the paper's flat model)
+    items: list[MissionItem] = []
+    if options.profile == "ardupilot":
+        # Seq 0 is home on ArduPilot; the vehicle overwrites it, but the slot must be filled.
+        home = local_to_geodetic(origin, 0.0, 0.0, 0.0)
+        items.append(
+            _item(
+                0,
+                MAV_FRAME_GLOBAL,
+                MAV_CMD_NAV_WAYPOINT,
+                (0.0, 0.0, 0.0, 0.0),
+                round(float(home.lat_deg) * 1e7),
+                round(float(home.lon_deg) * 1e7),
+                origin.alt_m,
+            )
+        )
+    nav_frame = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    commanded: float | None = None
+    # Take off is the operator's business: the mission starts at the first planned point.
+    for i, w in enumerate(waypoints):
+        speed = waypoints[i + 1].speed_m_s if i + 1 < len(waypoints) else None
+        if speed is not None and (
+            commanded is None or abs(speed - commanded) > options.speed_change_threshold_m_s
+        ):
+            items.append(
+                _item(
+                    len(items),
+                    MAV_FRAME_MISSION,
+                    MAV_CMD_DO_CHANGE_SPEED,
+                    (SPEED_TYPE_GROUNDSPEED, round(speed, 2), -1.0, 0.0),
+                    0,
+                    0,
+                    0.0,
+                )
+            )
+            commanded = speed
+        items.append(
+            _item(
+                len(items),
+                nav_frame,
+                MAV_CMD_NAV_WAYPOINT,
+                (0.0, round(w.acceptance_m, 1), 0.0, 0.0),
+                int(lat_e7[i]),
+                int(lon_e7[i]),
+                altitude_m,
+            )
+        )
+    items[0] = replace(items[0], current=1)
+    flown = fly_waypoints(waypoints, waypoints[0].t_s)
+    samples = plan.samples
+    return MissionConversion(
+        items=items,
+        waypoints=waypoints,
+        options=options,
+        waypoint_metrics=score_track(flown, scenario),
+        track_metrics=score_track(samples, scenario),
+        max_deviation_m=_max_deviation_m(samples, waypoints),
+        home=(origin.lat_deg, origin.lon_deg, origin.alt_m),
+    )

@@ -1,0 +1,387 @@
+"""The MAVLink mission protocol, ground-station side: upload, download, clear, set current, start.
+
+Follows https://mavlink.io/en/services/mission.html: MISSION_COUNT, then answer each
+MISSION_REQUEST_INT (or legacy MISSION_REQUEST) with MISSION_ITEM_INT until MISSION_ACK. Every
+wait is bounded by the spec's timeout (1500 ms) and the last message is re-sent up to 5 times
+before :class:`MissionTimeoutError`; a request for an item out of order is simply answered (the
+vehicle re-requests what it lost); an error ACK is final and raises :class:`MissionRejectedError`
+with the MAV_MISSION_RESULT it carried. ArduPilot NACKs a duplicated item with INVALID_SEQUENCE
+and carries on (FACTS.md), so that result does not end an upload in progress.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
+
+from service.mavlink_link import LinkTimeoutError, MavlinkError, MavlinkLink, mavlink
+from service.mission_items import GLOBAL_FRAMES, MissionItem
+
+#: MAV_MISSION_RESULT, taken from pymavlink's dialect rather than retyped.
+MissionResult = enum.IntEnum(  # type: ignore[misc]
+    "MissionResult",
+    {
+        entry.name.removeprefix("MAV_MISSION_"): value
+        for value, entry in mavlink.enums["MAV_MISSION_RESULT"].items()
+        if not entry.name.endswith("ENUM_END")
+    },
+)
+#: MAV_RESULT (COMMAND_ACK), likewise.
+CommandResult = enum.IntEnum(  # type: ignore[misc]
+    "CommandResult",
+    {
+        entry.name.removeprefix("MAV_RESULT_"): value
+        for value, entry in mavlink.enums["MAV_RESULT"].items()
+        if not entry.name.endswith("ENUM_END")
+    },
+)
+
+
+#: Re-sends of one message over a live but lossy link before giving up.
+MAX_RESENDS_PER_MESSAGE = 100
+
+
+class MissionError(MavlinkError):
+    """Base of the mission-protocol errors."""
+
+
+class MissionTimeoutError(MissionError):
+    """The vehicle stopped answering: the spec's retries are spent."""
+
+
+class MissionRejectedError(MissionError):
+    """The vehicle answered with an error MISSION_ACK (final: its mission is unchanged)."""
+
+    def __init__(self, operation: str, result: int) -> None:
+        name = MissionResult(result).name if result in MissionResult._value2member_map_ else result
+        super().__init__(f"{operation}: vehicle rejected with MAV_MISSION_{name} ({result})")
+        self.operation = operation
+        self.result = result
+
+
+class MissionProtocolError(MissionError):
+    """The vehicle broke the protocol (e.g. asked for an item beyond the count)."""
+
+
+class CommandRejectedError(MissionError):
+    """A COMMAND_LONG came back with a result other than ACCEPTED."""
+
+    def __init__(self, command: int, result: int) -> None:
+        name = CommandResult(result).name if result in CommandResult._value2member_map_ else result
+        super().__init__(f"command {command}: vehicle answered MAV_RESULT_{name} ({result})")
+        self.command = command
+        self.result = result
+
+
+class VerificationError(MissionError):
+    """The mission read back differs from the one uploaded."""
+
+
+@dataclass(frozen=True)
+class ProtocolTimeouts:
+    """The spec's timing: 1500 ms for a reply, 250 ms per requested item, 5 retries."""
+
+    reply_s: float = 1.5
+    item_s: float = 0.25
+    retries: int = 5
+
+    def __post_init__(self) -> None:
+        if not (self.reply_s > 0 and self.item_s > 0):
+            raise ValueError(
+                f"timeouts: got reply_s={self.reply_s}, item_s={self.item_s}, expected > 0"
+            )
+        if self.retries < 0:
+            raise ValueError(f"retries: got {self.retries}, expected >= 0")
+
+
+@dataclass
+class TransferReport:
+    """What a transfer took."""
+
+    items: int
+    resends: int = 0
+    duplicate_requests: int = 0
+    duration_s: float = 0.0
+    log: list[str] = field(default_factory=list)
+
+
+Progress = Callable[[int, int], None]
+
+
+class MissionClient:
+    """Ground-station side of the mission protocol on one :class:`MavlinkLink`.
+
+    The link's target system/component must be set (``link.wait_heartbeat()``).
+    """
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        timeouts: ProtocolTimeouts | None = None,
+        mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
+    ) -> None:
+        self.link = link
+        self.timeouts = timeouts or ProtocolTimeouts()
+        self.mission_type = mission_type
+
+    @property
+    def _target(self) -> tuple[int, int]:
+        return self.link.target_system, self.link.target_component
+
+    def _exchange(
+        self,
+        operation: str,
+        resend: Callable[[], None],
+        awaited: Sequence[str],
+        timeout_s: float,
+        report: TransferReport,
+    ) -> Any:
+        """Wait for one of ``awaited``, re-sending via ``resend`` on each timeout.
+
+        A timeout spends one of the spec's retries only when the vehicle has been silent (nothing
+        at all heard from it for ``reply_s``); while its heartbeats and telemetry keep coming, a
+        timeout means a lost datagram, and the message is re-sent without spending a retry, up to
+        :data:`MAX_RESENDS_PER_MESSAGE` times. A silent vehicle therefore fails after
+        ``retries + 1`` timeouts, as the spec says, and a lossy link is ridden out.
+        """
+        silent_timeouts = 0
+        resends = 0
+        while True:
+            try:
+                return self.link.recv(awaited, timeout_s)
+            except LinkTimeoutError:
+                if self.link.silent_for_s() >= self.timeouts.reply_s:
+                    silent_timeouts += 1
+                if silent_timeouts > self.timeouts.retries:
+                    raise MissionTimeoutError(
+                        f"{operation}: no {'/'.join(awaited)} from system {self._target[0]}: "
+                        f"silent through {self.timeouts.retries} retries of {timeout_s:.3g} s"
+                    ) from None
+                resends += 1
+                if resends > MAX_RESENDS_PER_MESSAGE:
+                    raise MissionTimeoutError(
+                        f"{operation}: no {'/'.join(awaited)} from system {self._target[0]} "
+                        f"after {MAX_RESENDS_PER_MESSAGE} re-sends (the vehicle is heard but "
+                        "does not answer)"
+                    ) from None
+                report.resends += 1
+                resend()
+
+    def _send_item(self, item: MissionItem) -> None:
+        ts, tc = self._target
+        self.link.send(
+            "mission_item_int", ts, tc, item.seq, item.frame, item.command, item.current,
+            item.autocontinue, item.param1, item.param2, item.param3, item.param4,
+            item.x, item.y, item.z, self.mission_type,
+        )  # fmt: skip
+
+    def upload(
+        self, items: Sequence[MissionItem], progress: Progress | None = None
+    ) -> TransferReport:
+        """Upload ``items`` (seq 0..n-1) and return when the vehicle has ACCEPTED them.
+
+        Raises
+        ------
+        MissionRejectedError
+            Error ACK (NO_SPACE, UNSUPPORTED_FRAME, ...): the vehicle keeps its old mission.
+        MissionTimeoutError
+            The vehicle fell silent for longer than the retry budget.
+        """
+        for i, item in enumerate(items):
+            if item.seq != i:
+                raise ValueError(f"items[{i}].seq: got {item.seq}, expected {i}")
+        ts, tc = self._target
+        count = len(items)
+        report = TransferReport(count)
+        started = time.monotonic()
+        last: Callable[[], None] = partial(
+            self.link.send, "mission_count", ts, tc, count, self.mission_type
+        )
+        last()
+        served: set[int] = set()
+        awaited = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        wait_s = self.timeouts.reply_s
+        while True:
+            # After an item the wait is the per-item timeout and the item is re-sent when it
+            # expires: the vehicle re-requests too, so one lost datagram costs one short timeout
+            # rather than the vehicle's whole retry budget.
+            msg = self._exchange("upload", last, awaited, wait_s, report)
+            if getattr(msg, "mission_type", 0) != self.mission_type:
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                    if count == 0 or count - 1 in served:
+                        report.duration_s = time.monotonic() - started
+                        return report
+                    raise MissionProtocolError(
+                        f"upload: ACCEPTED after {len(served)} of {count} items"
+                    )
+                if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and served:
+                    report.log.append("INVALID_SEQUENCE NACK for a duplicate item, continuing")
+                    continue
+                raise MissionRejectedError("upload", int(msg.type))
+            seq = int(msg.seq)
+            if not 0 <= seq < count:
+                raise MissionProtocolError(f"upload: vehicle requested item {seq} of {count}")
+            if seq in served:
+                report.duplicate_requests += 1
+            served.add(seq)
+            item = items[seq]
+            last = partial(self._send_item, item)
+            last()
+            wait_s = self.timeouts.item_s
+            if progress:
+                progress(len(served), count)
+
+    def download(self, progress: Progress | None = None) -> list[MissionItem]:
+        """Read the vehicle's mission back (MISSION_REQUEST_LIST, then each item by seq)."""
+        ts, tc = self._target
+        report = TransferReport(0)
+
+        def request_list() -> None:
+            self.link.send("mission_request_list", ts, tc, self.mission_type)
+
+        request_list()
+        while True:
+            msg = self._exchange(
+                "download", request_list, ("MISSION_COUNT",), self.timeouts.reply_s, report
+            )
+            if getattr(msg, "mission_type", 0) == self.mission_type:
+                break
+        count = int(msg.count)
+        items: list[MissionItem] = []
+        for seq in range(count):
+
+            def request(seq: int = seq) -> None:
+                self.link.send("mission_request_int", ts, tc, seq, self.mission_type)
+
+            request()
+            while True:
+                msg = self._exchange(
+                    "download", request, ("MISSION_ITEM_INT",), self.timeouts.item_s, report
+                )
+                if int(msg.seq) == seq and getattr(msg, "mission_type", 0) == self.mission_type:
+                    break
+            items.append(
+                MissionItem(
+                    int(msg.seq),
+                    int(msg.frame),
+                    int(msg.command),
+                    int(msg.current),
+                    int(msg.autocontinue),
+                    float(msg.param1),
+                    float(msg.param2),
+                    float(msg.param3),
+                    float(msg.param4),
+                    int(msg.x),
+                    int(msg.y),
+                    float(msg.z),
+                    int(getattr(msg, "mission_type", 0)),
+                )
+            )
+            if progress:
+                progress(seq + 1, count)
+        self.link.send("mission_ack", ts, tc, mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
+        return items
+
+    def clear(self) -> None:
+        """Delete the vehicle's mission (MISSION_CLEAR_ALL, ACK expected)."""
+        ts, tc = self._target
+        report = TransferReport(0)
+
+        def send() -> None:
+            self.link.send("mission_clear_all", ts, tc, self.mission_type)
+
+        send()
+        while True:
+            msg = self._exchange("clear", send, ("MISSION_ACK",), self.timeouts.reply_s, report)
+            if getattr(msg, "mission_type", 0) != self.mission_type:
+                continue
+            if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                raise MissionRejectedError("clear", int(msg.type))
+            return
+
+    def command(self, command: int, *params: float) -> None:
+        """Send COMMAND_LONG ``command`` and wait for its COMMAND_ACK (ACCEPTED or raise)."""
+        ts, tc = self._target
+        args = [float(p) for p in params] + [0.0] * (7 - len(params))
+        report = TransferReport(0)
+        confirmation = 0
+
+        def send() -> None:
+            nonlocal confirmation
+            self.link.send("command_long", ts, tc, command, confirmation, *args)
+            confirmation = min(confirmation + 1, 255)
+
+        send()
+        while True:
+            msg = self._exchange(
+                f"command {command}", send, ("COMMAND_ACK",), self.timeouts.reply_s, report
+            )
+            if int(msg.command) != command:
+                continue
+            if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                continue
+            if msg.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise CommandRejectedError(command, int(msg.result))
+            return
+
+    def set_current(self, seq: int) -> None:
+        """Make item ``seq`` the current one (MAV_CMD_DO_SET_MISSION_CURRENT)."""
+        self.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq)
+
+    def start(self, first: int = 0, last: int = 0) -> None:
+        """Start the mission (MAV_CMD_MISSION_START; first/last 0 = the whole mission)."""
+        self.command(mavlink.MAV_CMD_MISSION_START, first, last)
+
+
+def compare_missions(
+    sent: Sequence[MissionItem], received: Sequence[MissionItem], skip_home: bool = False
+) -> list[str]:
+    """Differences between two missions beyond the wire's precision (empty if they agree).
+
+    Positions compare to 1 degE7 (a client may truncate instead of rounding, FACTS.md), params
+    and z as float32 (relative 1e-6), everything else exactly. ``skip_home`` ignores seq 0
+    (ArduPilot overwrites home with its own).
+    """
+    problems: list[str] = []
+    if len(sent) != len(received):
+        return [f"count: sent {len(sent)}, vehicle holds {len(received)}"]
+    for a, b in zip(sent, received, strict=True):
+        if skip_home and a.seq == 0:
+            continue
+        for name in ("seq", "frame", "command", "autocontinue", "mission_type"):
+            if getattr(a, name) != getattr(b, name):
+                problems.append(
+                    f"item {a.seq}.{name}: sent {getattr(a, name)}, got {getattr(b, name)}"
+                )
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            x, y = getattr(a, name), getattr(b, name)
+            if not (math.isnan(x) and math.isnan(y)) and not math.isclose(
+                x, y, rel_tol=1e-6, abs_tol=1e-6
+            ):
+                problems.append(f"item {a.seq}.{name}: sent {x!r}, got {y!r}")
+        tolerance = 1 if a.frame in GLOBAL_FRAMES else 0
+        for name in ("x", "y"):
+            if abs(getattr(a, name) - getattr(b, name)) > tolerance:
+                problems.append(
+                    f"item {a.seq}.{name}: sent {getattr(a, name)}, got {getattr(b, name)}"
+                )
+    return problems
+
+
+def verify(
+    client: MissionClient, sent: Sequence[MissionItem], skip_home: bool = False
+) -> list[MissionItem]:
+    """Download the vehicle's mission and raise :class:`VerificationError` if it differs."""
+    received = client.download()
+    problems = compare_missions(sent, received, skip_home)
+    if problems:
+        shown = "; ".join(problems[:5])
+        raise VerificationError(f"readback differs in {len(problems)} place(s): {shown}")
+    return received

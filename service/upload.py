@@ -1,0 +1,112 @@
+"""Plan -> mission items -> vehicle: the one upload routine the CLI and the API share."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from service.mavlink_link import MavlinkLink
+from service.mission_items import ConversionOptions, MissionConversion, PlannedTrack, convert_plan
+from service.mission_protocol import MissionClient, Progress, ProtocolTimeouts, verify
+
+
+@dataclass(frozen=True)
+class UploadRequest:
+    """Where and how to upload.
+
+    Attributes
+    ----------
+    connection
+        pymavlink connection string of the vehicle.
+    profile, tolerance_m
+        Conversion options.
+    verify
+        Read the mission back and compare.
+    start
+        Set the first item current and send MAV_CMD_MISSION_START (only when asked).
+    key
+        MAVLink 2 signing key (32 bytes) or None.
+    heartbeat_timeout_s
+        How long to wait for the vehicle's heartbeat.
+    """
+
+    connection: str
+    profile: str = "ardupilot"
+    tolerance_m: float = 100.0
+    verify: bool = True
+    start: bool = False
+    key: bytes | None = None
+    heartbeat_timeout_s: float = 10.0
+    timeouts: ProtocolTimeouts = field(default_factory=ProtocolTimeouts)
+
+
+@dataclass
+class UploadOutcome:
+    """What happened, for the log, the API and the CLI."""
+
+    items: int
+    vehicle_system: int
+    vehicle_component: int
+    upload_s: float
+    resends: int
+    verified: bool
+    started: bool
+    conversion: MissionConversion
+
+    def to_json(self) -> dict[str, Any]:
+        """Return a JSON-able summary."""
+        wp, tr = self.conversion.waypoint_metrics, self.conversion.track_metrics
+        return {
+            "items": self.items,
+            "vehicle": {"system": self.vehicle_system, "component": self.vehicle_component},
+            "upload_s": self.upload_s,
+            "resends": self.resends,
+            "verified": self.verified,
+            "started": self.started,
+            "max_deviation_m": self.conversion.max_deviation_m,
+            "waypoint_detection_probability": wp.detection_probability,
+            "waypoint_expected_detections": wp.expected_detections,
+            "track_detection_probability": tr.detection_probability,
+            "track_expected_detections": tr.expected_detections,
+        }
+
+
+def upload_plan(
+    plan: PlannedTrack, request: UploadRequest, progress: Progress | None = None
+) -> UploadOutcome:
+    """Convert ``plan`` for ``request.profile`` and upload it; verify and start if asked.
+
+    Raises
+    ------
+    service.mavlink_link.MavlinkError
+        Typed: timeouts, rejections (the vehicle keeps its previous mission), verification.
+    service.mission_items.ConversionError
+        For a plan that must not be flown.
+    """
+    conversion = convert_plan(
+        plan,
+        ConversionOptions(profile=request.profile, tolerance_m=request.tolerance_m),  # type: ignore[arg-type]
+    )
+    with MavlinkLink(request.connection, key=request.key) as link:
+        link.wait_heartbeat(request.heartbeat_timeout_s)
+        client = MissionClient(link, request.timeouts)
+        t0 = time.monotonic()
+        report = client.upload(conversion.items, progress)
+        upload_s = time.monotonic() - t0
+        if request.verify:
+            verify(client, conversion.items, skip_home=request.profile == "ardupilot")
+        if request.start:
+            first = 1 if request.profile == "ardupilot" else 0
+            client.set_current(first)
+            client.start()
+        return UploadOutcome(
+            items=len(conversion.items),
+            vehicle_system=link.target_system,
+            vehicle_component=link.target_component,
+            upload_s=upload_s,
+            resends=report.resends,
+            verified=request.verify,
+            started=request.start,
+            conversion=conversion,
+        )

@@ -1,0 +1,109 @@
+"""fig9 end to end: planned, uploaded to the mock, started, flown, scored."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from planner.evaluation import TrackSamples, score_track
+from planner.mission import MissionPlan
+from service.cli import main
+from service.geodesy import geodetic_to_local
+from service.mission_items import PlannedTrack
+from service.upload import UploadRequest, upload_plan
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+from tests.conftest import free_udp_port
+
+TOLERANCE_M = 100.0
+
+
+def _flown_samples(plan: MissionPlan, vehicle: MockVehicle) -> TrackSamples:
+    track = vehicle.track
+    n, e, _ = geodetic_to_local(
+        plan.scenario.origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
+    )
+    return TrackSamples(
+        np.array([s.t_s for s in track]), n, e,
+        np.array([s.velocity_north_m_s for s in track]) / 1000.0,
+        np.array([s.velocity_east_m_s for s in track]) / 1000.0,
+    )  # fmt: skip
+
+
+def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) -> None:
+    port = free_udp_port()
+    config = VehicleConfig(time_scale=1000.0)
+    with MockVehicle(f"udpin:127.0.0.1:{port}", config) as vehicle:
+        outcome = upload_plan(
+            PlannedTrack.of(fig9_plan),
+            UploadRequest(f"udpout:127.0.0.1:{port}", verify=True, start=True),
+        )
+        assert vehicle.wait_complete(60.0)
+    assert outcome.verified and outcome.started
+    last = len(vehicle.mission) - 1
+    assert vehicle.reached[-1] == last and vehicle.current == last
+    flown = _flown_samples(fig9_plan, vehicle)
+    planned = fig9_plan.samples
+    line = shapely.LineString(np.column_stack([planned.north_km, planned.east_km]) * 1000.0)
+    deviation = shapely.distance(line, shapely.points(flown.north_km * 1000, flown.east_km * 1000))
+    waypoints = np.array([(w.north_km, w.east_km) for w in outcome.conversion.waypoints]) * 1000
+    to_waypoint = np.min(
+        np.hypot(
+            flown.north_km[:, None] * 1000 - waypoints[None, :, 0],
+            flown.east_km[:, None] * 1000 - waypoints[None, :, 1],
+        ),
+        axis=1,
+    )
+    away = to_waypoint > 1000.0  # "except near waypoints": outside 1 km of every waypoint
+    assert away.mean() > 0.3
+    assert deviation[away].max() <= 2 * TOLERANCE_M
+    # The flight ends where the plan ends (within the last item's acceptance radius, <= 255 m;
+    # the plan itself ends within its 0.5 km final radius of T3) and is scored like the plan:
+    # the same expected detections within 5 %.
+    end_km = planned.north_km[-1], planned.east_km[-1]
+    assert np.hypot(flown.north_km[-1] - end_km[0], flown.east_km[-1] - end_km[1]) < 0.3
+    flown_metrics = score_track(flown, fig9_plan.scenario)
+    planned_metrics = fig9_plan.metrics
+    assert abs(flown_metrics.expected_detections / planned_metrics.expected_detections - 1) < 0.05
+    assert (
+        flown_metrics.expected_detections
+        < 0.5 * fig9_plan.straight_line_metrics.expected_detections
+    )
+
+
+def test_cli_export_upload_and_mock_vehicle(fig7_plan: MissionPlan, tmp_path: Path) -> None:
+    plan_json = tmp_path / "fig7.json"
+    plan_json.write_text(json.dumps(fig7_plan.to_json()))
+    for fmt in ("wpl", "plan", "geojson"):
+        out = tmp_path / f"fig7.{fmt}"
+        assert main(["mission", "export", str(plan_json), "--format", fmt, "-o", str(out)]) == 0
+        assert out.stat().st_size > 100
+    assert out.read_text().startswith('{"type": "FeatureCollection"')
+    port = free_udp_port()
+    record = tmp_path / "flown.json"
+    mock = subprocess.Popen(
+        [
+            sys.executable, "-m", "service.cli", "mock-vehicle", "--connection",
+            f"udpin:127.0.0.1:{port}", "--time-scale", "2000", "--record", str(record),
+            "--exit-when-complete",
+        ],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        code = main(
+            ["upload", str(plan_json), "--connection", f"udpout:127.0.0.1:{port}", "--verify",
+             "--start"]
+        )  # fmt: skip
+        assert code == 0
+        mock.wait(timeout=60)
+    finally:
+        if mock.poll() is None:
+            mock.kill()
+    flown = json.loads(record.read_text())
+    assert flown["complete"] and len(flown["samples"]) > 1000
+    # A bad connection string is a usage error naming the field.
+    assert main(["upload", str(plan_json), "--connection", "http://example.com"]) == 2

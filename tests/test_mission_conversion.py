@@ -1,0 +1,162 @@
+"""Geodesy, plan -> mission items, and the mission file exports."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+from pymavlink import mavwp
+
+from planner.mission import MissionPlan
+from planner.scenario import Origin
+from service.geodesy import geodetic_to_local, local_to_geodetic
+from service.mission_export import to_geojson, to_qgc_plan, to_wpl
+from service.mission_items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_WAYPOINT,
+    ConversionError,
+    ConversionOptions,
+    PlannedTrack,
+    convert_plan,
+)
+
+ORIGIN = Origin(lat_deg=35.0, lon_deg=-117.0, alt_m=700.0)
+
+
+def test_geodesy_round_trip_better_than_1_cm_at_500_km() -> None:
+    bearings = np.radians(np.arange(0.0, 360.0, 22.5))
+    north, east = 500.0 * np.cos(bearings), 500.0 * np.sin(bearings)
+    geo = local_to_geodetic(ORIGIN, north, east, 12.0)
+    n, e, u = geodetic_to_local(ORIGIN, geo.lat_deg, geo.lon_deg, geo.alt_m)
+    error_m = np.hypot(n - north, e - east) * 1000.0
+    assert error_m.max() < 0.01
+    np.testing.assert_allclose(u, 12.0, atol=1e-9)
+    assert np.all(geo.alt_m == pytest.approx(ORIGIN.alt_m + 12_000.0))
+
+
+def test_geodesy_agrees_with_the_tangent_plane_near_the_origin() -> None:
+    """An independent reference: within 2 km, NED (pymap3d) and our frame differ by < 1 mm.
+
+    Both on the ellipsoid (height 0): the frame measures distance along the surface.
+    """
+    origin = Origin(lat_deg=35.0, lon_deg=-117.0, alt_m=0.0)
+    north, east = np.array([2.0, -1.5, 0.3]), np.array([-0.7, 1.9, 2.0])
+    geo = local_to_geodetic(origin, north, east)
+    n, e, _ = pymap3d.geodetic2ned(geo.lat_deg, geo.lon_deg, 0.0, 35.0, -117.0, 0.0)
+    assert np.max(np.hypot(n / 1000.0 - north, e / 1000.0 - east)) * 1000.0 < 1e-3
+
+
+def _segment_distance_m(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Distance of each point to a polyline, by brute force over its segments (numpy only)."""
+    a, b = polyline[:-1], polyline[1:]
+    ab = b - a
+    t = np.clip(
+        np.einsum("psk,sk->ps", points[:, None, :] - a[None], ab) / np.sum(ab**2, axis=1), 0, 1
+    )
+    nearest = a[None] + t[..., None] * ab[None]
+    out: np.ndarray = np.min(np.linalg.norm(points[:, None, :] - nearest, axis=2), axis=1)
+    return out
+
+
+@pytest.mark.parametrize("profile", ["ardupilot", "px4"])
+def test_conversion_follows_the_track_and_the_profile(fig7_plan: MissionPlan, profile: str) -> None:
+    options = ConversionOptions(profile=profile, tolerance_m=100.0)  # type: ignore[arg-type]
+    conversion = convert_plan(fig7_plan, options)
+    samples = fig7_plan.samples
+    polyline = np.array([(w.north_km, w.east_km) for w in conversion.waypoints]) * 1000.0
+    points = np.column_stack([samples.north_km, samples.east_km]) * 1000.0
+    assert _segment_distance_m(points, polyline).max() <= 100.0 + 1e-6
+    assert conversion.max_deviation_m <= 100.0 + 1e-6
+    # The route's points (base, target) are waypoints.
+    for point in fig7_plan.scenario.route:
+        assert np.min(np.hypot(*(polyline / 1000.0 - [point.north_km, point.east_km]).T)) < 0.5
+    items = conversion.items
+    assert [it.seq for it in items] == list(range(len(items)))
+    assert items[0].current == 1 and all(it.current == 0 for it in items[1:])
+    nav = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT]
+    speed = [it for it in items if it.command == MAV_CMD_DO_CHANGE_SPEED]
+    if profile == "ardupilot":
+        assert items[0].frame == 0 and items[0].command == MAV_CMD_NAV_WAYPOINT  # home slot
+        nav = nav[1:]
+        assert all(it.param2 <= 255.0 for it in nav)
+    assert len(nav) == len(conversion.waypoints)
+    assert all(it.frame == 6 and it.z == 12_000.0 for it in nav)
+    assert speed and all(it.frame == 2 and it.param1 == 1.0 for it in speed)
+    # Commanded speeds are the plan's segment speeds (length / time), within the threshold.
+    segment = [w.speed_m_s for w in conversion.waypoints[1:]]
+    assert all(min(abs(it.param2 - s) for s in segment if s) < 1e-2 for it in speed)
+    vmin, vmax = (fig7_plan.scenario.vehicle.speed_min_km_s * 1000,
+                  fig7_plan.scenario.vehicle.speed_max_km_s * 1000)  # fmt: skip
+    assert all(vmin - 1 <= it.param2 <= vmax + 1 for it in speed)
+    # Positions: the waypoints' own geodetic coordinates, rounded to 1e-7 deg.
+    geo = local_to_geodetic(
+        fig7_plan.scenario.origin, polyline[:, 0] / 1000.0, polyline[:, 1] / 1000.0
+    )
+    assert np.max(np.abs(np.array([it.x for it in nav]) - geo.lat_deg * 1e7)) <= 0.5
+    # The waypoint polyline is scored by the reference evaluator next to the track.
+    assert conversion.waypoint_metrics.detection_probability < 1e-6
+    assert conversion.waypoint_metrics.path_length_km == pytest.approx(
+        conversion.track_metrics.path_length_km, rel=0.01
+    )
+
+
+def test_a_plan_with_a_failed_leg_is_refused(fig7_plan: MissionPlan) -> None:
+    track = PlannedTrack.of(fig7_plan)
+    broken = PlannedTrack(track.scenario, track.legs, ["failed"])
+    with pytest.raises(ConversionError, match=r"legs\[0\]\.status: got 'failed'"):
+        convert_plan(broken)
+
+
+def test_plan_json_reads_back(fig7_plan: MissionPlan) -> None:
+    document = json.loads(json.dumps(fig7_plan.to_json()))
+    track = PlannedTrack.from_json(document)
+    original = fig7_plan.samples
+    np.testing.assert_allclose(track.samples.north_km, original.north_km, atol=1e-12)
+    np.testing.assert_allclose(
+        track.samples.velocity_east_km_s, original.velocity_east_km_s, atol=1e-12
+    )
+    with pytest.raises(ConversionError, match="legs"):
+        PlannedTrack.from_json({"scenario": document["scenario"], "legs": []})
+    with pytest.raises(ConversionError, match="scenario: missing"):
+        PlannedTrack.from_json({"legs": []})
+
+
+def test_wpl_export_loads_in_pymavlink(fig7_plan: MissionPlan, tmp_path: Path) -> None:
+    conversion = convert_plan(fig7_plan)
+    path = tmp_path / "fig7.waypoints"
+    path.write_text(to_wpl(conversion.items))
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(path)) == len(conversion.items)
+    for item in conversion.items:
+        w = loader.wp(item.seq)
+        assert (w.seq, w.frame, w.command, w.autocontinue) == (
+            item.seq, item.frame, item.command, item.autocontinue,
+        )  # fmt: skip
+        assert w.x == pytest.approx(item.x / 1e7, abs=1e-7)
+        assert w.y == pytest.approx(item.y / 1e7, abs=1e-7)
+        assert w.z == pytest.approx(item.z, abs=1e-3)
+        assert w.param2 == pytest.approx(item.param2, rel=1e-7)
+
+
+def test_qgc_plan_and_geojson(fig7_plan: MissionPlan) -> None:
+    conversion = convert_plan(fig7_plan)
+    plan = to_qgc_plan(conversion)
+    assert plan["fileType"] == "Plan" and plan["mission"]["firmwareType"] == 3
+    assert len(plan["mission"]["items"]) == len(conversion.items) - 1  # home kept apart
+    first = plan["mission"]["items"][0]
+    assert len(first["params"]) == 7
+    geojson = to_geojson(PlannedTrack.of(fig7_plan), conversion)
+    kinds = [f["properties"]["kind"] for f in geojson["features"]]
+    assert kinds.count("radar") == kinds.count("engagement_zone") == 2
+    zone = next(f for f in geojson["features"] if f["properties"]["kind"] == "engagement_zone")
+    ring = np.array(zone["geometry"]["coordinates"][0])
+    radar = fig7_plan.scenario.radars[0]
+    n, e, _ = geodetic_to_local(fig7_plan.scenario.origin, ring[:, 1], ring[:, 0])
+    np.testing.assert_allclose(np.hypot(n - radar.north_km, e - radar.east_km), 40.0, atol=0.01)
+    track = next(f for f in geojson["features"] if f["properties"]["kind"] == "planned_track")
+    assert len(track["geometry"]["coordinates"]) == fig7_plan.samples.t_s.size
+    assert all(math.isfinite(c) for c in track["geometry"]["coordinates"][5])

@@ -1,0 +1,310 @@
+"""The mission protocol over real loopback UDP: our uploader, our mock, MAVSDK and MAVProxy."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from planner.mission import MissionPlan
+from service.mavlink_link import MavlinkLink, mavlink, signing_key
+from service.mission_export import to_wpl
+from service.mission_items import MissionItem, convert_plan
+from service.mission_protocol import (
+    MissionClient,
+    MissionRejectedError,
+    MissionTimeoutError,
+    ProtocolTimeouts,
+    compare_missions,
+    verify,
+)
+from sitl_mock.lossy_link import LossModel, LossyRelay
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+from tests.conftest import free_udp_port
+
+#: Loopback answers in well under a millisecond; tests run the spec's logic 12x faster where
+#: only the retry arithmetic matters (the silent-vehicle test keeps the spec's own timing).
+FAST = ProtocolTimeouts(reply_s=0.2, item_s=0.02)
+
+
+def waypoints(count: int, frame: int = 6) -> list[MissionItem]:
+    """``count`` NAV_WAYPOINTs on a line near 35 N 117 W."""
+    return [
+        MissionItem(
+            i,
+            frame,
+            mavlink.MAV_CMD_NAV_WAYPOINT,
+            int(i == 0),
+            1,
+            0.0,
+            50.0,
+            0.0,
+            0.0,
+            350_000_000 + 1000 * i,
+            -1_170_000_000 + 700 * i,
+            12_000.0,
+        )
+        for i in range(count)
+    ]
+
+
+@contextmanager
+def vehicle_and_client(
+    config: VehicleConfig | None = None,
+    timeouts: ProtocolTimeouts = FAST,
+    vehicle_key: bytes | None = None,
+    client_key: bytes | None = None,
+) -> Iterator[tuple[MockVehicle, MissionClient]]:
+    """A mock vehicle on a free port and a connected client."""
+    port = free_udp_port()
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{port}", config, key=vehicle_key) as vehicle,
+        MavlinkLink(f"udpout:127.0.0.1:{port}", key=client_key) as link,
+    ):
+        link.wait_heartbeat(5.0)
+        yield vehicle, MissionClient(link, timeouts)
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_upload_download_set_current_clear(autopilot: str) -> None:
+    items = waypoints(40)
+    with vehicle_and_client(VehicleConfig(autopilot=autopilot)) as (vehicle, client):  # type: ignore[arg-type]
+        report = client.upload(items)
+        assert report.resends == 0
+        assert vehicle.mission == items
+        assert compare_missions(items, client.download()) == []
+        client.set_current(7)
+        assert vehicle.current == 7
+        client.clear()
+        assert vehicle.mission == [] and client.download() == []
+
+
+def test_rejected_uploads_keep_the_previous_mission() -> None:
+    first = waypoints(10)
+    with vehicle_and_client(VehicleConfig(autopilot="px4", capacity=50)) as (vehicle, client):
+        client.upload(first)
+        with pytest.raises(MissionRejectedError, match="NO_SPACE") as too_many:
+            client.upload(waypoints(51))
+        assert too_many.value.result == mavlink.MAV_MISSION_NO_SPACE
+        unsupported = waypoints(5)
+        unsupported[3] = MissionItem(3, 6, 82, 0, 1, 0, 0, 0, 0, 350_000_000, -1_170_000_000, 1.0)
+        with pytest.raises(MissionRejectedError, match="UNSUPPORTED"):
+            client.upload(unsupported)  # NAV_SPLINE_WAYPOINT
+        bad_frame = waypoints(5)
+        bad_frame[2] = MissionItem(
+            2, 6, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1, 200, -1, 0, 0, 0, 0.0
+        )  # PX4 takes DO_CHANGE_SPEED only in MAV_FRAME_MISSION
+        with pytest.raises(MissionRejectedError, match="UNSUPPORTED_FRAME"):
+            client.upload(bad_frame)
+        assert vehicle.mission == first
+        assert compare_missions(first, client.download()) == []
+
+
+def test_a_silent_vehicle_times_out_within_the_spec_retry_budget() -> None:
+    """Default timing: 1.5 s for a reply, 5 retries -> a typed error after about 9 s."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
+        silent.bind(("127.0.0.1", 0))
+        port = silent.getsockname()[1]
+        with MavlinkLink(f"udpout:127.0.0.1:{port}") as link:
+            link.target_system, link.target_component = 1, 1
+            client = MissionClient(link)  # the spec's defaults
+            started = time.monotonic()
+            with pytest.raises(MissionTimeoutError, match="silent through 5 retries"):
+                client.upload(waypoints(3))
+            elapsed = time.monotonic() - started
+        received = 0
+        silent.settimeout(0.1)
+        try:
+            while True:
+                silent.recv(4096)
+                received += 1
+        except TimeoutError:
+            pass
+    assert 1.5 * 6 - 0.1 <= elapsed <= 1.5 * 6 + 1.0
+    assert received >= 6  # MISSION_COUNT and its 5 re-sends (and heartbeats) reached the port
+
+
+def _lossy_run(seed: int, items: list[MissionItem]) -> tuple[bool, str, float]:
+    vehicle_port = free_udp_port()
+    config = VehicleConfig(item_timeout_s=0.02)
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", config) as vehicle,
+        LossyRelay(vehicle_port, LossModel(loss=0.2, duplicate=0.05, reorder=0.05), seed) as relay,
+        MavlinkLink(f"udpout:127.0.0.1:{relay.listen_port}") as link,
+    ):
+        link.wait_heartbeat(10.0)
+        client = MissionClient(link, FAST)
+        started = time.monotonic()
+        try:
+            client.upload(items)
+            verify(client, items)
+        except Exception as exc:  # reported per seed below
+            return False, f"seed {seed}: {exc!r}; vehicle: {vehicle.events[-3:]}", 0.0
+        ok = vehicle.mission == items and relay.stats.dropped > 100 and relay.stats.reordered > 10
+        return ok, f"seed {seed}: stats {relay.stats}", time.monotonic() - started
+
+
+def test_300_items_through_a_20_percent_lossy_link_20_of_20() -> None:
+    items = waypoints(300)
+    with ThreadPoolExecutor(5) as pool:
+        results = list(pool.map(lambda seed: _lossy_run(seed, items), range(20)))
+    failures = [message for ok, message, _ in results if not ok]
+    assert failures == []
+
+
+def test_signed_link() -> None:
+    key = signing_key("correct horse battery staple")
+    with vehicle_and_client(vehicle_key=key, client_key=key) as (vehicle, client):
+        client.upload(waypoints(5))
+        assert len(vehicle.mission) == 5
+    # Unsigned messages are dropped by a signing vehicle: the upload cannot get through.
+    with vehicle_and_client(vehicle_key=key, client_key=None) as (vehicle, client):
+        with pytest.raises(MissionTimeoutError):
+            client.upload(waypoints(5))
+        assert vehicle.mission == []
+
+
+def test_our_uploader_to_mavsdk_mission_raw_server() -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.mission_raw_server import MissionRawServer
+
+    items = waypoints(25)
+    port = free_udp_port()
+    server_side = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
+    try:
+        assert int(server_side.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
+        server = MissionRawServer(server_side.server_component())
+        received: list[tuple[Any, Any]] = []
+        arrived = threading.Event()
+
+        def incoming(result: Any, plan: Any, _: Any) -> None:
+            received.append((result, plan))
+            arrived.set()
+
+        server.subscribe_incoming_mission(incoming)
+        with MavlinkLink(f"udpout:127.0.0.1:{port}") as link:
+            link.wait_heartbeat(10.0)
+            MissionClient(link).upload(items)
+            assert arrived.wait(5.0)
+        result, plan = received[0]
+        assert int(result) == 1  # MissionRawServerResult.SUCCESS
+        got = [
+            MissionItem(
+                m.seq,
+                m.frame,
+                m.command,
+                m.current,
+                m.autocontinue,
+                m.param1,
+                m.param2,
+                m.param3,
+                m.param4,
+                m.x,
+                m.y,
+                m.z,
+                m.mission_type,
+            )
+            for m in plan.mission_items
+        ]
+        assert compare_missions(items, got) == []
+    finally:
+        server_side.destroy()
+
+
+def test_mavsdk_mission_raw_client_to_our_mock() -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.mission_raw import MissionItem as RawItem
+    from mavsdk.plugins.mission_raw import MissionRaw
+
+    items = waypoints(25)
+    port = free_udp_port()
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig(autopilot="px4")) as vehicle:
+        ground = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            assert int(ground.add_any_connection(f"udpout://127.0.0.1:{port}")) == 0
+            system = ground.first_autopilot(10.0)
+            assert system is not None
+            raw = MissionRaw(system)
+            raw.upload_mission(
+                [
+                    RawItem(
+                        it.seq,
+                        it.frame,
+                        it.command,
+                        it.current,
+                        it.autocontinue,
+                        it.param1,
+                        it.param2,
+                        it.param3,
+                        it.param4,
+                        it.x,
+                        it.y,
+                        it.z,
+                        it.mission_type,
+                    )
+                    for it in items
+                ]
+            )
+            assert compare_missions(items, vehicle.mission) == []
+            downloaded = raw.download_mission()
+            back = [
+                MissionItem(
+                    m.seq,
+                    m.frame,
+                    m.command,
+                    m.current,
+                    m.autocontinue,
+                    m.param1,
+                    m.param2,
+                    m.param3,
+                    m.param4,
+                    m.x,
+                    m.y,
+                    m.z,
+                    m.mission_type,
+                )
+                for m in downloaded
+            ]
+            assert compare_missions(items, back) == []
+        finally:
+            ground.destroy()
+
+
+def test_mavproxy_loads_our_wpl_and_uploads_it_to_the_mock(
+    fig7_plan: MissionPlan, tmp_path: Path
+) -> None:
+    conversion = convert_plan(fig7_plan)
+    path = tmp_path / "fig7.waypoints"
+    path.write_text(to_wpl(conversion.items))
+    port = free_udp_port()
+    mavproxy = Path(sys.executable).with_name("mavproxy.py")
+    with MockVehicle(f"udpin:127.0.0.1:{port}") as vehicle:
+        proc = subprocess.Popen(
+            [str(mavproxy), f"--master=udpout:127.0.0.1:{port}"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            cwd=tmp_path, env={**os.environ, "HOME": str(tmp_path)},
+        )  # fmt: skip
+        assert proc.stdin is not None and proc.stdout is not None
+        try:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                if "online system" in proc.stdout.readline():
+                    break
+            proc.stdin.write(f"wp load {path}\n")
+            proc.stdin.flush()
+            while time.monotonic() < deadline and len(vehicle.mission) != len(conversion.items):
+                time.sleep(0.1)
+        finally:
+            proc.terminate()
+            proc.communicate(timeout=20)
+        assert compare_missions(conversion.items, vehicle.mission) == []

@@ -36,7 +36,22 @@ MAX_STARTS = 5
 OMITTED_RADAR_MARGIN_KM = 5.0
 
 LegStatus = Literal["succeeded", "failed", "worse_than_straight_line"]
-Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class PlanProgress:
+    """Where a mission's planning is: legs done of all, and starts done of the current leg's."""
+
+    leg: int
+    legs: int
+    starts_done: int
+    starts: int
+
+    def __str__(self) -> str:
+        return f"leg {self.leg + 1}/{self.legs} start {self.starts_done}/{self.starts}"
+
+
+Progress = Callable[[PlanProgress], None]
 
 
 @dataclass
@@ -312,7 +327,9 @@ def plan_leg(
             batch = offsets[at : at + width]
             candidates += zip(batch, pool.map(attempt, batch), strict=True)
             if progress:
-                progress(f"leg {index + 1} start {len(candidates)}/{len(offsets)}")
+                progress(
+                    PlanProgress(index, len(scenario.route) - 1, len(candidates), len(offsets))
+                )
             if any(c[1].success and c[0] <= floor * (1 + 1e-3) for _, c in candidates):
                 break  # nothing can beat this one
     attempts = [

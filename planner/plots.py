@@ -13,14 +13,36 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.patches import Circle
 
-from planner.evaluation import detection_profile
+from planner.evaluation import (
+    FlightMetrics,
+    TrackSamples,
+    detection_profile,
+    resample_polyline,
+    score_track,
+)
 from planner.mission import MissionPlan
+from planner.scenario import Scenario
 
 
 def plot_mission(plan: MissionPlan, path: Path) -> Path:
     """Plot a mission: ground track coloured by PND, radars, zones, route; PND and s over time."""
-    scenario = plan.scenario
-    samples = plan.samples
+    return plot_flight(plan.scenario, plan.samples, path, plan.metrics, plan.straight_line_metrics)
+
+
+def plot_flight(
+    scenario: Scenario,
+    samples: TrackSamples,
+    path: Path,
+    metrics: FlightMetrics | None = None,
+    straight_line_metrics: FlightMetrics | None = None,
+) -> Path:
+    """Plot any sampled flight of ``scenario`` (metrics computed by the reference evaluator)."""
+    if metrics is None:
+        metrics = score_track(samples, scenario)
+    if straight_line_metrics is None:
+        corners = [(p.north_km, p.east_km) for p in scenario.route]
+        straight = resample_polyline(corners, scenario.vehicle.speed_max_km_s)
+        straight_line_metrics = score_track(straight, scenario)
     profile = detection_profile(samples, scenario.radars, scenario.vehicle.altitude_km)
     fig, (ax, ax_t) = plt.subplots(2, 1, figsize=(9, 11), gridspec_kw={"height_ratios": [3, 1.2]})
     for k, radar in enumerate(scenario.radars):
@@ -63,7 +85,7 @@ def plot_mission(plan: MissionPlan, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set(xlabel="east (km)", ylabel="north (km)")
-    m, s = plan.metrics, plan.straight_line_metrics
+    m, s = metrics, straight_line_metrics
     ax.set_title(
         f"{scenario.name} ({scenario.guidance}): P(detect) {m.detection_probability:.3g} "
         f"(straight {s.detection_probability:.3g}), {m.mission_time_s:.0f} s, "
@@ -92,4 +114,4 @@ def plot_mission(plan: MissionPlan, path: Path) -> Path:
     return path
 
 
-__all__ = ["plot_mission"]
+__all__ = ["plot_flight", "plot_mission"]

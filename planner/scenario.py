@@ -11,12 +11,25 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from planner.detection import DEFAULT_ENGAGEMENT_RADIUS_KM
 from planner.guidance import GUIDANCE_NAMES
 
 BUILTIN_SCENARIOS = ("fig7", "fig8", "fig9")
+
+
+#: Local coordinates reach this far from the origin: the paper's flat model, and the azimuthal
+#: equidistant frame it is mapped with, are meant for a theatre, not a hemisphere.
+MAX_LOCAL_KM = 5000.0
+LocalKm = Annotated[float, Field(ge=-MAX_LOCAL_KM, le=MAX_LOCAL_KM)]
+#: IPOPT options a scenario may set (the rest could write files or load other libraries).
+IPOPT_OPTIONS = frozenset({
+    "tol", "acceptable_tol", "acceptable_iter", "constr_viol_tol", "dual_inf_tol",
+    "mu_strategy", "mu_init", "mu_oracle", "nlp_scaling_method", "bound_push", "bound_frac",
+    "hessian_approximation", "limited_memory_max_history", "max_soc", "print_level",
+    "warm_start_init_point", "obj_scaling_factor",
+})  # fmt: skip
 
 
 class _Strict(BaseModel):
@@ -28,17 +41,17 @@ class Origin(_Strict):
 
     lat_deg: Annotated[float, Field(ge=-90, le=90)]
     lon_deg: Annotated[float, Field(ge=-180, le=180)]
-    alt_m: float = 0.0
+    alt_m: Annotated[float, Field(ge=-500, le=10_000)] = 0.0
 
 
 class Vehicle(_Strict):
     """Flight limits of the aircraft (constant altitude, zero pitch and bank: the paper's model)."""
 
     altitude_km: Annotated[float, Field(gt=0, le=30)]
-    speed_min_km_s: Annotated[float, Field(gt=0)]
+    speed_min_km_s: Annotated[float, Field(ge=1e-3, le=1.0)]
     speed_max_km_s: Annotated[float, Field(gt=0, le=1.0)]
-    min_turn_radius_km: Annotated[float, Field(gt=0)]
-    initial_heading_deg: float | None = None
+    min_turn_radius_km: Annotated[float, Field(gt=0, le=1000)]
+    initial_heading_deg: Annotated[float, Field(ge=-360, le=360)] | None = None
 
     @model_validator(mode="after")
     def _speeds_ordered(self) -> Vehicle:
@@ -53,20 +66,20 @@ class Vehicle(_Strict):
 class Radar(_Strict):
     """A ground radar; all radars share the paper's signature and detection tables."""
 
-    name: str = ""
-    north_km: float
-    east_km: float
-    up_km: float = 0.0
-    engagement_radius_km: Annotated[float, Field(gt=0)] = DEFAULT_ENGAGEMENT_RADIUS_KM
-    scan_period_s: Annotated[float, Field(gt=0)] = 10.0
+    name: Annotated[str, Field(max_length=100)] = ""
+    north_km: LocalKm
+    east_km: LocalKm
+    up_km: Annotated[float, Field(ge=-1, le=30)] = 0.0
+    engagement_radius_km: Annotated[float, Field(gt=0, le=1000)] = DEFAULT_ENGAGEMENT_RADIUS_KM
+    scan_period_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
 
 
 class RoutePoint(_Strict):
     """A waypoint of the coarse route (base, waypoints, targets)."""
 
-    name: str = ""
-    north_km: float
-    east_km: float
+    name: Annotated[str, Field(max_length=100)] = ""
+    north_km: LocalKm
+    east_km: LocalKm
 
 
 class Objective(_Strict):
@@ -79,10 +92,10 @@ class Objective(_Strict):
     """
 
     kind: Literal["risk", "paper"] = "risk"
-    time_weight: Annotated[float, Field(ge=0)] = 1.0
-    risk_weight: Annotated[float, Field(ge=0)] = 3000.0
-    speed_weight: Annotated[float, Field(ge=0)] = 0.0
-    pnd_weight: Annotated[float, Field(ge=0)] = 0.5
+    time_weight: Annotated[float, Field(ge=0, le=1e9)] = 1.0
+    risk_weight: Annotated[float, Field(ge=0, le=1e9)] = 3000.0
+    speed_weight: Annotated[float, Field(ge=0, le=1e9)] = 0.0
+    pnd_weight: Annotated[float, Field(ge=0, le=1e9)] = 0.5
 
 
 class Temporal(_Strict):
@@ -102,15 +115,28 @@ class SolverOptions(_Strict):
     smoothness: Annotated[int, Field(ge=1, le=7)] = 4
     collocation_points: Annotated[int, Field(ge=10, le=1000)] = 50
     constraint_points: Annotated[int, Field(ge=10, le=2000)] = 100
-    corridor_km: Annotated[float, Field(gt=0)] = 80.0
-    final_radius_km: Annotated[float, Field(gt=0)] = 0.5
+    corridor_km: Annotated[float, Field(gt=0, le=10_000)] = 80.0
+    final_radius_km: Annotated[float, Field(gt=0, le=1000)] = 0.5
     final_heading_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 60.0
-    max_iterations: Annotated[int, Field(ge=1)] = 500
-    max_wall_time_s: Annotated[float, Field(gt=0)] = 5.0
+    max_iterations: Annotated[int, Field(ge=1, le=100_000)] = 500
+    max_wall_time_s: Annotated[float, Field(gt=0, le=3600)] = 5.0
     multistart: bool = True
     #: Initial guesses solved at the same time (threads; CasADi releases the GIL while solving).
     parallel_starts: Annotated[int, Field(ge=1, le=64)] = 2
+    #: Extra IPOPT options, limited to :data:`IPOPT_OPTIONS` (no file output, no other solver).
     ipopt: dict[str, float | int | str] = Field(default_factory=dict)
+
+    @field_validator("ipopt")
+    @classmethod
+    def _known_ipopt_options(
+        cls, value: dict[str, float | int | str]
+    ) -> dict[str, float | int | str]:
+        unknown = sorted(set(value) - IPOPT_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"solver.ipopt: got option(s) {unknown}, expected only {sorted(IPOPT_OPTIONS)}"
+            )
+        return value
 
     @model_validator(mode="after")
     def _smoothness_below_order(self) -> SolverOptions:
@@ -124,11 +150,11 @@ class SolverOptions(_Strict):
 class Scenario(_Strict):
     """A mission: origin, vehicle, radars, coarse route and how to plan it."""
 
-    name: str = "scenario"
+    name: Annotated[str, Field(max_length=200)] = "scenario"
     origin: Origin
     vehicle: Vehicle
-    radars: list[Radar] = Field(default_factory=list)
-    route: Annotated[list[RoutePoint], Field(min_length=2)]
+    radars: Annotated[list[Radar], Field(max_length=50)] = Field(default_factory=list)
+    route: Annotated[list[RoutePoint], Field(min_length=2, max_length=200)]
     objective: Objective = Field(default_factory=Objective)
     temporal: Temporal = Field(default_factory=Temporal)
     solver: SolverOptions = Field(default_factory=SolverOptions)

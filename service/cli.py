@@ -87,8 +87,8 @@ def _plan(args: argparse.Namespace) -> int:
         return 2
     with tqdm(desc=f"planning {scenario.name}", unit="solve") as bar:
 
-        def progress(what: str) -> None:
-            bar.set_postfix_str(what)
+        def progress(what: object) -> None:
+            bar.set_postfix_str(str(what))
             bar.update(1)
 
         plan = plan_mission(scenario, progress)
@@ -212,6 +212,34 @@ def _mock_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    settings = Settings()
+    app = create_app(settings)
+    base = f"http://{args.host}:{args.port}"
+    token_note = (
+        "with the token in LOWOBS_API_TOKEN"
+        if settings.api_token
+        else "set LOWOBS_API_TOKEN first: without it every POST answers 401"
+    )
+    print(
+        f"lowobs serving on {base} (data in {settings.data_dir}); built-in scenarios: "
+        f"curl {base}/v1/scenarios\n"
+        f"  plan one ({token_note}):\n"
+        f"  curl {base}/v1/scenarios/fig7 | curl -X POST"
+        " -H \"Authorization: Bearer $LOWOBS_API_TOKEN\" -H 'Content-Type: application/json'"
+        f" --data-binary @- {base}/v1/plans\n"
+        f"  API docs: {base}/docs",
+        flush=True,
+    )
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser of the ``lowobs`` command."""
     parser = argparse.ArgumentParser(
@@ -276,6 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
     mock.add_argument("--exit-when-complete", action="store_true")
     mock.add_argument("--signing-passphrase")
     mock.set_defaults(handler=_mock_vehicle)
+
+    serve = commands.add_parser("serve", help="run the HTTP API (uvicorn)")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8080)
+    serve.set_defaults(handler=_serve)
     return parser
 
 

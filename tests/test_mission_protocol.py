@@ -308,3 +308,28 @@ def test_mavproxy_loads_our_wpl_and_uploads_it_to_the_mock(
             proc.terminate()
             proc.communicate(timeout=20)
         assert compare_missions(conversion.items, vehicle.mission) == []
+
+
+def test_an_upload_cut_off_midway_leaves_the_previous_mission() -> None:
+    """The link dies during an upload: the uploader times out, the vehicle keeps what it had."""
+    first, second = waypoints(10), waypoints(200)
+    vehicle_port = free_udp_port()
+    config = VehicleConfig(item_timeout_s=0.02)
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", config) as vehicle,
+        LossyRelay(vehicle_port, LossModel(loss=0.0, duplicate=0.0, reorder=0.0)) as relay,
+        MavlinkLink(f"udpout:127.0.0.1:{relay.listen_port}") as link,
+    ):
+        link.wait_heartbeat(5.0)
+        client = MissionClient(link, FAST)
+        client.upload(first)
+
+        def cut(done: int, total: int) -> None:
+            if done == 50:
+                relay.model = LossModel(loss=0.999999, duplicate=0.0, reorder=0.0)
+
+        with pytest.raises(MissionTimeoutError):
+            client.upload(second, progress=cut)
+        time.sleep(0.3)  # the vehicle gives up after its own retries
+        assert vehicle.mission == first
+        assert any("abandoned" in event for event in vehicle.events)

@@ -1,0 +1,33 @@
+# lowobs service image: multi-stage, slim, non-root, no torch, with a HEALTHCHECK.
+# The default base is the public Debian image; where no registry is reachable, build one with
+# debootstrap and pass it as BASE_IMAGE (docker/smoke.sh does that).
+ARG BASE_IMAGE=docker.io/library/python:3.11-slim-bookworm
+
+FROM ${BASE_IMAGE} AS build
+ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
+WORKDIR /src
+COPY pyproject.toml README.md ./
+COPY planner ./planner
+COPY service ./service
+COPY sitl_mock ./sitl_mock
+# The runtime dependencies only (no [dev], no [train]: torch stays out of the image).
+RUN python3 -m venv /opt/lowobs \
+ && /opt/lowobs/bin/pip install -q --upgrade pip \
+ && /opt/lowobs/bin/pip install -q . \
+ && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.app" \
+ && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null
+
+FROM ${BASE_IMAGE}
+COPY --from=build /opt/lowobs /opt/lowobs
+RUN (getent group lowobs || groupadd --system lowobs) \
+ && (id lowobs || useradd --system --gid lowobs --home-dir /var/lib/lowobs --create-home lowobs) \
+ && mkdir -p /var/lib/lowobs/data && chown -R lowobs:lowobs /var/lib/lowobs
+USER lowobs
+WORKDIR /var/lib/lowobs
+ENV PATH=/opt/lowobs/bin:$PATH \
+    LOWOBS_DATA_DIR=/var/lib/lowobs/data \
+    PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1
+EXPOSE 8080
+HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
+  CMD ["python3", "-c", "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8080/healthz', timeout=2).status == 200 else 1)"]
+CMD ["lowobs", "serve", "--host", "0.0.0.0", "--port", "8080"]

@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Build the lowobs image with podman, run the service beside a mock vehicle (two containers),
+# plan fig7 and upload it through the API. Follows the podman recipe of FACTS.md (no registry:
+# a Debian base made with debootstrap; vfs storage; runc; host network).
+# Usage: bash docker/smoke.sh   (root; installs podman, runc and debootstrap with apt if missing)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if ! command -v podman >/dev/null || ! command -v debootstrap >/dev/null; then
+  apt-get install -y -q podman runc debootstrap >/dev/null
+fi
+state=${LOWOBS_SMOKE_DIR:-/tmp/lowobs-smoke}
+mkdir -p "$state"
+export CONTAINERS_CONF="$state/containers.conf"
+printf '[containers]\ndefault_ulimits = []\n[engine]\ncgroup_manager = "cgroupfs"\n' > "$CONTAINERS_CONF"
+P=(podman --storage-driver=vfs)
+if ! "${P[@]}" image exists localhost/deb-base:bookworm; then
+  rm -rf "$state/rootfs"
+  debootstrap --variant=minbase --include=python3,python3-venv,ca-certificates bookworm \
+    "$state/rootfs" >/dev/null
+  tar -C "$state/rootfs" -c . | "${P[@]}" import - localhost/deb-base:bookworm >/dev/null
+fi
+"${P[@]}" build -q --build-arg BASE_IMAGE=localhost/deb-base:bookworm \
+  -v /etc/ssl/certs:/etc/ssl/certs:ro --network=host -t localhost/lowobs:latest -f docker/Dockerfile .
+size=$("${P[@]}" image inspect localhost/lowobs:latest --format '{{.Size}}')
+echo "image localhost/lowobs:latest: $((size / 1000000)) MB"
+
+free_port() { python3 -c 'import socket; s=socket.socket(socket.AF_INET, socket.SOCK_'"$1"'); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+vport=$(free_port DGRAM); aport=$(free_port STREAM)
+token=$(python3 -c 'import secrets; print(secrets.token_hex(16))')
+cleanup() { "${P[@]}" rm -f -t 2 lowobs-smoke-api lowobs-smoke-vehicle >/dev/null 2>&1 || true; }
+trap cleanup EXIT
+cleanup
+"${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-vehicle localhost/lowobs:latest \
+  lowobs mock-vehicle --connection "udpin:127.0.0.1:$vport" --time-scale 200 >/dev/null
+"${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-api \
+  -e LOWOBS_API_TOKEN="$token" -e LOWOBS_UPLOAD_ALLOWLIST="udpout:127.0.0.1:$vport" \
+  localhost/lowobs:latest lowobs serve --host 127.0.0.1 --port "$aport" >/dev/null
+for _ in $(seq 120); do
+  if python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$aport/readyz', timeout=1)" 2>/dev/null; then break; fi
+  sleep 0.5
+done
+uid=$("${P[@]}" exec lowobs-smoke-api id -u)
+[ "$uid" != 0 ] || { echo "the service runs as root" >&2; exit 1; }
+if "${P[@]}" exec lowobs-smoke-api python3 -c 'import torch' 2>/dev/null; then
+  echo "torch is in the image" >&2; exit 1
+fi
+"${P[@]}" healthcheck run lowobs-smoke-api && echo "HEALTHCHECK: healthy"
+python3 docker/smoke_client.py "http://127.0.0.1:$aport" "$token" "udpout:127.0.0.1:$vport"

@@ -1,0 +1,286 @@
+"""Planning jobs: a bounded queue in front of long-lived worker processes.
+
+Solves are CPU-bound, so they run outside the event loop, each worker a separate process (spawned,
+so no lock or thread of the server is inherited) that keeps its compiled NLPs between jobs. The
+parent dispatches jobs one at a time to idle workers over pipes and reads their progress back.
+Cancellation and the per-job time limit are cooperative first (the worker checks a shared flag and
+its deadline at every multi-start) and enforced after a grace period by terminating the worker,
+which is then replaced. Every state change goes to the store before anyone is told.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import multiprocessing.connection as mpc
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from service.store import Store
+
+log = logging.getLogger("lowobs.jobs")
+#: Seconds a worker gets to stop on its own after a cancel or its time limit before it is killed.
+GRACE_S = 15.0
+
+
+class QueueFullError(Exception):
+    """No room for another job; retry after ``retry_after_s``."""
+
+    def __init__(self, retry_after_s: int) -> None:
+        super().__init__(f"the planning queue is full; retry after {retry_after_s} s")
+        self.retry_after_s = retry_after_s
+
+
+class _StopError(Exception):
+    """Raised inside a worker to abandon its job (cancelled or out of time)."""
+
+
+def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
+    """Worker process: plan each job received on ``conn`` and report back."""
+    from planner.mission import PlanProgress, plan_mission
+    from planner.scenario import Scenario
+
+    while True:
+        task = conn.recv()
+        if task is None:
+            return
+        job_id, document, time_limit_s = task  # the parent cleared ``cancel`` before sending
+        deadline = time.monotonic() + time_limit_s
+
+        def progress(
+            p: PlanProgress,
+            job_id: str = job_id,
+            deadline: float = deadline,
+            limit_s: float = time_limit_s,
+        ) -> None:
+            conn.send(("progress", job_id, {
+                "legs_done": p.leg + (1 if p.starts_done == p.starts else 0), "legs": p.legs,
+                "leg": p.leg + 1, "starts_done": p.starts_done, "starts": p.starts,
+            }))  # fmt: skip
+            if cancel.is_set():
+                raise _StopError("cancelled")
+            if time.monotonic() > deadline:
+                raise _StopError(f"time limit of {limit_s:.0f} s exceeded")
+
+        try:
+            scenario = Scenario.model_validate(document)
+            started = time.monotonic()
+            plan = plan_mission(scenario, progress)
+            result = plan.to_json()
+            result["planning_time_s"] = time.monotonic() - started
+            conn.send(("succeeded", job_id, result))
+        except _StopError as stop:
+            conn.send(("cancelled" if str(stop) == "cancelled" else "failed", job_id, str(stop)))
+        except Exception as exc:  # reported as the job's error, the worker lives on
+            conn.send(("failed", job_id, f"{type(exc).__name__}: {exc}"))
+
+
+@dataclass
+class _Worker:
+    process: Any
+    conn: mpc.Connection
+    cancel: Any
+    job_id: str | None = None
+    started: float = 0.0
+    time_limit_s: float = 0.0
+    stop_requested: float | None = None
+
+
+class PlanningPool:
+    """Queue + workers. Start with :meth:`start`, stop with :meth:`shutdown`.
+
+    Parameters
+    ----------
+    store
+        Where jobs live; the pool reads queued jobs from it on start (after recovery).
+    workers, queue_size, time_limit_s
+        Worker processes, jobs that may wait beyond those running, per-job limit.
+    on_change
+        Called (job id, new status) after each status change is stored (metrics, logs).
+    """
+
+    def __init__(
+        self,
+        store: Store,
+        workers: int,
+        queue_size: int,
+        time_limit_s: float,
+        on_change: Callable[[str, str], None] | None = None,
+    ) -> None:
+        self.store = store
+        self.n_workers = workers
+        self.queue_size = queue_size
+        self.time_limit_s = time_limit_s
+        self.on_change = on_change or (lambda job_id, status: None)
+        self._ctx = mp.get_context("spawn")
+        self._queue: deque[str] = deque()
+        self._lock = threading.Lock()
+        self._workers: list[_Worker] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="planning-pool", daemon=True)
+        self._recent_s: deque[float] = deque(maxlen=20)
+
+    # -- lifecycle -------------------------------------------------------------------------------
+    def _spawn(self) -> _Worker:
+        parent, child = self._ctx.Pipe()
+        cancel = self._ctx.Event()
+        process = self._ctx.Process(
+            target=_worker_main, args=(child, cancel), name="lowobs-planner", daemon=True
+        )
+        process.start()
+        child.close()
+        return _Worker(process, parent, cancel)
+
+    def start(self) -> None:
+        """Start the workers and queue every job the store holds as queued."""
+        self._workers = [self._spawn() for _ in range(self.n_workers)]
+        with self._lock:
+            for job in self.store.jobs_with_status("queued"):
+                self._queue.append(job.id)
+        self._thread.start()
+
+    def shutdown(self) -> None:
+        """Stop dispatching and end the workers (running jobs stay 'running' for recovery)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        for worker in self._workers:
+            try:
+                worker.conn.send(None)
+            except OSError:
+                pass
+            worker.process.join(timeout=2.0)
+            if worker.process.is_alive():
+                worker.process.terminate()
+                worker.process.join(timeout=2.0)
+
+    @property
+    def ready(self) -> bool:
+        """Every worker process is alive."""
+        return bool(self._workers) and all(w.process.is_alive() for w in self._workers)
+
+    # -- queue -----------------------------------------------------------------------------------
+    def depth(self) -> tuple[int, int]:
+        """(queued, running) job counts."""
+        with self._lock:
+            return len(self._queue), sum(w.job_id is not None for w in self._workers)
+
+    def admit(self) -> None:
+        """Raise :class:`QueueFullError` when no job can be accepted now."""
+        queued, running = self.depth()
+        if queued >= self.queue_size + (self.n_workers - running):
+            typical = sorted(self._recent_s)[len(self._recent_s) // 2] if self._recent_s else 5.0
+            raise QueueFullError(max(1, round(typical * (queued + 1) / self.n_workers)))
+
+    def submit(self, job_id: str) -> None:
+        """Queue a job the store already holds as queued."""
+        with self._lock:
+            self._queue.append(job_id)
+
+    def cancel(self, job_id: str) -> bool:
+        """Cancel a queued or running job; False if it is neither."""
+        with self._lock:
+            if job_id in self._queue:
+                self._queue.remove(job_id)
+                self._finish(job_id, "cancelled", error="cancelled before it started")
+                return True
+            for worker in self._workers:
+                if worker.job_id == job_id:
+                    worker.cancel.set()
+                    worker.stop_requested = time.monotonic()
+                    return True
+        return False
+
+    # -- the loop --------------------------------------------------------------------------------
+    def _finish(
+        self, job_id: str, status: str, result: Any = None, error: str | None = None
+    ) -> None:
+        self.store.update_job(
+            job_id, status=status, finished_at=time.time(), result=result, error=error
+        )
+        self.on_change(job_id, status)
+
+    def _dispatch(self) -> None:
+        with self._lock:
+            for worker in self._workers:
+                if worker.job_id is None and self._queue:
+                    job_id = self._queue.popleft()
+                    job = self.store.get_job(job_id)
+                    if job is None or job.status != "queued":
+                        continue
+                    self.store.update_job(
+                        job_id, status="running", started_at=time.time(),
+                        attempts=job.attempts + 1,
+                    )  # fmt: skip
+                    self.on_change(job_id, "running")
+                    worker.job_id, worker.started = job_id, time.monotonic()
+                    worker.time_limit_s, worker.stop_requested = self.time_limit_s, None
+                    # Cleared here, not in the worker: a cancel that arrives while the worker is
+                    # still starting up must not be wiped when it picks the job up.
+                    worker.cancel.clear()
+                    worker.conn.send((job_id, job.scenario, self.time_limit_s))
+
+    def _receive(self, worker: _Worker) -> None:
+        kind, job_id, payload = worker.conn.recv()
+        if job_id != worker.job_id:
+            return
+        if kind == "progress":
+            self.store.update_job(job_id, progress=payload)
+            return
+        self._recent_s.append(time.monotonic() - worker.started)
+        if kind == "succeeded":
+            self._finish(job_id, "succeeded", result=payload)
+        else:
+            self._finish(job_id, kind, error=str(payload))
+        worker.job_id = None
+
+    def _enforce(self, worker: _Worker) -> None:
+        """Kill a worker that overran its limit or ignored a cancel past the grace period."""
+        now = time.monotonic()
+        if worker.job_id is None:
+            return
+        if worker.stop_requested is None and now - worker.started > worker.time_limit_s:
+            worker.cancel.set()
+            worker.stop_requested = now
+        if worker.stop_requested is not None and now - worker.stop_requested > GRACE_S:
+            job_id, cancelled = worker.job_id, now - worker.started <= worker.time_limit_s
+            worker.process.terminate()
+            worker.process.join(timeout=2.0)
+            self._finish(
+                job_id, "cancelled" if cancelled else "failed",
+                error="cancelled (worker stopped)" if cancelled
+                else f"time limit of {worker.time_limit_s:.0f} s exceeded (worker stopped)",
+            )  # fmt: skip
+            self._replace(worker)
+
+    def _replace(self, worker: _Worker) -> None:
+        fresh = self._spawn()
+        with self._lock:
+            self._workers[self._workers.index(worker)] = fresh
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self._dispatch()
+            conns = [w.conn for w in self._workers]
+            try:
+                ready = mpc.wait(conns, timeout=0.2)
+            except OSError:
+                ready = []
+            for worker in list(self._workers):
+                if worker.conn in ready:
+                    try:
+                        self._receive(worker)
+                    except (EOFError, OSError):
+                        if worker.job_id is not None:
+                            self._finish(worker.job_id, "failed", error="worker process died")
+                        self._replace(worker)
+                        continue
+                elif not worker.process.is_alive():
+                    if worker.job_id is not None:
+                        self._finish(worker.job_id, "failed", error="worker process died")
+                    self._replace(worker)
+                    continue
+                self._enforce(worker)

@@ -1,0 +1,242 @@
+"""Persistence of planning jobs and uploads: an interface and its SQLite implementation.
+
+Everything accepted is written before it is acknowledged, so a restart loses nothing: jobs that
+were running when the process died are re-queued once (``attempts`` counts starts) and marked
+failed with a reason after that.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+UploadStatus = Literal["queued", "running", "succeeded", "failed"]
+FINAL_JOB_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
+#: A job interrupted by a restart this many times is not tried again.
+MAX_ATTEMPTS = 2
+
+
+@dataclass
+class JobRecord:
+    """One planning job as stored."""
+
+    id: str
+    status: JobStatus
+    scenario: dict[str, Any]
+    created_at: float
+    attempts: int = 0
+    started_at: float | None = None
+    finished_at: float | None = None
+    progress: dict[str, Any] = field(default_factory=dict)
+    result: dict[str, Any] | None = None
+    error: str | None = None
+
+
+@dataclass
+class UploadRecord:
+    """One upload of a job's mission to a vehicle."""
+
+    id: str
+    job_id: str
+    status: UploadStatus
+    request: dict[str, Any]
+    created_at: float
+    finished_at: float | None = None
+    outcome: dict[str, Any] | None = None
+    error: str | None = None
+
+
+class Store(Protocol):
+    """What the service needs from persistence."""
+
+    def create_job(self, scenario: dict[str, Any]) -> JobRecord:
+        """Persist a new queued job."""
+
+    def get_job(self, job_id: str) -> JobRecord | None:
+        """Return a job, or None."""
+
+    def update_job(self, job_id: str, **fields: Any) -> None:
+        """Change some fields of a job."""
+
+    def jobs_with_status(self, *statuses: str) -> list[JobRecord]:
+        """Return the jobs in these states, oldest first."""
+
+    def create_upload(self, job_id: str, request: dict[str, Any]) -> UploadRecord:
+        """Persist a new queued upload."""
+
+    def get_upload(self, upload_id: str) -> UploadRecord | None:
+        """Return an upload, or None."""
+
+    def update_upload(self, upload_id: str, **fields: Any) -> None:
+        """Change some fields of an upload."""
+
+    def uploads_of(self, job_id: str) -> list[UploadRecord]:
+        """Return a job's uploads, oldest first."""
+
+    def recover(self) -> tuple[list[str], list[str]]:
+        """Handle what a dead process left running: return (re-queued, failed) job ids."""
+
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    status TEXT NOT NULL,
+    scenario TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    started_at REAL,
+    finished_at REAL,
+    progress TEXT NOT NULL DEFAULT '{}',
+    result TEXT,
+    error TEXT
+);
+CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_at);
+CREATE TABLE IF NOT EXISTS uploads (
+    id TEXT PRIMARY KEY,
+    job_id TEXT NOT NULL REFERENCES jobs(id),
+    status TEXT NOT NULL,
+    request TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    finished_at REAL,
+    outcome TEXT,
+    error TEXT
+);
+CREATE INDEX IF NOT EXISTS uploads_job ON uploads(job_id, created_at);
+"""
+_JSON_FIELDS = {"scenario", "progress", "result", "request", "outcome"}
+_COLUMNS = {
+    "jobs": {"status", "scenario", "attempts", "started_at", "finished_at", "progress", "result",
+             "error"},
+    "uploads": {"status", "request", "finished_at", "outcome", "error"},
+}  # fmt: skip
+
+
+class SQLiteStore:
+    """:class:`Store` on one SQLite file (WAL; one connection guarded by a lock)."""
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")  # acknowledged means on disk
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db.executescript(_SCHEMA)
+
+    def close(self) -> None:
+        """Close the database."""
+        with self._lock:
+            self._db.close()
+
+    @staticmethod
+    def _decode(row: sqlite3.Row | tuple[Any, ...], names: list[str]) -> dict[str, Any]:
+        out = dict(zip(names, row, strict=True))
+        for key in _JSON_FIELDS & out.keys():
+            if out[key] is not None:
+                out[key] = json.loads(out[key])
+        return out
+
+    def _query(self, sql: str, *args: Any) -> list[dict[str, Any]]:
+        with self._lock:
+            cursor = self._db.execute(sql, args)
+            names = [d[0] for d in cursor.description]
+            return [self._decode(row, names) for row in cursor.fetchall()]
+
+    def _update(self, table: str, key: str, fields: dict[str, Any]) -> None:
+        if not fields:
+            return
+        unknown = set(fields) - _COLUMNS[table]
+        if unknown:  # column names go into the SQL text, so only known ones may
+            raise ValueError(f"{table}: unknown field(s) {sorted(unknown)}")
+        columns = ", ".join(f"{name} = ?" for name in fields)
+        values = [json.dumps(v) if name in _JSON_FIELDS and v is not None else v
+                  for name, v in fields.items()]  # fmt: skip
+        with self._lock:
+            self._db.execute(f"UPDATE {table} SET {columns} WHERE id = ?", [*values, key])
+
+    def create_job(self, scenario: dict[str, Any]) -> JobRecord:
+        """Persist a new queued job (on disk before this returns)."""
+        job = JobRecord(uuid.uuid4().hex, "queued", scenario, time.time())
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO jobs (id, status, scenario, created_at) VALUES (?, ?, ?, ?)",
+                (job.id, job.status, json.dumps(scenario), job.created_at),
+            )
+        return job
+
+    def get_job(self, job_id: str) -> JobRecord | None:
+        """Return a job, or None."""
+        rows = self._query("SELECT * FROM jobs WHERE id = ?", job_id)
+        return JobRecord(**rows[0]) if rows else None
+
+    def update_job(self, job_id: str, **fields: Any) -> None:
+        """Change some fields of a job."""
+        self._update("jobs", job_id, fields)
+
+    def jobs_with_status(self, *statuses: str) -> list[JobRecord]:
+        """Return the jobs in these states, oldest first."""
+        marks = ", ".join("?" for _ in statuses)
+        rows = self._query(
+            f"SELECT * FROM jobs WHERE status IN ({marks}) ORDER BY created_at",
+            *statuses,
+        )
+        return [JobRecord(**row) for row in rows]
+
+    def create_upload(self, job_id: str, request: dict[str, Any]) -> UploadRecord:
+        """Persist a new queued upload."""
+        upload = UploadRecord(uuid.uuid4().hex, job_id, "queued", request, time.time())
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO uploads (id, job_id, status, request, created_at) "
+                "VALUES (?, ?, ?, ?, ?)",
+                (upload.id, job_id, upload.status, json.dumps(request), upload.created_at),
+            )
+        return upload
+
+    def get_upload(self, upload_id: str) -> UploadRecord | None:
+        """Return an upload, or None."""
+        rows = self._query("SELECT * FROM uploads WHERE id = ?", upload_id)
+        return UploadRecord(**rows[0]) if rows else None
+
+    def update_upload(self, upload_id: str, **fields: Any) -> None:
+        """Change some fields of an upload."""
+        self._update("uploads", upload_id, fields)
+
+    def uploads_of(self, job_id: str) -> list[UploadRecord]:
+        """Return a job's uploads, oldest first."""
+        rows = self._query("SELECT * FROM uploads WHERE job_id = ? ORDER BY created_at", job_id)
+        return [UploadRecord(**row) for row in rows]
+
+    def recover(self) -> tuple[list[str], list[str]]:
+        """Re-queue jobs a dead process left running (once), fail them after that.
+
+        Uploads that were in flight are marked failed: whether the vehicle took the mission is
+        unknown, and re-sending to a vehicle behind the operator's back is not this service's call.
+        """
+        requeued, failed = [], []
+        now = time.time()
+        for job in self.jobs_with_status("running"):
+            if job.attempts < MAX_ATTEMPTS:
+                self.update_job(job.id, status="queued", progress={})
+                requeued.append(job.id)
+            else:
+                self.update_job(
+                    job.id, status="failed", finished_at=now,
+                    error=f"interrupted by a restart {job.attempts} times; not retried",
+                )  # fmt: skip
+                failed.append(job.id)
+        for row in self._query("SELECT id FROM uploads WHERE status IN ('queued', 'running')"):
+            self.update_upload(
+                row["id"], status="failed", finished_at=now,
+                error="interrupted by a service restart; the vehicle's mission is unknown: "
+                "read it back before flying",
+            )  # fmt: skip
+        return requeued, failed

@@ -1,0 +1,226 @@
+"""The HTTP service, end to end: a real uvicorn on 127.0.0.1, a real mock vehicle over UDP."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from planner.scenario import load_scenario
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+from tests.conftest import free_udp_port
+
+TOKEN = "test-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+@contextmanager
+def served(data_dir: Path, allowlist: str = "", **env: str) -> Iterator[httpx.Client]:
+    """Run ``lowobs serve`` in a subprocess until the block ends (SIGTERM, then wait)."""
+    port = _free_tcp_port()
+    environment = {
+        **os.environ, "LOWOBS_API_TOKEN": TOKEN, "LOWOBS_DATA_DIR": str(data_dir),
+        "LOWOBS_UPLOAD_ALLOWLIST": allowlist, "LOWOBS_WORKERS": "2", **env,
+    }  # fmt: skip
+    # The log goes to a file: a pipe nobody reads fills up and blocks the server (seen).
+    log = (data_dir / f"serve-{port}.log").open("w")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "serve", "--port", str(port)],
+        env=environment, stdout=log, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if client.get("/readyz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert proc.poll() is None, (data_dir / f"serve-{port}.log").read_text()
+            time.sleep(0.2)
+        else:
+            raise AssertionError("the service did not become ready in 60 s")
+        client.headers["X-Test-Pid"] = str(proc.pid)
+        yield client
+    finally:
+        client.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        log.close()
+
+
+def _poll(client: httpx.Client, path: str, until: set[str], timeout_s: float) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        body: dict[str, Any] = client.get(path).json()
+        if body["status"] in until or time.monotonic() > deadline:
+            return body
+        time.sleep(0.2)
+
+
+def test_plan_upload_fly_and_history_survive_a_restart(tmp_path: Path) -> None:
+    vehicle_port = free_udp_port()
+    connection = f"udpout:127.0.0.1:{vehicle_port}"
+    scenario = load_scenario("fig9").model_dump(mode="json")
+    with MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", VehicleConfig(time_scale=1000)) as vehicle:
+        with served(tmp_path, allowlist=connection) as client:
+            created = client.post("/v1/plans", json=scenario, headers=AUTH)
+            assert created.status_code == 202
+            job_id = created.json()["id"]
+            assert created.headers["Location"] == f"/v1/plans/{job_id}"
+            job = _poll(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
+            assert job["status"] == "succeeded", job
+            assert job["progress"]["legs_done"] == job["progress"]["legs"] == 6
+            metrics = job["result"]["metrics"]
+            assert (
+                metrics["expected_detections"]
+                < job["result"]["straight_line_metrics"]["expected_detections"]
+            )
+            mission = client.get(f"/v1/plans/{job_id}/mission", params={"profile": "px4"}).json()
+            assert mission["items"] and mission["max_deviation_m"] <= 100.0 + 1e-6
+            for fmt, marker in (("wpl", b"QGC WPL 110"), ("geojson", b"FeatureCollection"),
+                                ("plan", b'"fileType"'), ("png", b"\x89PNG")):  # fmt: skip
+                exported = client.get(f"/v1/plans/{job_id}/export", params={"format": fmt})
+                assert exported.status_code == 200 and marker in exported.content[:200]
+            started = client.post(
+                f"/v1/plans/{job_id}/uploads", headers=AUTH,
+                json={"connection": connection, "profile": "ardupilot", "verify": True,
+                      "start": True},
+            )  # fmt: skip
+            assert started.status_code == 202
+            upload_id = started.json()["id"]
+            upload = _poll(
+                client, f"/v1/plans/{job_id}/uploads/{upload_id}", {"succeeded", "failed"}, 60
+            )
+            assert upload["status"] == "succeeded", upload
+            assert upload["outcome"]["verified"] and upload["outcome"]["started"]
+            assert vehicle.wait_complete(60.0)
+        # A new process on the same data directory reads the history back from SQLite.
+        with served(tmp_path, allowlist=connection) as client:
+            job = client.get(f"/v1/plans/{job_id}").json()
+            assert job["status"] == "succeeded" and job["result"]["legs"]
+            history = client.get(f"/v1/plans/{job_id}/uploads").json()
+            assert [u["id"] for u in history] == [upload_id]
+            assert history[0]["request"]["connection"] == connection
+            assert history[0]["status"] == "succeeded" and history[0]["finished_at"] is not None
+
+
+def test_a_job_survives_the_server_being_killed(tmp_path: Path) -> None:
+    scenario = load_scenario("fig9").model_dump(mode="json")
+    with served(tmp_path) as client:
+        job_id = client.post("/v1/plans", json=scenario, headers=AUTH).json()["id"]
+        _poll(client, f"/v1/plans/{job_id}", {"running"}, 30)
+        os.kill(int(client.headers["X-Test-Pid"]), signal.SIGKILL)
+        time.sleep(0.5)
+    with served(tmp_path) as client:
+        job = _poll(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
+        assert job["status"] == "succeeded"
+        assert job["attempts"] == 2  # the interrupted run and the one after the restart
+
+
+def test_auth_allowlist_and_bad_input(tmp_path: Path) -> None:
+    scenario = load_scenario("fig7").model_dump(mode="json")
+    with served(tmp_path, allowlist="udpout:127.0.0.1:9") as client:
+        assert client.post("/v1/plans", json=scenario).status_code == 401
+        wrong = {"Authorization": "Bearer nope"}
+        assert client.post("/v1/plans", json=scenario, headers=wrong).status_code == 401
+        assert client.delete("/v1/plans/x").status_code == 401
+        assert (
+            client.post("/v1/plans/x/uploads", json={"connection": "udpout:1.2.3.4:5"}).status_code
+            == 401
+        )
+        bad = client.post("/v1/plans", json={**scenario, "vehicle": {**scenario["vehicle"],
+                          "speed_min_km_s": -1}}, headers=AUTH)  # fmt: skip
+        assert bad.status_code == 422
+        assert any("speed_min_km_s" in str(e["loc"]) for e in bad.json()["detail"])
+        unknown = client.post("/v1/plans", json={**scenario, "colour": "red"}, headers=AUTH)
+        assert unknown.status_code == 422 and "colour" in unknown.text
+        big = client.post(
+            "/v1/plans", content=b"{" + b" " * 2_000_000 + b"}", headers={**AUTH,
+            "Content-Type": "application/json"},
+        )  # fmt: skip
+        assert big.status_code == 413
+        job_id = client.post("/v1/plans", json=scenario, headers=AUTH).json()["id"]
+        _poll(client, f"/v1/plans/{job_id}", {"succeeded"}, 60)
+        # Off the allowlist: 403, and no socket: nothing listens on that port to notice, so the
+        # upload history must stay empty (no upload job was even created).
+        listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        listener.bind(("127.0.0.1", 0))
+        listener.settimeout(1.0)
+        off_list = f"udpout:127.0.0.1:{listener.getsockname()[1]}"
+        denied = client.post(
+            f"/v1/plans/{job_id}/uploads", json={"connection": off_list}, headers=AUTH
+        )
+        assert denied.status_code == 403 and "LOWOBS_UPLOAD_ALLOWLIST" in denied.text
+        with pytest.raises(TimeoutError):
+            listener.recv(100)
+        listener.close()
+        assert client.get(f"/v1/plans/{job_id}/uploads").json() == []
+        assert client.get("/v1/scenarios").json() == ["fig7", "fig8", "fig9"]
+        assert client.get("/v1/scenarios/nope").status_code == 404
+        assert "lowobs_http_requests_total" in client.get("/metrics").text
+
+
+def test_cancel_and_full_queue(tmp_path: Path) -> None:
+    scenario = load_scenario("fig9").model_dump(mode="json")
+    with served(tmp_path, LOWOBS_WORKERS="1", LOWOBS_QUEUE_SIZE="1") as client:
+        first = client.post("/v1/plans", json=scenario, headers=AUTH).json()["id"]
+        second = client.post("/v1/plans", json=scenario, headers=AUTH).json()["id"]
+        started = time.monotonic()
+        full = client.post("/v1/plans", json=scenario, headers=AUTH)
+        assert full.status_code == 429 and int(full.headers["Retry-After"]) >= 1
+        assert time.monotonic() - started < 2.0
+        assert client.delete(f"/v1/plans/{second}", headers=AUTH).status_code == 200
+        assert client.get(f"/v1/plans/{second}").json()["status"] == "cancelled"
+        _poll(client, f"/v1/plans/{first}", {"running"}, 30)
+        client.delete(f"/v1/plans/{first}", headers=AUTH)
+        job = _poll(client, f"/v1/plans/{first}", {"cancelled", "failed", "succeeded"}, 40)
+        assert job["status"] == "cancelled"
+
+
+def test_schemathesis_finds_no_server_error(tmp_path: Path) -> None:
+    """Property-based requests from the OpenAPI spec (bounded, seeded): never a 5xx.
+
+    The stateful phase (chains of calls along links) is left out: it queued planning jobs for
+    10 minutes without an end in sight; the three phases run here send about a thousand requests.
+    It found a real 500 when first run: squares of 1e297 km coordinates overflowing in validation,
+    now bounded fields.
+    """
+    schemathesis = Path(sys.executable).with_name("st")
+    with served(
+        tmp_path, allowlist="udpout:127.0.0.1:9", LOWOBS_JOB_TIME_LIMIT_S="5",
+        LOWOBS_QUEUE_SIZE="2",
+    ) as client:  # fmt: skip
+        run = subprocess.run(
+            [
+                str(schemathesis), "run", f"{client.base_url}/openapi.json",
+                "--checks", "not_a_server_error", "--max-examples", "30", "--seed", "1",
+                "--phases", "examples,coverage,fuzzing",
+                "--header", f"Authorization: Bearer {TOKEN}", "--request-timeout", "30",
+            ],
+            capture_output=True, text=True, timeout=600, cwd=tmp_path,
+        )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]

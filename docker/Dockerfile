@@ -19,15 +19,17 @@ RUN python3 -m venv /opt/lowobs \
 
 FROM ${BASE_IMAGE}
 COPY --from=build /opt/lowobs /opt/lowobs
-RUN (getent group lowobs || groupadd --system lowobs) \
- && (id lowobs || useradd --system --gid lowobs --home-dir /var/lib/lowobs --create-home lowobs) \
+RUN (getent group lowobs >/dev/null || groupadd --system lowobs) \
+ && (id lowobs >/dev/null 2>&1 || useradd --system --gid lowobs --home-dir /var/lib/lowobs --create-home lowobs) \
  && mkdir -p /var/lib/lowobs/data && chown -R lowobs:lowobs /var/lib/lowobs
 USER lowobs
 WORKDIR /var/lib/lowobs
 ENV PATH=/opt/lowobs/bin:$PATH \
     LOWOBS_DATA_DIR=/var/lib/lowobs/data \
+    LOWOBS_PORT=8080 \
     PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1
 EXPOSE 8080
 HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \
-  CMD ["python3", "-c", "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8080/healthz', timeout=2).status == 200 else 1)"]
-CMD ["lowobs", "serve", "--host", "0.0.0.0", "--port", "8080"]
+  CMD ["python3", "-c", "import os, sys, urllib.request; url = 'http://127.0.0.1:%s/healthz' % os.environ['LOWOBS_PORT']; sys.exit(0 if urllib.request.urlopen(url, timeout=2).status == 200 else 1)"]
+# --port defaults to $LOWOBS_PORT, which the HEALTHCHECK reads too.
+CMD ["lowobs", "serve", "--host", "0.0.0.0"]

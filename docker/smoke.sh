@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! command -v podman >/dev/null || ! command -v debootstrap >/dev/null; then
-  apt-get install -y -q podman runc debootstrap >/dev/null
+  apt-get install -y -q podman runc debootstrap >/dev/null \
+    || { apt-get update -q >/dev/null && apt-get install -y -q podman runc debootstrap >/dev/null; }
 fi
 state=${LOWOBS_SMOKE_DIR:-/tmp/lowobs-smoke}
 mkdir -p "$state"
@@ -19,22 +20,28 @@ if ! "${P[@]}" image exists localhost/deb-base:bookworm; then
     "$state/rootfs" >/dev/null
   tar -C "$state/rootfs" -c . | "${P[@]}" import - localhost/deb-base:bookworm >/dev/null
 fi
-"${P[@]}" build -q --build-arg BASE_IMAGE=localhost/deb-base:bookworm \
+# docker format: the OCI format has no HEALTHCHECK.
+"${P[@]}" build -q --format docker --build-arg BASE_IMAGE=localhost/deb-base:bookworm \
   -v /etc/ssl/certs:/etc/ssl/certs:ro --network=host -t localhost/lowobs:latest -f docker/Dockerfile .
 size=$("${P[@]}" image inspect localhost/lowobs:latest --format '{{.Size}}')
-echo "image localhost/lowobs:latest: $((size / 1000000)) MB"
+venv=$("${P[@]}" run --rm --runtime runc localhost/lowobs:latest du -sm /opt/lowobs | cut -f1)
+echo "image localhost/lowobs:latest: $((size / 1000000)) MB (the virtual environment: $venv MB)"
 
 free_port() { python3 -c 'import socket; s=socket.socket(socket.AF_INET, socket.SOCK_'"$1"'); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 vport=$(free_port DGRAM); aport=$(free_port STREAM)
 token=$(python3 -c 'import secrets; print(secrets.token_hex(16))')
-cleanup() { "${P[@]}" rm -f -t 2 lowobs-smoke-api lowobs-smoke-vehicle >/dev/null 2>&1 || true; }
+cleanup() {
+  "${P[@]}" rm -f -t 2 lowobs-smoke-api lowobs-smoke-vehicle >/dev/null 2>&1 || true
+  "${P[@]}" image prune -f >/dev/null 2>&1 || true  # vfs keeps every old build in full
+}
 trap cleanup EXIT
 cleanup
 "${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-vehicle localhost/lowobs:latest \
   lowobs mock-vehicle --connection "udpin:127.0.0.1:$vport" --time-scale 200 >/dev/null
-"${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-api \
+# No systemd here to run health checks on a timer: they are run by hand below.
+"${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-api --health-interval=disable \
   -e LOWOBS_API_TOKEN="$token" -e LOWOBS_UPLOAD_ALLOWLIST="udpout:127.0.0.1:$vport" \
-  localhost/lowobs:latest lowobs serve --host 127.0.0.1 --port "$aport" >/dev/null
+  -e LOWOBS_PORT="$aport" localhost/lowobs:latest lowobs serve --host 127.0.0.1 >/dev/null
 for _ in $(seq 120); do
   if python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$aport/readyz', timeout=1)" 2>/dev/null; then break; fi
   sleep 0.5
@@ -44,5 +51,6 @@ uid=$("${P[@]}" exec lowobs-smoke-api id -u)
 if "${P[@]}" exec lowobs-smoke-api python3 -c 'import torch' 2>/dev/null; then
   echo "torch is in the image" >&2; exit 1
 fi
-"${P[@]}" healthcheck run lowobs-smoke-api && echo "HEALTHCHECK: healthy"
+"${P[@]}" healthcheck run lowobs-smoke-api
+echo "HEALTHCHECK: healthy; runs as uid $uid; no torch"
 python3 docker/smoke_client.py "http://127.0.0.1:$aport" "$token" "udpout:127.0.0.1:$vport"

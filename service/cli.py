@@ -307,7 +307,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     serve = commands.add_parser("serve", help="run the HTTP API (uvicorn)")
     serve.add_argument("--host", default="127.0.0.1")
-    serve.add_argument("--port", type=int, default=8080)
+    serve.add_argument(
+        "--port", type=int, default=int(os.environ.get("LOWOBS_PORT", "8080")),
+        help="default: $LOWOBS_PORT or 8080",
+    )  # fmt: skip
     serve.set_defaults(handler=_serve)
     return parser
 

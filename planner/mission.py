@@ -322,16 +322,23 @@ def plan_leg(
 
     candidates: list[tuple[float, Candidate]] = []
     width = max(1, min(scenario.solver.parallel_starts, len(offsets)))
-    with ThreadPoolExecutor(width) if width > 1 else _Inline() as pool:
-        for at in range(0, len(offsets), width):
-            batch = offsets[at : at + width]
-            candidates += zip(batch, pool.map(attempt, batch), strict=True)
-            if progress:
-                progress(
-                    PlanProgress(index, len(scenario.route) - 1, len(candidates), len(offsets))
-                )
-            if any(c[1].success and c[0] <= floor * (1 + 1e-3) for _, c in candidates):
-                break  # nothing can beat this one
+    # All starts are queued at once, so a slow start does not hold a whole batch back; results
+    # are taken in the order of the starts, and once one reaches the floor the rest are dropped:
+    # the chosen plan does not depend on which thread finished first.
+    with ThreadPoolExecutor(width) as pool:
+        futures = [pool.submit(attempt, offset) for offset in offsets]
+        try:
+            for offset, future in zip(offsets, futures, strict=True):
+                candidates.append((offset, future.result()))
+                if progress:
+                    progress(
+                        PlanProgress(index, len(scenario.route) - 1, len(candidates), len(offsets))
+                    )
+                if any(c[1].success and c[0] <= floor * (1 + 1e-3) for _, c in candidates):
+                    break  # nothing can beat this one
+        finally:
+            for future in futures:
+                future.cancel()  # those not started yet
     attempts = [
         Attempt(offset, c[1].ipopt_status, c[1].iterations, c[1].solve_time_s, c[0])
         for offset, c in candidates
@@ -369,20 +376,6 @@ def plan_leg(
         attempts=attempts,
         solution=solution,
     )
-
-
-class _Inline:
-    """The ``map`` of a one-thread pool, run in the calling thread."""
-
-    def __enter__(self) -> _Inline:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    @staticmethod
-    def map(fn: Callable[[float], Any], items: list[float]) -> list[Any]:
-        return [fn(item) for item in items]
 
 
 def plan_mission(scenario: Scenario, progress: Progress | None = None) -> MissionPlan:

@@ -294,17 +294,17 @@ def create_app(settings: Settings | None = None, store: Store | None = None) -> 
                 response: Response = _unauthorized()
             else:
                 response = await call_next(request)
+            route = request.scope.get("route")
+            route_path = getattr(route, "path", "unmatched")
+            requests_total.labels(request.method, route_path, str(response.status_code)).inc()
+            response.headers["X-Request-ID"] = rid
+            log.info(  # inside the context, so the access line carries the request id
+                "%s %s", request.method, request.url.path,
+                extra={"path": route_path, "code": response.status_code,
+                       "duration_ms": round(1000 * (time.perf_counter() - started), 2)},
+            )  # fmt: skip
         finally:
             request_id_var.reset(token)
-        route = request.scope.get("route")
-        route_path = getattr(route, "path", "unmatched")
-        requests_total.labels(request.method, route_path, str(response.status_code)).inc()
-        response.headers["X-Request-ID"] = rid
-        log.info(
-            "%s %s", request.method, request.url.path,
-            extra={"path": route_path, "code": response.status_code,
-                   "duration_ms": round(1000 * (time.perf_counter() - started), 2)},
-        )  # fmt: skip
         return response
 
     def get_job_or_404(plan_id: str) -> JobRecord:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -182,6 +183,12 @@ def test_auth_allowlist_and_bad_input(tmp_path: Path) -> None:
         assert client.get("/v1/scenarios").json() == ["fig7", "fig8", "fig9"]
         assert client.get("/v1/scenarios/nope").status_code == 404
         assert "lowobs_http_requests_total" in client.get("/metrics").text
+        traced = client.get("/v1/scenarios", headers={"X-Request-ID": "trace-me-42"})
+        assert traced.headers["X-Request-ID"] == "trace-me-42"
+        logged = [json.loads(line) for line in (tmp_path.glob("serve-*.log").__next__()
+                  .read_text().splitlines()) if line.startswith("{")]  # fmt: skip
+        assert any(entry.get("request_id") == "trace-me-42" for entry in logged)
+        assert any(entry.get("job_id") == job_id for entry in logged)
 
 
 def test_cancel_and_full_queue(tmp_path: Path) -> None:

@@ -20,8 +20,8 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.mission_raw import MissionRaw
 
-from service.mavlink_link import MavlinkLink, mavlink
-from service.mission_items import MissionItem
+from service.mavlink_link import MavlinkLink
+from service.mission_items import MissionItem, straight_line_items
 from service.mission_protocol import MissionClient
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
@@ -37,23 +37,7 @@ def _port() -> int:
 
 
 def _items() -> list[MissionItem]:
-    return [
-        MissionItem(
-            i,
-            6,
-            mavlink.MAV_CMD_NAV_WAYPOINT,
-            int(i == 0),
-            1,
-            0.0,
-            50.0,
-            0.0,
-            0.0,
-            350_000_000 + 1000 * i,
-            -1_170_000_000 + 700 * i,
-            12_000.0,
-        )
-        for i in range(N_ITEMS)
-    ]
+    return straight_line_items(N_ITEMS)
 
 
 def ours(repeats: int, lossy: bool) -> list[float]:
@@ -78,24 +62,7 @@ def ours(repeats: int, lossy: bool) -> list[float]:
 def mavsdk(repeats: int) -> list[float]:
     """Upload times of MAVSDK's MissionRaw client to the same mock."""
     times = []
-    raw_items = [
-        RawItem(
-            it.seq,
-            it.frame,
-            it.command,
-            it.current,
-            it.autocontinue,
-            it.param1,
-            it.param2,
-            it.param3,
-            it.param4,
-            it.x,
-            it.y,
-            it.z,
-            it.mission_type,
-        )
-        for it in _items()
-    ]
+    raw_items = [RawItem(*it.fields()) for it in _items()]
     for _ in range(repeats):
         port = _port()
         with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig(capacity=1000)) as vehicle:

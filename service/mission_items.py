@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import astuple, dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -59,6 +59,24 @@ class MissionItem:
     y: int
     z: float
     mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @classmethod
+    def of(cls, source: Any) -> MissionItem:
+        """Read the MISSION_ITEM_INT fields of any object that has them.
+
+        A pymavlink MISSION_ITEM_INT, a MAVSDK ``MissionItem`` of either plugin, a stored dict's
+        namespace: one conversion instead of one per peer.
+        """
+        return cls(
+            int(source.seq), int(source.frame), int(source.command), int(source.current),
+            int(source.autocontinue), float(source.param1), float(source.param2),
+            float(source.param3), float(source.param4), int(source.x), int(source.y),
+            float(source.z), int(getattr(source, "mission_type", 0)),
+        )  # fmt: skip
+
+    def fields(self) -> tuple[Any, ...]:
+        """Return the fields in MISSION_ITEM_INT order (seq ... z, mission_type)."""
+        return astuple(self)
 
     @property
     def lat_deg(self) -> float:
@@ -171,6 +189,27 @@ class MissionConversion:
     #: Largest distance (m) of any planned sample from the waypoint polyline.
     max_deviation_m: float
     home: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
+
+
+def straight_line_items(count: int) -> list[MissionItem]:
+    """``count`` NAV_WAYPOINTs on a line near 35 N 117 W at 12 km (protocol tests and benches)."""
+    return [
+        MissionItem(
+            i,
+            MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            MAV_CMD_NAV_WAYPOINT,
+            int(i == 0),
+            1,
+            0.0,
+            50.0,
+            0.0,
+            0.0,
+            350_000_000 + 1000 * i,
+            -1_170_000_000 + 700 * i,
+            12_000.0,
+        )
+        for i in range(count)
+    ]
 
 
 def decimate_leg(samples: TrackSamples, tolerance_m: float) -> list[int]:

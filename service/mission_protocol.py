@@ -267,23 +267,7 @@ class MissionClient:
                 )
                 if int(msg.seq) == seq and getattr(msg, "mission_type", 0) == self.mission_type:
                     break
-            items.append(
-                MissionItem(
-                    int(msg.seq),
-                    int(msg.frame),
-                    int(msg.command),
-                    int(msg.current),
-                    int(msg.autocontinue),
-                    float(msg.param1),
-                    float(msg.param2),
-                    float(msg.param3),
-                    float(msg.param4),
-                    int(msg.x),
-                    int(msg.y),
-                    float(msg.z),
-                    int(getattr(msg, "mission_type", 0)),
-                )
-            )
+            items.append(MissionItem.of(msg))
             if progress:
                 progress(seq + 1, count)
         self.link.send("mission_ack", ts, tc, mavlink.MAV_MISSION_ACCEPTED, self.mission_type)

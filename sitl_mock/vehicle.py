@@ -16,7 +16,7 @@ import json
 import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -285,14 +285,11 @@ class MockVehicle:
             self._request(self._upload_peer, len(upload.items))
 
     def _item_from(self, msg: Any) -> MissionItem:
-        x, y = msg.x, msg.y
-        if msg.get_type() == "MISSION_ITEM" and int(msg.frame) in _GLOBAL_FRAMES:
-            x, y = round(x * 1e7), round(y * 1e7)
-        return MissionItem(
-            int(msg.seq), int(msg.frame), int(msg.command), int(msg.current),
-            int(msg.autocontinue), float(msg.param1), float(msg.param2), float(msg.param3),
-            float(msg.param4), int(x), int(y), float(msg.z), int(getattr(msg, "mission_type", 0)),
-        )  # fmt: skip
+        item = MissionItem.of(msg)
+        if msg.get_type() == "MISSION_ITEM" and item.frame in _GLOBAL_FRAMES:
+            # The legacy float message carries degrees.
+            item = replace(item, x=round(msg.x * 1e7), y=round(msg.y * 1e7))
+        return item
 
     def _rejection(self, item: MissionItem) -> int | None:
         """MAV_MISSION_RESULT for an item this autopilot would refuse, or None."""

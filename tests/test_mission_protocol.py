@@ -19,7 +19,7 @@ import pytest
 from planner.mission import MissionPlan
 from service.mavlink_link import MavlinkLink, mavlink, signing_key
 from service.mission_export import to_wpl
-from service.mission_items import MissionItem, convert_plan
+from service.mission_items import MissionItem, convert_plan, straight_line_items
 from service.mission_protocol import (
     MissionClient,
     MissionRejectedError,
@@ -37,25 +37,9 @@ from tests.conftest import free_udp_port
 FAST = ProtocolTimeouts(reply_s=0.2, item_s=0.02)
 
 
-def waypoints(count: int, frame: int = 6) -> list[MissionItem]:
+def waypoints(count: int) -> list[MissionItem]:
     """``count`` NAV_WAYPOINTs on a line near 35 N 117 W."""
-    return [
-        MissionItem(
-            i,
-            frame,
-            mavlink.MAV_CMD_NAV_WAYPOINT,
-            int(i == 0),
-            1,
-            0.0,
-            50.0,
-            0.0,
-            0.0,
-            350_000_000 + 1000 * i,
-            -1_170_000_000 + 700 * i,
-            12_000.0,
-        )
-        for i in range(count)
-    ]
+    return straight_line_items(count)
 
 
 @contextmanager
@@ -198,24 +182,7 @@ def test_our_uploader_to_mavsdk_mission_raw_server() -> None:
             assert arrived.wait(5.0)
         result, plan = received[0]
         assert int(result) == 1  # MissionRawServerResult.SUCCESS
-        got = [
-            MissionItem(
-                m.seq,
-                m.frame,
-                m.command,
-                m.current,
-                m.autocontinue,
-                m.param1,
-                m.param2,
-                m.param3,
-                m.param4,
-                m.x,
-                m.y,
-                m.z,
-                m.mission_type,
-            )
-            for m in plan.mission_items
-        ]
+        got = [MissionItem.of(m) for m in plan.mission_items]
         assert compare_missions(items, got) == []
     finally:
         server_side.destroy()
@@ -235,46 +202,10 @@ def test_mavsdk_mission_raw_client_to_our_mock() -> None:
             system = ground.first_autopilot(10.0)
             assert system is not None
             raw = MissionRaw(system)
-            raw.upload_mission(
-                [
-                    RawItem(
-                        it.seq,
-                        it.frame,
-                        it.command,
-                        it.current,
-                        it.autocontinue,
-                        it.param1,
-                        it.param2,
-                        it.param3,
-                        it.param4,
-                        it.x,
-                        it.y,
-                        it.z,
-                        it.mission_type,
-                    )
-                    for it in items
-                ]
-            )
+            raw.upload_mission([RawItem(*it.fields()) for it in items])
             assert compare_missions(items, vehicle.mission) == []
             downloaded = raw.download_mission()
-            back = [
-                MissionItem(
-                    m.seq,
-                    m.frame,
-                    m.command,
-                    m.current,
-                    m.autocontinue,
-                    m.param1,
-                    m.param2,
-                    m.param3,
-                    m.param4,
-                    m.x,
-                    m.y,
-                    m.z,
-                    m.mission_type,
-                )
-                for m in downloaded
-            ]
+            back = [MissionItem.of(m) for m in downloaded]
             assert compare_missions(items, back) == []
         finally:
             ground.destroy()

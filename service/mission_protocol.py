@@ -46,6 +46,11 @@ CommandResult = enum.IntEnum(  # type: ignore[misc]
 MAX_RESENDS_PER_MESSAGE = 100
 
 
+def _result_name(results: Any, value: int) -> str:
+    """Enum member name of a result value, or the number itself if the dialect has none."""
+    return str(results(value).name) if value in results._value2member_map_ else str(value)
+
+
 class MissionError(MavlinkError):
     """Base of the mission-protocol errors."""
 
@@ -58,7 +63,7 @@ class MissionRejectedError(MissionError):
     """The vehicle answered with an error MISSION_ACK (final: its mission is unchanged)."""
 
     def __init__(self, operation: str, result: int) -> None:
-        name = MissionResult(result).name if result in MissionResult._value2member_map_ else result
+        name = _result_name(MissionResult, result)
         super().__init__(f"{operation}: vehicle rejected with MAV_MISSION_{name} ({result})")
         self.operation = operation
         self.result = result
@@ -72,7 +77,7 @@ class CommandRejectedError(MissionError):
     """A COMMAND_LONG came back with a result other than ACCEPTED."""
 
     def __init__(self, command: int, result: int) -> None:
-        name = CommandResult(result).name if result in CommandResult._value2member_map_ else result
+        name = _result_name(CommandResult, result)
         super().__init__(f"command {command}: vehicle answered MAV_RESULT_{name} ({result})")
         self.command = command
         self.result = result

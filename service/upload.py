@@ -7,7 +7,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from service.mavlink_link import MavlinkLink
-from service.mission_items import ConversionOptions, MissionConversion, PlannedTrack, convert_plan
+from service.mission_items import (
+    ConversionOptions,
+    MissionConversion,
+    PlannedTrack,
+    Profile,
+    convert_plan,
+)
 from service.mission_protocol import MissionClient, Progress, ProtocolTimeouts, verify
 
 
@@ -32,7 +38,7 @@ class UploadRequest:
     """
 
     connection: str
-    profile: str = "ardupilot"
+    profile: Profile = "ardupilot"
     tolerance_m: float = 100.0
     verify: bool = True
     start: bool = False
@@ -86,7 +92,7 @@ def upload_plan(
     """
     conversion = convert_plan(
         plan,
-        ConversionOptions(profile=request.profile, tolerance_m=request.tolerance_m),  # type: ignore[arg-type]
+        ConversionOptions(profile=request.profile, tolerance_m=request.tolerance_m),
     )
     with MavlinkLink(request.connection, key=request.key) as link:
         link.wait_heartbeat(request.heartbeat_timeout_s)

@@ -32,15 +32,10 @@ GRAVITY_M_S2 = 9.80665
 #: ArduPlane's AUTO custom mode; PX4's AUTO.MISSION (main 4, sub 4 in the top bytes).
 ARDUPLANE_AUTO = 10
 PX4_AUTO_MISSION = (4 << 16) | (4 << 24)
-_NAV_COMMANDS = {
-    mavlink.MAV_CMD_NAV_WAYPOINT,
-    mavlink.MAV_CMD_NAV_LOITER_UNLIM,
-    mavlink.MAV_CMD_NAV_LOITER_TIME,
-    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    mavlink.MAV_CMD_NAV_LAND,
-    mavlink.MAV_CMD_NAV_TAKEOFF,
-}
-_DO_COMMANDS = {mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_JUMP}
+# What the mock flies; anything else is refused (UNSUPPORTED) rather than accepted and then
+# mis-flown (an RTL or LAND item carries no position, so it would be flown to lat/lon 0).
+_NAV_COMMANDS = {mavlink.MAV_CMD_NAV_WAYPOINT}
+_DO_COMMANDS = {mavlink.MAV_CMD_DO_CHANGE_SPEED}
 _GLOBAL_FRAMES = {
     mavlink.MAV_FRAME_GLOBAL,
     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -101,6 +96,8 @@ class _Upload:
     items: list[MissionItem] = field(default_factory=list)
     last_request: float = 0.0
     tries: int = 0
+    #: The message that started or last fed the upload: where re-requests go.
+    peer: Any = None
 
 
 class MockVehicle:
@@ -248,7 +245,7 @@ class MockVehicle:
         self._send_to(msg, "mission_request_int", seq, 0)
         assert self._upload is not None
         self._upload.last_request = time.monotonic()
-        self._upload_peer = msg
+        self._upload.peer = msg
 
     def _on_mission_count(self, msg: Any) -> None:
         count = int(msg.count)
@@ -282,7 +279,7 @@ class MockVehicle:
                 self.events.append(f"upload abandoned at item {len(upload.items)} (mission kept)")
                 self._upload = None
                 return
-            self._request(self._upload_peer, len(upload.items))
+            self._request(upload.peer, len(upload.items))
 
     def _item_from(self, msg: Any) -> MissionItem:
         item = MissionItem.of(msg)

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from planner.mission import leg_boundary, plan_mission, relevant_radars
+from planner.mission import leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
 from planner.transcription import LegProblem, LegShape, LegTranscription, transcription_for
 
@@ -51,13 +51,7 @@ def bench_legs(scenario: Scenario, repeats: int) -> list[dict[str, float | str]]
     rows: list[dict[str, float | str]] = []
     for i, leg in enumerate(plan.legs):
         boundary = leg_boundary(scenario, i, plan.legs[i - 1] if i else None)
-        indices = relevant_radars(scenario, boundary)
-        radars = [scenario.radars[k] for k in indices]
-        if (
-            leg.solution is None
-            or len(leg.solution.x) != transcription_for(_shape(scenario, len(radars))).n_x
-        ):
-            radars = list(scenario.radars)  # the leg was re-solved with every radar
+        radars = [scenario.radars[k] for k in leg.modelled_radars]
         tr = transcription_for(_shape(scenario, len(radars)))
         problem = LegProblem(
             boundary, scenario.vehicle, radars, scenario.objective, scenario.solver,

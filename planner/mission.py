@@ -88,6 +88,8 @@ class LegResult:
     samples: TrackSamples
     metrics: FlightMetrics
     attempts: list[Attempt] = field(default_factory=list)
+    #: Indices of the radars the leg's NLP modelled (all are scored).
+    modelled_radars: list[int] = field(default_factory=list)
     solution: LegSolution | None = field(default=None, repr=False)
 
     def to_json(self) -> dict[str, Any]:
@@ -374,6 +376,7 @@ def plan_leg(
         samples=samples,
         metrics=metrics,
         attempts=attempts,
+        modelled_radars=indices,
         solution=solution,
     )
 

@@ -8,13 +8,13 @@ the ann_log guidance and the smooth zone edge. flatsys runs scipy SLSQP with fin
 gradients; lowobs runs IPOPT with exact derivatives. Each result is scored by the reference
 evaluator.
 
-The common start is lowobs' bowed guess. flatsys' point_to_point takes no initial guess
-(NotImplementedError in 0.10.2): it starts from the minimum-norm coefficients that meet the
-endpoint conditions. So flatsys gets a basis of the *same* 14-dimensional spline space in which one
-B-spline is replaced by the guess curve itself, scaled by 1e3: the guess meets the endpoint
-conditions with coefficient 1e-3 there and 0 elsewhere, so the minimum-norm start is the guess
-(to ~1e-6 km). The endpoint conditions flatsys needs (velocity, and acceleration 0 at both ends)
-are the guess's own; lowobs gets the same initial velocity and keeps its final heading bound.
+The common start is lowobs' bowed guess (flown at constant speed). flatsys' point_to_point takes no
+initial guess (NotImplementedError in 0.10.2): it starts from the minimum-norm coefficients that
+meet the endpoint conditions. So flatsys gets a basis of the *same* 14-dimensional spline space in
+which one B-spline is replaced by the guess curve itself, scaled by 1e3: the guess meets the
+endpoint conditions with coefficient 1e-3 there and 0 elsewhere, so the minimum-norm start is the
+guess, up to flatsys' zero end accelerations (printed: within 10 m). The end velocities flatsys
+needs are the guess's own; lowobs gets the same initial velocity and keeps its final heading bound.
 
 Run: .venv/bin/python bench/bench_flatsys.py   (needs: pip install control)
 """
@@ -22,6 +22,7 @@ Run: .venv/bin/python bench/bench_flatsys.py   (needs: pip install control)
 from __future__ import annotations
 
 import dataclasses
+import statistics
 import time
 from typing import Any
 
@@ -38,6 +39,8 @@ from planner.scenario import load_scenario
 from planner.transcription import ZONE_EDGE_WIDTH_KM, LegProblem, LegShape, LegTranscription
 
 GUESS_SCALE = 1e3
+OURS_REPEATS = 7
+THEIRS_REPEATS = 3
 
 
 class GuessSpanBasis(fs.BasisFamily):  # type: ignore[misc]
@@ -99,10 +102,14 @@ def main() -> None:
     lbx[2 * p] = ubx[2 * p] = theta
     nlpsol = tr.solver(fixed_solver)
     nlpsol(x0=guess, p=tr.parameters(fixed), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)  # warm-up
-    t0 = time.perf_counter()
-    out = nlpsol(x0=guess, p=tr.parameters(fixed), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-    ours_s = time.perf_counter() - t0
+    ours_runs = []
+    for _ in range(OURS_REPEATS):
+        t0 = time.perf_counter()
+        out = nlpsol(x0=guess, p=tr.parameters(fixed), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        ours_runs.append(time.perf_counter() - t0)
+    ours_s = statistics.median(ours_runs)
     ours_status = str(nlpsol.stats()["return_status"])
+    ours_iterations = int(nlpsol.stats()["iter_count"])
     x = np.asarray(out["x"]).ravel()
     ours = dataclasses.replace(
         reference,
@@ -170,13 +177,16 @@ def main() -> None:
             start_states[1] - tr.basis.evaluate(ce, tau_check),
         )
     )
-    t0 = time.perf_counter()
-    trajectory = fs.point_to_point(
-        system, timepts, x0, [0, 0], xf, [0, 0],
-        integral_cost=integrand, basis=basis, trajectory_constraints=[constraint],
-        minimize_method="SLSQP", minimize_options={"maxiter": 300},
-    )  # fmt: skip
-    theirs_s = time.perf_counter() - t0
+    theirs_runs = []
+    for _ in range(THEIRS_REPEATS):
+        t0 = time.perf_counter()
+        trajectory = fs.point_to_point(
+            system, timepts, x0, [0, 0], xf, [0, 0],
+            integral_cost=integrand, basis=basis, trajectory_constraints=[constraint],
+            minimize_method="SLSQP", minimize_options={"maxiter": 300},
+        )  # fmt: skip
+        theirs_runs.append(time.perf_counter() - t0)
+    theirs_s = statistics.median(theirs_runs)
     t = np.unique(np.concatenate([np.arange(0, final_time, 1.0), [final_time]]))
     states, _ = trajectory.eval(t)
     theirs_samples = TrackSamples(t, states[0], states[1], states[2], states[3])
@@ -200,7 +210,14 @@ def main() -> None:
             f"{name:<18}{seconds:>10.3f}{cost:>12.1f}{m.detection_probability:>11.3g}{sep:>12.1f}"
             f"{m.speed_max_km_s:>8.4f}{m.max_curvature_per_km:>8.4f}"
         )
-    print(f"lowobs status: {ours_status}; free-T reference solve: {reference.ipopt_status}")
+    print(
+        f"times are medians of {OURS_REPEATS} (lowobs, NLP {tr.evaluation}) and "
+        f"{THEIRS_REPEATS} (flatsys) runs"
+    )
+    print(
+        f"lowobs status: {ours_status}, {ours_iterations} iterations; free-T reference solve: "
+        f"{reference.ipopt_status}"
+    )
     print(f"flatsys status: {trajectory.success} {getattr(trajectory, 'message', '')}")
     print(
         f"time ratio flatsys / lowobs: {rows[1][1] / rows[0][1]:.1f}x; "

@@ -9,21 +9,35 @@ that plan, with the radars its NLP models:
 - cold, straight: one IPOPT solve from the straight line at top speed;
 - cold, best start: one IPOPT solve from the initial guess that won in the plan;
 - warm: a re-solve from the previous solution after every radar moved by up to 0.5 km.
-Then the whole mission (every multi-start included, NLPs already built) is timed.
+Then the whole mission (every multi-start included, NLPs already built) is timed. Each of these
+runs twice, side by side: with the NLP's functions compiled to C (planner.compiled_nlp) and in
+CasADi's virtual machine. Build times (graph, C source, compile from an empty cache, solver load)
+are a table of their own.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
+import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
 from planner.mission import leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
-from planner.transcription import LegProblem, LegShape, LegTranscription, transcription_for
+from planner.transcription import (
+    LegProblem,
+    LegShape,
+    LegTranscription,
+    clear_transcriptions,
+    transcription_for,
+)
 
 
 def _p90(values: list[float]) -> float:
@@ -36,15 +50,55 @@ def _shape(scenario: Scenario, n_radars: int) -> LegShape:
     )
 
 
-def build_time_s(scenario: Scenario, n_radars: int) -> float:
-    """Time to build a fresh transcription and its IPOPT solver (derivatives included)."""
-    t0 = time.perf_counter()
-    tr = LegTranscription(_shape(scenario, n_radars))
-    tr.solver(scenario.solver)
-    return time.perf_counter() - t0
+@contextmanager
+def evaluation(mode: str, cache: Path | None = None) -> Iterator[None]:
+    """Plan with the NLPs compiled (``compiled``) or in CasADi's virtual machine (``vm``).
+
+    ``cache`` points the compiled libraries at another directory (an empty one measures a
+    compile from scratch). Cached transcriptions are dropped on entry and exit.
+    """
+    saved = {k: os.environ.get(k) for k in ("LOWOBS_NLP_COMPILE", "LOWOBS_NLP_CACHE")}
+    os.environ["LOWOBS_NLP_COMPILE"] = "off" if mode == "vm" else "auto"
+    if cache is not None:
+        os.environ["LOWOBS_NLP_CACHE"] = str(cache)
+    clear_transcriptions()
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        clear_transcriptions()
 
 
-def bench_legs(scenario: Scenario, repeats: int) -> list[dict[str, float | str]]:
+def build_times(scenario: Scenario, n_radars: int) -> dict[str, float | str]:
+    """Times to build a transcription from nothing: graph, C source, compile, solver load."""
+    with tempfile.TemporaryDirectory() as empty, evaluation("compiled", Path(empty)):
+        t0 = time.perf_counter()
+        tr = LegTranscription(_shape(scenario, n_radars))
+        t1 = time.perf_counter()
+        tr.solver(scenario.solver)
+        load_s = time.perf_counter() - t1
+    with evaluation("vm"):
+        t0_vm = time.perf_counter()
+        vm = LegTranscription(_shape(scenario, n_radars))
+        vm.solver(scenario.solver)
+        vm_s = time.perf_counter() - t0_vm
+    return {
+        "case": f"{scenario.guidance}, {n_radars} radar(s)",
+        "graph_s": tr.graph_time_s,
+        "c_source_s": tr.compiled.generate_s,
+        "compile_s": tr.compiled.compile_s,
+        "load_s": load_s,
+        "total_s": t1 - t0 + load_s,
+        "status": tr.compiled.status,
+        "vm_build_s": vm_s,
+    }
+
+
+def bench_legs(scenario: Scenario, repeats: int, mode: str) -> list[dict[str, float | str]]:
     """Cold and warm solve times of every leg of ``scenario``."""
     plan = plan_mission(scenario)
     rng = np.random.default_rng(1)
@@ -83,7 +137,7 @@ def bench_legs(scenario: Scenario, repeats: int) -> list[dict[str, float | str]]
             warm_iters.append(w.iterations)
         rows.append(
             {
-                "case": f"{scenario.name} leg {i + 1} / {scenario.guidance}",
+                "case": f"{scenario.name} leg {i + 1} / {scenario.guidance} / {mode}",
                 "radars": str(len(radars)),
                 "straight_med_s": statistics.median(straight),
                 "best_med_s": statistics.median(best),
@@ -97,17 +151,32 @@ def bench_legs(scenario: Scenario, repeats: int) -> list[dict[str, float | str]]
     return rows
 
 
-def bench_mission(scenario: Scenario) -> tuple[float, str, int]:
-    """Wall time of a whole mission with its NLPs built, leg statuses, number of solves."""
+def bench_mission(scenario: Scenario, repeats: int) -> tuple[float, float, str, int]:
+    """Median and p90 wall time of a whole mission with its NLPs built, statuses, solves."""
     plan_mission(scenario)  # builds (and caches) the transcriptions
-    t0 = time.perf_counter()
-    plan = plan_mission(scenario)
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan = plan_mission(scenario)
+        walls.append(time.perf_counter() - t0)
     return (
-        wall,
+        statistics.median(walls),
+        _p90(walls),
         ",".join(leg.status[:4] for leg in plan.legs),
         sum(len(leg.attempts) for leg in plan.legs),
     )
+
+
+def _table(rows: list[dict[str, float | str]]) -> None:
+    if not rows:
+        return
+    cols = list(rows[0])
+    print(" | ".join(f"{c:>14}" for c in cols))
+    for row in rows:
+        print(
+            " | ".join(f"{v:>14.4f}" if isinstance(v, float) else f"{v:>14}" for v in row.values())
+        )
+    print()
 
 
 def main() -> None:
@@ -116,31 +185,34 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--guidance", nargs="+", default=["ann_log", "ann", "bspline"])
     parser.add_argument("--scenarios", nargs="+", default=["fig7", "fig8", "fig9"])
+    parser.add_argument("--evaluation", nargs="+", default=["compiled", "vm"])
     args = parser.parse_args()
     rows: list[dict[str, float | str]] = []
-    builds: list[tuple[str, float]] = []
-    missions: list[tuple[str, float, str, int]] = []
+    builds: list[dict[str, float | str]] = []
+    missions: list[dict[str, float | str]] = []
     for guidance in args.guidance:
         for name in args.scenarios:
             scenario = load_scenario(name).model_copy(update={"guidance": guidance})
             if name == "fig9":
-                builds += [
-                    (f"{guidance}, {n} radar(s)", build_time_s(scenario, n)) for n in (1, 2, 3)
-                ]
-            rows += bench_legs(scenario, args.repeats)
-            missions.append((f"{name} / {guidance}", *bench_mission(scenario)))
-    cols = list(rows[0])
-    print(" | ".join(f"{c:>14}" for c in cols))
-    for row in rows:
-        print(
-            " | ".join(f"{v:>14.4f}" if isinstance(v, float) else f"{v:>14}" for v in row.values())
-        )
-    print()
-    for case, seconds in builds:
-        print(f"graph + solver build, {case}: {seconds:.2f} s")
-    print()
-    for case, wall, statuses, solves in missions:
-        print(f"mission {case:>16}: {wall:6.2f} s wall, {solves} solves, legs {statuses}")
+                builds += [build_times(scenario, n) for n in (1, 2, 3)]
+            for mode in args.evaluation:
+                with evaluation(mode):
+                    rows += bench_legs(scenario, args.repeats, mode)
+                    median, p90, statuses, solves = bench_mission(scenario, args.repeats)
+                missions.append(
+                    {
+                        "case": f"{name} / {guidance} / {mode}",
+                        "wall_med_s": median,
+                        "wall_p90_s": p90,
+                        "solves": str(solves),
+                        "legs": statuses,
+                    }
+                )
+    _table(rows)
+    print("graph and solver build from an empty cache (compiled) and in the virtual machine")
+    _table(builds)
+    print("whole missions, every multi-start included, NLPs built")
+    _table(missions)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,14 @@ RUN python3 -m venv /opt/lowobs \
  && /opt/lowobs/bin/pip install -q . \
  && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.app" \
  && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null
+# The leg NLPs of the built-in scenarios, compiled to C here (planner/compiled_nlp.py): the image
+# ships the libraries and no compiler; a scenario of another shape is solved in CasADi's virtual
+# machine (about half as fast), which the service logs.
+ENV LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache
+RUN apt-get update -q >/dev/null \
+ && apt-get install -y -q --no-install-recommends gcc libc6-dev >/dev/null \
+ && for s in fig7 fig8 fig9; do /opt/lowobs/bin/lowobs plan "$s" >/dev/null; done \
+ && ls /opt/lowobs/nlp-cache/*.so
 
 FROM ${BASE_IMAGE}
 COPY --from=build /opt/lowobs /opt/lowobs
@@ -25,6 +33,7 @@ RUN (getent group lowobs >/dev/null || groupadd --system lowobs) \
 USER lowobs
 WORKDIR /var/lib/lowobs
 ENV PATH=/opt/lowobs/bin:$PATH \
+    LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache \
     LOWOBS_DATA_DIR=/var/lib/lowobs/data \
     LOWOBS_PORT=8080 \
     PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1

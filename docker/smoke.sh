@@ -52,5 +52,14 @@ if "${P[@]}" exec lowobs-smoke-api python3 -c 'import torch' 2>/dev/null; then
   echo "torch is in the image" >&2; exit 1
 fi
 "${P[@]}" healthcheck run lowobs-smoke-api
+# The built-in scenarios' NLPs were compiled in the build stage; the image has no compiler.
+"${P[@]}" exec lowobs-smoke-api python3 -c '
+import shutil
+from planner.scenario import load_scenario
+from planner.transcription import LegShape, LegTranscription
+s = load_scenario("fig7")
+status = LegTranscription(LegShape.of(2, s.solver, s.guidance, s.objective)).compiled.status
+assert status == "cached" and shutil.which("cc") is None, status
+print("fig7 NLP: compiled library from the image")'
 echo "HEALTHCHECK: healthy; runs as uid $uid; no torch"
 python3 docker/smoke_client.py "http://127.0.0.1:$aport" "$token" "udpout:127.0.0.1:$vport"

@@ -11,6 +11,7 @@ parameters, so one compiled problem serves every leg of the same shape.
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 from collections.abc import Iterator
@@ -21,6 +22,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from planner.compiled_nlp import compile_nlp
 from planner.detection import PD_LOG_CAP
 from planner.flat_basis import FlatBasis, FloatArray
 from planner.geometry import radar_geometry
@@ -47,6 +49,16 @@ class LegShape:
     guidance: str
     objective: str
     temporal_events: int = 0
+
+    @property
+    def identifier(self) -> str:
+        """A C identifier naming this shape (for compiled libraries)."""
+        fields = (
+            f"r{self.n_radars}", f"l{self.intervals}", f"k{self.order}", f"m{self.smoothness}",
+            f"c{self.collocation_points}", f"q{self.constraint_points}", self.guidance,
+            self.objective, f"ev{self.temporal_events}",
+        )  # fmt: skip
+        return "leg_" + "_".join(re.sub(r"\W", "_", f) for f in fields)
 
     @classmethod
     def of(
@@ -221,7 +233,7 @@ class LegTranscription:
         # Corridor on the control polygon: a B-spline lies in the convex hull of its coefficients,
         # so bounding the coefficients' offset bounds the whole curve's (p rows instead of one per
         # point, and no overshoot between points).
-        add("corridor", ((n - start_n) * ue - (e - start_e) * un) / pv("corridor"))
+        add("corridor", (xi_n * ue - xi_e * un) * length / pv("corridor"))
         add(
             "final_position",
             ((n[-1] - end_n) ** 2 + (e[-1] - end_e) ** 2) / pv("final_radius") ** 2,
@@ -278,6 +290,11 @@ class LegTranscription:
         self._nlp = {"x": x, "p": par, "f": cost, "g": ca.vertcat(*g)}
         self.n_x = int(x.numel())
         self.n_g = int(self._nlp["g"].numel())
+        self.graph_time_s = time.perf_counter() - t0
+        #: The NLP's functions as a compiled library (None: CasADi's virtual machine evaluates
+        #: them); compiled once per machine and shape, see planner.compiled_nlp.
+        self.compiled = compile_nlp(self._nlp, shape.identifier)
+        self.library = self.compiled.library
         self._solvers: dict[tuple[tuple[str, Any], ...], list[ca.Function]] = {}
         self._lock = threading.Lock()
         self._build_lock = threading.Lock()
@@ -386,7 +403,7 @@ class LegTranscription:
         put("end_e", boundary.end_km[1])
         put("next_n", boundary.next_direction[0])
         put("next_e", boundary.next_direction[1])
-        heading = self._initial_heading(boundary)
+        heading = self.initial_heading_rad(boundary)
         put("heading_n", math.cos(heading) if heading is not None else 1.0)
         put("heading_e", math.sin(heading) if heading is not None else 0.0)
         v0 = boundary.initial_velocity_km_s
@@ -414,7 +431,8 @@ class LegTranscription:
         return values
 
     @staticmethod
-    def _initial_heading(boundary: LegBoundary) -> float | None:
+    def initial_heading_rad(boundary: LegBoundary) -> float | None:
+        """Heading the leg must start with (from its initial velocity or heading), or None."""
         if boundary.initial_velocity_km_s is not None:
             return math.atan2(boundary.initial_velocity_km_s[1], boundary.initial_velocity_km_s[0])
         return boundary.initial_heading_rad
@@ -433,7 +451,7 @@ class LegTranscription:
             # Low-PND periods (odd) are short (T_{2i+1} << T_{2i}); high-PND ones may fill the leg.
             ubx[2 * p + 1 + i] = problem.temporal.low_pnd_max_fraction if i % 2 else 1.0
         ratio_sq = (vehicle.speed_min_km_s / vehicle.speed_max_km_s) ** 2
-        heading_imposed = self._initial_heading(boundary) is not None
+        heading_imposed = self.initial_heading_rad(boundary) is not None
         v0 = boundary.initial_velocity_km_s
         # The previous leg's end speed may sit a hair outside the bounds (they hold at the
         # constraint points, not between them); an equality outside the bound at the same point
@@ -484,19 +502,28 @@ class LegTranscription:
             "max_wall_time": solver.max_wall_time_s,
             "tol": 1e-6,
             "acceptable_tol": 1e-4,
-            "mu_strategy": "adaptive",
+            # Measured on fig9's 16 starts (compiled functions): adaptive 1,075 iterations /
+            # 3.3 s, monotone 947 / 2.2 s, monotone without MUMPS' scaling (these KKT systems are
+            # already O(1)-scaled) 969 / 1.8 s, the same optima.
+            "mu_strategy": "monotone",
+            "mumps_permuting_scaling": 0,
+            "mumps_scaling": 0,
             **warm_options,
             **solver.ipopt,
         }
 
+    @property
+    def evaluation(self) -> str:
+        """How the NLP's functions are evaluated: ``compiled`` or ``virtual machine``."""
+        return "compiled" if self.library is not None else "virtual machine"
+
     def _new_solver(self, options: dict[str, Any]) -> ca.Function:
-        return ca.nlpsol(
-            "leg",
-            "ipopt",
-            self._nlp,
-            # SX evaluation is several times faster; the B-spline node exists only in MX.
-            {"ipopt": options, "print_time": False, "expand": not self._model._needs_mx},
-        )
+        common: dict[str, Any] = {"ipopt": options, "print_time": False}
+        if self.library is not None:
+            return ca.nlpsol("leg", "ipopt", str(self.library), common)
+        # In the virtual machine SX runs several times faster than MX; the B-spline node exists
+        # only in MX.
+        return ca.nlpsol("leg", "ipopt", self._nlp, {**common, "expand": not self._model._needs_mx})
 
     def solver(self, solver: SolverOptions, warm: bool = False) -> ca.Function:
         """Return an IPOPT solver for these options (built once per option set).
@@ -582,13 +609,17 @@ class LegTranscription:
         (n0, e0), (nf, ef) = boundary.start_km, boundary.end_km
         length = boundary.length_km
         un, ue = (nf - n0) / length, (ef - e0) / length
-        tau = np.linspace(0.0, 1.0, 4 * self.basis.n_coefficients)
-        bow = lateral_offset_km * np.sin(np.pi * tau)
-        north = n0 + tau * (nf - n0) - bow * ue
-        east = e0 + tau * (ef - e0) + bow * un
-        path = float(np.sum(np.hypot(np.diff(north), np.diff(east))))
+        along = np.linspace(0.0, 1.0, 8 * self.basis.n_coefficients)
+        bow = lateral_offset_km * np.sin(np.pi * along)
+        north = n0 + along * (nf - n0) - bow * ue
+        east = e0 + along * (ef - e0) + bow * un
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(north), np.diff(east)))])
+        # Flown at constant speed (tau proportional to arc length): parametrised by ``along``,
+        # a bowed path would be fastest at its ends, 19 % over v_max for fig7's bow, and
+        # IPOPT's first steps would throw the path into the zones to repair that (measured on
+        # the fixed-time flatsys comparison: 114 iterations from the uneven guess).
         return self.initial_point(
-            boundary, north_km=north, east_km=east, tau=tau, theta=path / length
+            boundary, north_km=north, east_km=east, tau=arc / arc[-1], theta=arc[-1] / length
         )
 
     def initial_point(
@@ -618,6 +649,12 @@ class LegTranscription:
 
 _TRANSCRIPTIONS: dict[LegShape, LegTranscription] = {}
 _TRANSCRIPTIONS_LOCK = threading.Lock()
+
+
+def clear_transcriptions() -> None:
+    """Drop every cached transcription; the next use builds afresh (``LOWOBS_NLP_COMPILE``)."""
+    with _TRANSCRIPTIONS_LOCK:
+        _TRANSCRIPTIONS.clear()
 
 
 def transcription_for(shape: LegShape) -> LegTranscription:

@@ -1,0 +1,182 @@
+"""The leg NLP's functions compiled to C and cached on disk, as CasADi's code generation does.
+
+CasADi evaluates a symbolic NLP in its virtual machine; the same functions generated as C and
+compiled run the solve about twice as fast here (fig7 leg: 0.33 -> 0.20 s, the Lagrangian Hessian
+3x faster; ``bench/bench_legs.py`` prints both). Compiling takes seconds (gcc -O1: about 5 s for a
+two-radar leg), so the library is cached under a name that hashes the generated source: a shape is
+compiled once per machine and a changed model (new weights, new CasADi) gets a new library.
+
+Where no C compiler is found, compilation fails or ``LOWOBS_NLP_COMPILE=off``, the solver falls
+back to the virtual machine: slower, same mathematics (results agree to IPOPT's tolerance, not
+bit for bit, since the operations round differently).
+
+Environment
+-----------
+``LOWOBS_NLP_COMPILE``
+    ``auto`` (default: compile when a compiler is found) or ``off``.
+``LOWOBS_NLP_CACHE``
+    Directory of the compiled libraries (default ``$XDG_CACHE_HOME/lowobs/nlp``, else
+    ``~/.cache/lowobs/nlp``).
+``CC``
+    The C compiler (default ``cc``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+log = logging.getLogger(__name__)
+
+#: -O1 runs within a few percent of -O2 on these functions and compiles in about half the time.
+COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
+#: A compile that takes longer than this is abandoned (the virtual machine is used instead).
+COMPILE_TIMEOUT_S = 300.0
+
+
+def cache_dir() -> Path:
+    """Directory of the compiled libraries (``LOWOBS_NLP_CACHE`` or the user's cache)."""
+    configured = os.environ.get("LOWOBS_NLP_CACHE")
+    if configured:
+        return Path(configured)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "lowobs" / "nlp"
+
+
+def compiler() -> str | None:
+    """Path of the C compiler (``$CC``, default ``cc``), or None when none is installed."""
+    mode = os.environ.get("LOWOBS_NLP_COMPILE", "auto")
+    if mode not in ("auto", "off"):
+        raise ValueError(f"LOWOBS_NLP_COMPILE: got {mode!r}, expected 'auto' or 'off'")
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+@dataclass(frozen=True)
+class CompiledNlp:
+    """Outcome of :func:`compile_nlp`.
+
+    Attributes
+    ----------
+    library
+        The shared library, to pass to ``casadi.nlpsol(name, "ipopt", str(library), options)``;
+        None when the virtual machine must evaluate the NLP (see ``status``).
+    status
+        ``compiled`` (this call compiled it), ``cached`` (found on disk), ``off``, ``no compiler``
+        or ``failed: <reason>``.
+    generate_s, compile_s
+        Wall time of writing the C source and of compiling it (0 when cached).
+    """
+
+    library: Path | None
+    status: str
+    generate_s: float = 0.0
+    compile_s: float = 0.0
+
+
+def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
+    """Return a shared library with the NLP's functions for ``nlpsol``, compiling it if needed.
+
+    Parameters
+    ----------
+    nlp
+        The ``{"x", "p", "f", "g"}`` dictionary of MX expressions that ``casadi.nlpsol`` takes.
+    name
+        Readable part of the library's file name, a C identifier (the rest is the source's hash).
+
+    Returns
+    -------
+    CompiledNlp
+        The library or, when none can be had, why (a failure is also logged).
+    """
+    cc = compiler()  # validates LOWOBS_NLP_COMPILE
+    if os.environ.get("LOWOBS_NLP_COMPILE", "auto") == "off":
+        return CompiledNlp(None, "off")
+    directory = cache_dir()
+    with tempfile.TemporaryDirectory(prefix="lowobs-nlp-") as scratch:
+        t0 = time.perf_counter()
+        source = _generate(nlp, name, Path(scratch))
+        # What the library depends on: the source, how it is compiled, for which machine (a
+        # library built elsewhere, e.g. in a container's build stage, is found by this name).
+        stamp = " ".join([*COMPILE_FLAGS, ca.CasadiMeta.version(), platform.machine()])
+        digest = hashlib.sha256(source.read_bytes() + stamp.encode()).hexdigest()[:20]
+        generate_s = time.perf_counter() - t0
+        library = directory / f"{name}-{digest}.so"
+        if library.exists():
+            return CompiledNlp(library, "cached", generate_s)
+        if cc is None:
+            log.info("%s: not in %s and no C compiler: solving in CasADi's virtual machine",
+                     name, directory)  # fmt: skip
+            return CompiledNlp(None, "no compiler", generate_s)
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            return _failed(f"cache directory {directory}: {error}")
+        # One process compiles, others wait for it (a service's workers may meet the same shape).
+        with _locked(directory / ".compile.lock"):
+            if library.exists():
+                return CompiledNlp(library, "cached", generate_s)
+            partial = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}.tmp"
+            t0 = time.perf_counter()
+            try:
+                subprocess.run(
+                    [cc, *COMPILE_FLAGS, str(source), "-o", str(partial)],
+                    check=True,
+                    capture_output=True,
+                    timeout=COMPILE_TIMEOUT_S,
+                )
+                partial.replace(library)  # atomic: readers see all of it or nothing
+            except (OSError, subprocess.SubprocessError) as error:
+                partial.unlink(missing_ok=True)
+                stderr = getattr(error, "stderr", None) or b""
+                return _failed(f"{error} {stderr.decode(errors='replace')[-500:]}".strip())
+            return CompiledNlp(library, "compiled", generate_s, time.perf_counter() - t0)
+
+
+def _failed(reason: str) -> CompiledNlp:
+    log.warning("NLP not compiled (%s): solving in CasADi's virtual machine", reason)
+    return CompiledNlp(None, f"failed: {reason}")
+
+
+#: The functions ``nlpsol`` reads back from a library: the problem and the derivatives IPOPT uses.
+_DERIVATIVES = ("nlp_f", "nlp_g", "nlp_grad", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
+
+
+def _generate(nlp: dict[str, Any], name: str, directory: Path) -> Path:
+    """Write the C source of the NLP's functions into ``directory`` and return its path.
+
+    This is what ``Function.generate_dependencies`` writes, done with a ``CodeGenerator`` so
+    that the file can go to a directory of our choosing (``generate_dependencies`` writes to the
+    working directory, which a multi-threaded service must not change).
+    """
+    symbolic = ca.nlpsol(name, "ipopt", nlp, {"expand": False})
+    generator = ca.CodeGenerator(f"{name}.c")
+    x, p = nlp["x"], nlp["p"]
+    generator.add(ca.Function("nlp", [x, p], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"]))
+    for function in _DERIVATIVES:
+        generator.add(symbolic.get_function(function))
+    return Path(generator.generate(f"{directory}/"))
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    with path.open("a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)

@@ -1,0 +1,113 @@
+"""The compiled NLP library: same functions as the symbolic graph, cached, and a safe fallback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numdifftools as nd
+import numpy as np
+import pytest
+
+from planner.compiled_nlp import compile_nlp
+from planner.mission import leg_boundary
+from planner.scenario import load_scenario
+from planner.transcription import LegProblem, LegShape, LegTranscription
+
+SMALL = {"intervals": 4, "collocation_points": 12, "constraint_points": 12}
+
+
+def _small_leg() -> tuple[LegTranscription, LegProblem]:
+    """fig8's leg on a coarse grid with one radar: quick to compile, every constraint kind."""
+    scenario = load_scenario("fig8")
+    solver = scenario.solver.model_copy(update=SMALL)
+    radars = scenario.radars[1:]
+    shape = LegShape.of(len(radars), solver, scenario.guidance, scenario.objective)
+    boundary = leg_boundary(scenario, 0, None)
+    return LegTranscription(shape), LegProblem(
+        boundary, scenario.vehicle, radars, scenario.objective, solver
+    )
+
+
+@pytest.fixture
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("LOWOBS_NLP_CACHE", str(tmp_path))
+    monkeypatch.setenv("LOWOBS_NLP_COMPILE", "auto")
+    return tmp_path
+
+
+def test_compiled_functions_equal_the_graph_and_the_hessian_matches_differences(
+    cache: Path, rng: np.random.Generator
+) -> None:
+    tr, problem = _small_leg()
+    assert tr.compiled.status == "compiled" and tr.library is not None
+    assert tr.library.parent == cache
+    symbolic = ca.nlpsol("s", "ipopt", tr._nlp, {"expand": False})
+    par = tr.parameters(problem)
+    x = tr.guess(problem.boundary, 20.0) + rng.normal(0, 0.01, tr.n_x)
+    lam_g = rng.normal(0, 1, tr.n_g)
+    for name in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
+        ours = ca.external(name, str(tr.library))
+        theirs = symbolic.get_function(name)
+        args = [x, par, 1.0, lam_g][: ours.n_in()]
+        for a, b in zip(ours.call(args), theirs.call(args), strict=True):
+            np.testing.assert_allclose(
+                np.asarray(ca.densify(a)), np.asarray(ca.densify(b)), rtol=1e-10, atol=1e-12
+            )
+    # The compiled Hessian of the Lagrangian against differences of its compiled gradient.
+    grad_f, jac_g = (
+        ca.external("nlp_grad_f", str(tr.library)),
+        ca.external("nlp_jac_g", str(tr.library)),
+    )
+
+    def lagrangian_gradient(z: np.ndarray) -> np.ndarray:
+        gf = np.asarray(grad_f(z, par)[1]).ravel()
+        jg = np.asarray(ca.densify(jac_g(z, par)[1]))
+        return gf + jg.T @ lam_g
+
+    hess = np.asarray(ca.densify(ca.external("nlp_hess_l", str(tr.library))(x, par, 1.0, lam_g)))
+    hess = np.triu(hess) + np.triu(hess, 1).T if np.allclose(np.tril(hess, -1), 0) else hess
+    fd = nd.Jacobian(lagrangian_gradient, step=1e-6)(x)
+    np.testing.assert_allclose(hess, 0.5 * (fd + fd.T), rtol=1e-4, atol=1e-5)
+
+
+def test_compiled_and_virtual_machine_solves_agree(
+    cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    compiled, problem = _small_leg()
+    monkeypatch.setenv("LOWOBS_NLP_COMPILE", "off")
+    vm, _ = _small_leg()
+    assert (compiled.evaluation, vm.evaluation) == ("compiled", "virtual machine")
+    x0 = compiled.guess(problem.boundary, 20.0)
+    a, b = compiled.solve(problem, x0), vm.solve(problem, x0)
+    assert a.ipopt_status == b.ipopt_status == "Solve_Succeeded"
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    np.testing.assert_allclose(a.coefficients_north, b.coefficients_north, atol=1e-3)  # km
+
+
+def test_a_library_is_compiled_once_and_found_again(cache: Path) -> None:
+    first, _ = _small_leg()
+    second, _ = _small_leg()
+    assert (first.compiled.status, second.compiled.status) == ("compiled", "cached")
+    assert first.library == second.library
+    assert [p.suffix for p in cache.iterdir() if not p.name.startswith(".")] == [".so"]
+
+
+@pytest.mark.parametrize(
+    ("compiler", "status"), [("/nonexistent/cc", "no compiler"), ("false", "failed: ")]
+)
+def test_without_a_working_compiler_the_virtual_machine_solves(
+    cache: Path, monkeypatch: pytest.MonkeyPatch, compiler: str, status: str
+) -> None:
+    monkeypatch.setenv("CC", compiler)
+    tr, problem = _small_leg()
+    assert tr.compiled.status.startswith(status) and tr.library is None
+    assert tr.evaluation == "virtual machine"
+    assert tr.solve(problem, tr.guess(problem.boundary, 20.0)).ipopt_status == "Solve_Succeeded"
+    assert not list(cache.glob("*.so"))
+
+
+def test_the_setting_is_validated(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("LOWOBS_NLP_COMPILE", "always")
+    with pytest.raises(ValueError, match="LOWOBS_NLP_COMPILE: got 'always'"):
+        compile_nlp({}, "x")

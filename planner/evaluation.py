@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import trapezoid
+from scipy.optimize import brentq
 
 from planner.detection import PD_LOG_CAP, engagement_masked_pd
 from planner.geometry import radar_geometry
@@ -245,3 +246,104 @@ def resample_polyline(
     pos = pts[index] + frac[:, None] * seg[index]
     vel = seg[index] / seg_len[index, None] * speed_km_s
     return TrackSamples(t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
+
+
+def turn_then_straight(
+    start_km: tuple[float, float],
+    heading_rad: float,
+    end_km: tuple[float, float],
+    turn_radius_km: float,
+    speed_km_s: float,
+    t0_s: float = 0.0,
+) -> TrackSamples:
+    """Fly to a point from a heading the shortest flyable way: a minimum-radius turn, then straight.
+
+    This is what an aircraft flying a leg "straight" does when it does not already point at the
+    leg's end (as after the previous leg): it turns toward the end at its minimum radius, to
+    whichever side gives the shorter path, then flies the tangent line (the point-reaching case
+    of a Dubins path). Flown at constant ``speed_km_s``, sampled at 1 s and at the end.
+
+    Parameters
+    ----------
+    start_km, end_km
+        (north, east) of the leg's ends.
+    heading_rad
+        Initial heading, clockwise from north.
+    turn_radius_km, speed_km_s
+        Minimum turn radius and the speed flown.
+    t0_s
+        Time of the first sample.
+
+    Returns
+    -------
+    TrackSamples
+        The flight; the plain straight line when the end is ahead, or inside both turn circles
+        (then no tangent exists and the straight line is the only reference).
+    """
+    p0, end = np.asarray(start_km, dtype=float), np.asarray(end_km, dtype=float)
+    radius = turn_radius_km
+    best: tuple[float, float, float] | None = None  # (path length, side, turn angle)
+    for side in (1.0, -1.0):  # +1: right (heading increases), -1: left
+        centre = p0 + side * radius * np.array([-np.sin(heading_rad), np.cos(heading_rad)])
+        if np.hypot(*(end - centre)) <= radius:
+            continue  # the end is inside this turn circle: no tangent from it
+        angle = _turn_angle_to_face(p0, heading_rad, end, radius, side)
+        position = _on_turn(p0, heading_rad, radius, side, angle)
+        length = radius * angle + float(np.hypot(*(end - position)))
+        if best is None or length < best[0]:
+            best = (length, side, angle)
+    if best is None or best[2] == 0.0:
+        return resample_polyline([start_km, end_km], speed_km_s, t0_s)
+    length, side, angle = best
+    duration = length / speed_km_s
+    t = np.unique(np.concatenate([np.arange(0.0, duration, MAX_SAMPLE_SPACING_S), [duration]]))
+    turn_s = radius * angle / speed_km_s
+    in_turn = t < turn_s
+    phi = np.where(in_turn, t * speed_km_s / radius, angle)
+    heading = heading_rad + side * phi
+    pos = np.array([_on_turn(p0, heading_rad, radius, side, a) for a in phi])
+    exit_point = _on_turn(p0, heading_rad, radius, side, angle)
+    direction = (end - exit_point) / np.hypot(*(end - exit_point))
+    pos[~in_turn] = exit_point + (t[~in_turn] - turn_s)[:, None] * speed_km_s * direction
+    vel = np.where(
+        in_turn[:, None],
+        speed_km_s * np.column_stack([np.cos(heading), np.sin(heading)]),
+        speed_km_s * direction,
+    )
+    return TrackSamples(t0_s + t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
+
+
+def _on_turn(p0: FloatArray, heading_rad: float, radius: float, side: float, angle: float) -> Any:
+    """Position after turning ``angle`` (rad) to ``side`` at ``radius`` from ``p0``."""
+    centre = p0 + side * radius * np.array([-np.sin(heading_rad), np.cos(heading_rad)])
+    psi = heading_rad + side * angle
+    return centre + side * radius * np.array([np.sin(psi), -np.cos(psi)])
+
+
+def _turn_angle_to_face(
+    p0: FloatArray, heading_rad: float, end: FloatArray, radius: float, side: float
+) -> float:
+    """Smallest turn angle in [0, 2 pi) after which the heading points at ``end``."""
+
+    def misalignment(angle: float) -> float:
+        psi = heading_rad + side * angle
+        to_end = end - _on_turn(p0, heading_rad, radius, side, angle)
+        return float(np.cos(psi) * to_end[1] - np.sin(psi) * to_end[0])  # cross(heading, to_end)
+
+    def facing(angle: float) -> bool:
+        psi = heading_rad + side * angle
+        to_end = end - _on_turn(p0, heading_rad, radius, side, angle)
+        return float(np.cos(psi) * to_end[0] + np.sin(psi) * to_end[1]) > 0
+
+    if abs(misalignment(0.0)) <= 1e-9 * max(float(np.hypot(*(end - p0))), 1.0) and facing(0.0):
+        return 0.0
+    grid = np.linspace(0.0, 2 * np.pi, 721)
+    values = [misalignment(a) for a in grid]
+    for a, b, fa, fb in zip(grid[:-1], grid[1:], values[:-1], values[1:], strict=True):
+        if fa == 0.0 and facing(a):
+            return float(a)
+        if fa * fb < 0:
+            root = float(brentq(misalignment, a, b, xtol=1e-12))
+            if facing(root):
+                return root
+    raise ValueError(f"end_km: {tuple(end)} cannot be faced from the turn circle")  # unreachable

@@ -16,6 +16,7 @@ from planner.evaluation import (
     resample_polyline,
     score_track,
     time_integral,
+    turn_then_straight,
 )
 from planner.scenario import Scenario
 from planner.transcription import (
@@ -35,7 +36,7 @@ MAX_STARTS = 5
 #: contribution is below e^-20.
 OMITTED_RADAR_MARGIN_KM = 5.0
 
-LegStatus = Literal["succeeded", "failed", "worse_than_straight_line"]
+LegStatus = Literal["succeeded", "straight_line", "failed"]
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,16 @@ class Attempt:
 class LegResult:
     """The chosen solution of one leg, with every attempt that was made.
 
-    ``status`` is ``succeeded`` when IPOPT converged and the result scores no worse than the
-    straight leg on the reference evaluator, ``worse_than_straight_line`` when it converged but
-    scores worse (the samples are still the optimised ones, so that nothing is hidden), and
-    ``failed`` when no start converged (then the samples are those of the best failed attempt,
-    and must not be flown).
+    ``status`` is ``succeeded`` when IPOPT converged and the result scores no worse on the
+    reference evaluator than flying the leg straight from its initial heading (a minimum-radius
+    turn toward the end, then the straight line: :func:`turn_then_straight`; just the straight
+    line when the heading is free); ``straight_line`` when IPOPT converged but that straight
+    flight scores better, so the leg flies it (its samples are the straight flight's, and
+    ``attempts`` keep what the optimiser found); and ``failed`` when no start converged (then the
+    samples are those of the best failed attempt, and must not be flown).
+
+    ``ipopt_status``, ``iterations`` and ``cost`` (the NLP's objective, s) are the chosen
+    solve's; ``final_time_s`` and ``reference_cost`` are the flown samples'.
     """
 
     index: int
@@ -85,6 +91,7 @@ class LegResult:
     cost: float
     reference_cost: float
     straight_line_reference_cost: float
+    turn_then_straight_reference_cost: float
     samples: TrackSamples
     metrics: FlightMetrics
     attempts: list[Attempt] = field(default_factory=list)
@@ -104,11 +111,12 @@ class LegResult:
             "cost": self.cost,
             "event_times_s": (
                 (self.samples.t_s[0] + self.solution.event_times_s).tolist()
-                if self.solution is not None
+                if self.solution is not None and self.status != "straight_line"
                 else []
             ),
             "reference_cost": self.reference_cost,
             "straight_line_reference_cost": self.straight_line_reference_cost,
+            "turn_then_straight_reference_cost": self.turn_then_straight_reference_cost,
             "attempts": [a.__dict__ for a in self.attempts],
             "samples": self.samples.to_json(),
             "metrics": self.metrics.to_json(),
@@ -126,8 +134,8 @@ class MissionPlan:
 
     @property
     def succeeded(self) -> bool:
-        """Every leg converged and beats or equals its straight leg."""
-        return all(leg.status == "succeeded" for leg in self.legs)
+        """Every leg converged and flies the better of its optimum and its straight flight."""
+        return all(leg.status in ("succeeded", "straight_line") for leg in self.legs)
 
     @property
     def samples(self) -> TrackSamples:
@@ -310,14 +318,45 @@ def plan_leg(
     straight = resample_polyline([boundary.start_km, boundary.end_km], vehicle.speed_max_km_s, t0_s)
     straight_metrics = score_track(straight, scenario)
     straight_cost = reference_cost(scenario, straight_metrics, straight)
+    # What the aircraft flies when it flies the leg straight from its initial heading (after the
+    # previous leg it may point elsewhere): the leg's status is judged against this, which it
+    # can actually fly; the plain straight line is reported too.
+    heading = LegTranscription.initial_heading_rad(boundary)
+    flyable = (
+        turn_then_straight(
+            boundary.start_km,
+            heading,
+            boundary.end_km,
+            vehicle.min_turn_radius_km,
+            vehicle.speed_max_km_s,
+            t0_s,
+        )
+        if heading is not None
+        else straight
+    )
+    flyable_metrics = straight_metrics if flyable is straight else score_track(flyable, scenario)
+    flyable_cost = reference_cost(scenario, flyable_metrics, flyable)
     floor = _lower_bound_cost(scenario, boundary)
     problem = LegProblem(
         boundary, vehicle, radars, scenario.objective, scenario.solver, scenario.temporal
     )
     Candidate = tuple[float, LegSolution, TrackSamples, FlightMetrics]
 
+    def initial_guess(offset: float) -> Any:
+        if offset != 0.0 or flyable is straight:
+            return transcription.guess(boundary, offset)
+        # The straight start, flown as the aircraft can from its initial heading.
+        elapsed = flyable.t_s - flyable.t_s[0]
+        return transcription.initial_point(
+            boundary,
+            north_km=flyable.north_km,
+            east_km=flyable.east_km,
+            tau=elapsed / elapsed[-1],
+            theta=float(elapsed[-1]) * vehicle.speed_max_km_s / boundary.length_km,
+        )
+
     def attempt(offset: float) -> Candidate:
-        solution = transcription.solve(problem, transcription.guess(boundary, offset))
+        solution = transcription.solve(problem, initial_guess(offset))
         samples = sample_leg(transcription, solution, t0_s)
         metrics = score_track(samples, scenario)
         return reference_cost(scenario, metrics, samples), solution, samples, metrics
@@ -359,8 +398,12 @@ def plan_leg(
     status: LegStatus
     if best is None:
         status = "failed"
-    elif cost > straight_cost * (1 + 1e-9):
-        status = "worse_than_straight_line"
+    elif cost > flyable_cost * (1 + 1e-9):
+        # The reference evaluator decides: the optimiser's best is worse than just flying the
+        # leg (seen on fig9 leg 5, which starts inside a zone pointing at its radar: the spline
+        # cannot turn as tightly as the minimum-radius arc does).
+        status = "straight_line"
+        cost, samples, metrics = flyable_cost, flyable, flyable_metrics
     else:
         status = "succeeded"
     return LegResult(
@@ -369,10 +412,11 @@ def plan_leg(
         ipopt_status=solution.ipopt_status,
         iterations=solution.iterations,
         solve_time_s=sum(a.solve_time_s for a in attempts),
-        final_time_s=solution.final_time_s,
+        final_time_s=float(samples.t_s[-1] - samples.t_s[0]),
         cost=solution.cost,
         reference_cost=cost,
         straight_line_reference_cost=straight_cost,
+        turn_then_straight_reference_cost=flyable_cost,
         samples=samples,
         metrics=metrics,
         attempts=attempts,

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
 
+from planner.evaluation import turn_then_straight
 from planner.geometry import radar_geometry
 
 
@@ -79,3 +82,37 @@ def test_casadi_matches_numpy_and_its_jacobian_matches_finite_differences(
                 )
             ) / (2 * dp[j])
             np.testing.assert_allclose(jac[:, j], fd, rtol=1e-6, atol=1e-8)
+
+
+def test_turn_then_straight_is_the_tangent_path() -> None:
+    """Heading north at the origin, end 20 km west: a left turn of pi - acos(R / d) about the
+    centre 5 km west, then the tangent of length sqrt(d^2 - R^2) (d = 15 km from the centre)."""
+    radius, speed = 5.0, 0.25
+    flight = turn_then_straight((0.0, 0.0), 0.0, (0.0, -20.0), radius, speed)
+    d = 15.0
+    length = radius * (math.pi - math.acos(radius / d)) + math.sqrt(d**2 - radius**2)
+    assert flight.t_s[-1] == pytest.approx(length / speed, rel=1e-9)
+    assert (flight.north_km[-1], flight.east_km[-1]) == pytest.approx((0.0, -20.0), abs=1e-9)
+    assert flight.heading_rad[0] == pytest.approx(0.0, abs=1e-12)
+    assert np.all(np.diff(flight.t_s) <= 1.0 + 1e-12)
+    np.testing.assert_allclose(flight.speed_km_s, speed, rtol=1e-12)
+    # Positions agree with the velocities (central differences) and stay on the arc's circle
+    # during the turn: the path is flown as sampled.
+    p = np.column_stack([flight.north_km, flight.east_km])
+    v = np.column_stack([flight.velocity_north_km_s, flight.velocity_east_km_s])
+    turn_s = radius * (math.pi - math.acos(radius / d)) / speed
+    on_arc = flight.t_s < turn_s
+    dt = (flight.t_s[2:] - flight.t_s[:-2])[:, None]
+    # Central differences on the arc are short by (v / R)^2 / 6 = 4e-4 of the speed; the one
+    # difference that straddles the end of the turn is left out.
+    same_piece = on_arc[2:] == on_arc[:-2]
+    np.testing.assert_allclose(
+        ((p[2:] - p[:-2]) / dt)[same_piece], v[1:-1][same_piece], atol=1.5e-4
+    )
+    np.testing.assert_allclose(np.hypot(p[on_arc, 0], p[on_arc, 1] + radius), radius, atol=1e-9)
+
+
+def test_turn_then_straight_is_the_straight_line_when_the_end_is_ahead() -> None:
+    flight = turn_then_straight((0.0, 0.0), math.radians(45.0), (10.0, 10.0), 5.0, 0.25)
+    assert flight.t_s[-1] == pytest.approx(math.hypot(10, 10) / 0.25, rel=1e-12)
+    np.testing.assert_allclose(flight.heading_rad, math.radians(45.0), atol=1e-12)

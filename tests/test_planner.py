@@ -10,9 +10,9 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.evaluation import TrackSamples
+from planner.evaluation import TrackSamples, score_track
 from planner.geometry import radar_geometry
-from planner.mission import MissionPlan, leg_boundary, plan_mission
+from planner.mission import MissionPlan, leg_boundary, plan_mission, reference_cost
 from planner.scenario import Scenario, load_scenario
 from planner.transcription import LegProblem, LegShape, LegTranscription
 
@@ -106,11 +106,12 @@ def test_nlp_derivatives_match_finite_differences() -> None:
     np.testing.assert_allclose(jac_g[rows], fd_jac, rtol=1e-5, atol=1e-7)
 
 
-def test_fig9_enters_zones_nose_in_and_leaves_tail_in() -> None:
+def test_fig9_enters_zones_nose_in_and_leaves_tail_in(fig9_plan: MissionPlan) -> None:
     """Sec. V: targets inside zones are reached 'nose-in for entry and tail-in for exit'."""
-    scenario = load_scenario("fig9")
-    plan = plan_mission(scenario)
+    plan = fig9_plan
+    scenario = plan.scenario
     assert all(leg.ipopt_status == "Solve_Succeeded" for leg in plan.legs)
+    assert plan.succeeded, [leg.status for leg in plan.legs]
     samples = plan.samples
     crossings = 0
     for radar in scenario.radars:
@@ -174,3 +175,19 @@ def test_temporal_events_are_consistent_decision_variables() -> None:
 
     fd = nd.Jacobian(constraints_of_events)(x0[columns])
     np.testing.assert_allclose(exact, fd, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", ["fig7", "fig8", "fig9_plan"])
+def test_no_leg_scores_worse_than_flying_it_straight(
+    name: str, request: pytest.FixtureRequest
+) -> None:
+    """Every leg flies the better, by the tables, of its optimum and the straight flight from its
+    initial heading, and the reported costs are the flown samples' own."""
+    plan: MissionPlan = request.getfixturevalue(name)
+    for leg in plan.legs:
+        assert leg.reference_cost <= leg.turn_then_straight_reference_cost * (1 + 1e-9)
+        assert leg.reference_cost == pytest.approx(
+            reference_cost(plan.scenario, score_track(leg.samples, plan.scenario), leg.samples),
+            rel=1e-9,
+        )
+        assert leg.final_time_s == pytest.approx(leg.samples.t_s[-1] - leg.samples.t_s[0])

@@ -183,6 +183,7 @@ def main() -> None:
     """Run the benchmark and print its tables."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--mission-repeats", type=int, default=3)
     parser.add_argument("--guidance", nargs="+", default=["ann_log", "ann", "bspline"])
     parser.add_argument("--scenarios", nargs="+", default=["fig7", "fig8", "fig9"])
     parser.add_argument("--evaluation", nargs="+", default=["compiled", "vm"])
@@ -198,7 +199,7 @@ def main() -> None:
             for mode in args.evaluation:
                 with evaluation(mode):
                     rows += bench_legs(scenario, args.repeats, mode)
-                    median, p90, statuses, solves = bench_mission(scenario, args.repeats)
+                    median, p90, statuses, solves = bench_mission(scenario, args.mission_repeats)
                 missions.append(
                     {
                         "case": f"{name} / {guidance} / {mode}",

@@ -22,7 +22,7 @@ RUN python3 -m venv /opt/lowobs \
 ENV LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache
 RUN apt-get update -q >/dev/null \
  && apt-get install -y -q --no-install-recommends gcc libc6-dev >/dev/null \
- && for s in fig7 fig8 fig9; do /opt/lowobs/bin/lowobs plan "$s" >/dev/null; done \
+ && for s in fig7 fig8 fig9; do /opt/lowobs/bin/lowobs plan "$s" >/dev/null 2>&1 || exit 1; done \
  && ls /opt/lowobs/nlp-cache/*.so
 
 FROM ${BASE_IMAGE}

@@ -347,7 +347,11 @@ class LegTranscription:
                 [
                     # 0.99 PD: a smooth stand-in for the evaluator's min(PD, 0.99).
                     -ca.log(1 - PD_LOG_CAP * pd_zone) / scan,
-                    ca.log(1 - pd_zone),
+                    # 1 - PD itself, not its log: at PD = 1 (a raw network's PD clamps there)
+                    # log(0) = -inf, and reverse mode through the mapped function multiplies
+                    # that output's zero seed by it: NaN gradients even where only the hazard
+                    # is used (seen with the compiled 'ann' model).
+                    1 - pd_zone,
                     # For the signature limit the zone indicator must be exactly 0 outside the
                     # zone (a tanh tail times a beam signature would make any nearby flight
                     # infeasible): a C1 smoothstep from the edge to 0.5 km inside.
@@ -357,13 +361,12 @@ class LegTranscription:
             )
             mapped = point.map(n_pts)
             radars = pv("radars")
-            hazard, log_pnd = 0.0, 0.0
+            hazard, pnd = 0.0, 1.0
             for k in range(shape.n_radars):
                 block = radars[_RADAR_FIELDS * k : _RADAR_FIELDS * (k + 1)]
-                h_k, l_k, in_k, s_k = mapped(n, e, dn, de, pv("altitude"), block)
-                hazard, log_pnd = hazard + h_k, log_pnd + l_k
+                h_k, clear_k, in_k, s_k = mapped(n, e, dn, de, pv("altitude"), block)
+                hazard, pnd = hazard + h_k, pnd * clear_k
                 signature_rows.append((in_k, s_k))
-            pnd = ca.exp(log_pnd)
         if shape.objective == "risk":
             return pv("risk_weight") * hazard, signature_rows
         return pv("speed_weight") * speed_sq - pv("pnd_weight") * pnd, signature_rows
@@ -518,7 +521,14 @@ class LegTranscription:
         return "compiled" if self.library is not None else "virtual machine"
 
     def _new_solver(self, options: dict[str, Any]) -> ca.Function:
-        common: dict[str, Any] = {"ipopt": options, "print_time": False}
+        common: dict[str, Any] = {
+            "ipopt": options,
+            "print_time": False,
+            # Multipliers of the parameters are never used (and their NaN at zero-speed points
+            # only printed warnings); IPOPT itself cuts a step that meets a NaN.
+            "calc_lam_p": False,
+            "show_eval_warnings": False,
+        }
         if self.library is not None:
             return ca.nlpsol("leg", "ipopt", str(self.library), common)
         # In the virtual machine SX runs several times faster than MX; the B-spline node exists

@@ -49,7 +49,7 @@ def test_compiled_functions_equal_the_graph_and_the_hessian_matches_differences(
     for name in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
         ours = ca.external(name, str(tr.library))
         theirs = symbolic.get_function(name)
-        args = [x, par, 1.0, lam_g][: ours.n_in()]
+        args = [ca.DM(v) for v in (x, par, 1.0, lam_g)][: ours.n_in()]
         for a, b in zip(ours.call(args), theirs.call(args), strict=True):
             np.testing.assert_allclose(
                 np.asarray(ca.densify(a)), np.asarray(ca.densify(b)), rtol=1e-10, atol=1e-12

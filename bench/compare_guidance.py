@@ -21,10 +21,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.patches import Circle
 
 from planner.evaluation import TrackSamples
 from planner.mission import MissionPlan, plan_mission
+from planner.plots import draw_scenario
 from planner.scenario import load_scenario
 
 REVERSAL_FRACTION = 0.05
@@ -68,26 +68,7 @@ def plot(name: str, plans: dict[str, MissionPlan], path: Path) -> None:
     """Ground tracks of every model over the zones, with the route."""
     scenario = next(iter(plans.values())).scenario
     fig, ax = plt.subplots(figsize=(7, 7))
-    for radar in scenario.radars:
-        ax.add_patch(
-            Circle(
-                (radar.east_km, radar.north_km),
-                radar.engagement_radius_km,
-                fill=False,
-                linestyle="--",
-                color="grey",
-            )
-        )
-        ax.plot(radar.east_km, radar.north_km, "k^")
-        ax.annotate(
-            radar.name, (radar.east_km, radar.north_km), xytext=(4, 4), textcoords="offset points"
-        )
-    route = np.array([(p.east_km, p.north_km) for p in scenario.route])
-    ax.plot(route[:, 0], route[:, 1], ":", color="black", lw=0.8, label="straight route")
-    for point in scenario.route:
-        ax.annotate(
-            point.name, (point.east_km, point.north_km), xytext=(4, -10), textcoords="offset points"
-        )
+    draw_scenario(ax, scenario)
     for guidance, plan in plans.items():
         s = plan.samples
         label = f"{guidance}: {plan.metrics.expected_detections:.1f} detecting scans"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -24,27 +25,8 @@ from planner.mission import MissionPlan
 from planner.scenario import Scenario
 
 
-def plot_mission(plan: MissionPlan, path: Path) -> Path:
-    """Plot a mission: ground track coloured by PND, radars, zones, route; PND and s over time."""
-    return plot_flight(plan.scenario, plan.samples, path, plan.metrics, plan.straight_line_metrics)
-
-
-def plot_flight(
-    scenario: Scenario,
-    samples: TrackSamples,
-    path: Path,
-    metrics: FlightMetrics | None = None,
-    straight_line_metrics: FlightMetrics | None = None,
-) -> Path:
-    """Plot any sampled flight of ``scenario`` (metrics computed by the reference evaluator)."""
-    if metrics is None:
-        metrics = score_track(samples, scenario)
-    if straight_line_metrics is None:
-        corners = [(p.north_km, p.east_km) for p in scenario.route]
-        straight = resample_polyline(corners, scenario.vehicle.speed_max_km_s)
-        straight_line_metrics = score_track(straight, scenario)
-    profile = detection_profile(samples, scenario.radars, scenario.vehicle.altitude_km)
-    fig, (ax, ax_t) = plt.subplots(2, 1, figsize=(9, 11), gridspec_kw={"height_ratios": [3, 1.2]})
+def draw_scenario(ax: Any, scenario: Scenario) -> None:
+    """Draw radars, dashed engagement circles and the labelled straight route on ``ax``."""
     for k, radar in enumerate(scenario.radars):
         ax.add_patch(
             Circle(
@@ -75,6 +57,30 @@ def plot_flight(
             xytext=(5, 5),
             fontweight="bold",
         )
+
+
+def plot_mission(plan: MissionPlan, path: Path) -> Path:
+    """Plot a mission: ground track coloured by PND, radars, zones, route; PND and s over time."""
+    return plot_flight(plan.scenario, plan.samples, path, plan.metrics, plan.straight_line_metrics)
+
+
+def plot_flight(
+    scenario: Scenario,
+    samples: TrackSamples,
+    path: Path,
+    metrics: FlightMetrics | None = None,
+    straight_line_metrics: FlightMetrics | None = None,
+) -> Path:
+    """Plot any sampled flight of ``scenario`` (metrics computed by the reference evaluator)."""
+    if metrics is None:
+        metrics = score_track(samples, scenario)
+    if straight_line_metrics is None:
+        corners = [(p.north_km, p.east_km) for p in scenario.route]
+        straight = resample_polyline(corners, scenario.vehicle.speed_max_km_s)
+        straight_line_metrics = score_track(straight, scenario)
+    profile = detection_profile(samples, scenario.radars, scenario.vehicle.altitude_km)
+    fig, (ax, ax_t) = plt.subplots(2, 1, figsize=(9, 11), gridspec_kw={"height_ratios": [3, 1.2]})
+    draw_scenario(ax, scenario)
     points = np.column_stack([samples.east_km, samples.north_km])
     segments = np.stack([points[:-1], points[1:]], axis=1)
     pnd = profile.pnd if scenario.radars else np.ones(samples.t_s.size)

@@ -9,12 +9,13 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.compiled_nlp import compile_nlp
+from planner.compiled_nlp import compile_nlp, compiler
 from planner.mission import leg_boundary
 from planner.scenario import load_scenario
 from planner.transcription import LegProblem, LegShape, LegTranscription
 
 SMALL = {"intervals": 4, "collocation_points": 12, "constraint_points": 12}
+needs_compiler = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc) on this machine")
 
 
 def _small_leg() -> tuple[LegTranscription, LegProblem]:
@@ -36,6 +37,7 @@ def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return tmp_path
 
 
+@needs_compiler
 def test_compiled_functions_equal_the_graph_and_the_hessian_matches_differences(
     cache: Path, rng: np.random.Generator
 ) -> None:
@@ -71,6 +73,7 @@ def test_compiled_functions_equal_the_graph_and_the_hessian_matches_differences(
     np.testing.assert_allclose(hess, 0.5 * (fd + fd.T), rtol=1e-4, atol=1e-5)
 
 
+@needs_compiler
 def test_compiled_and_virtual_machine_solves_agree(
     cache: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -85,6 +88,7 @@ def test_compiled_and_virtual_machine_solves_agree(
     np.testing.assert_allclose(a.coefficients_north, b.coefficients_north, atol=1e-3)  # km
 
 
+@needs_compiler
 def test_a_library_is_compiled_once_and_found_again(cache: Path) -> None:
     first, _ = _small_leg()
     second, _ = _small_leg()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -18,7 +19,7 @@ from planner.evaluation import (
     time_integral,
     turn_then_straight,
 )
-from planner.scenario import Scenario
+from planner.scenario import Scenario, Temporal
 from planner.transcription import (
     LegBoundary,
     LegProblem,
@@ -75,8 +76,9 @@ class LegResult:
     turn toward the end, then the straight line: :func:`turn_then_straight`; just the straight
     line when the heading is free); ``straight_line`` when IPOPT converged but that straight
     flight scores better, so the leg flies it (its samples are the straight flight's, and
-    ``attempts`` keep what the optimiser found); and ``failed`` when no start converged (then the
-    samples are those of the best failed attempt, and must not be flown).
+    ``attempts`` keep what the optimiser found; never with temporal events, whose signature
+    limits the straight flight ignores); and ``failed`` when no start converged (then the samples
+    are those of the best failed attempt, and must not be flown).
 
     ``ipopt_status``, ``iterations`` and ``cost`` (the NLP's objective, s) are the chosen
     solve's; ``final_time_s`` and ``reference_cost`` are the flown samples'.
@@ -342,12 +344,21 @@ def plan_leg(
     )
     Candidate = tuple[float, LegSolution, TrackSamples, FlightMetrics]
 
+    # With temporal events, each start is first solved without them (the events' smooth switches
+    # give IPOPT little to go on far from a low-observable path: from the plain guesses fig9's
+    # legs into zones ended Infeasible_Problem_Detected), then with them from that solution.
+    relaxed: LegTranscription | None = None
+    if shape.temporal_events:
+        relaxed = transcription_for(dataclasses.replace(shape, temporal_events=0))
+    first = relaxed if relaxed is not None else transcription
+    relaxed_problem = dataclasses.replace(problem, temporal=Temporal())
+
     def initial_guess(offset: float) -> Any:
         if offset != 0.0 or flyable is straight:
-            return transcription.guess(boundary, offset)
+            return first.guess(boundary, offset)
         # The straight start, flown as the aircraft can from its initial heading.
         elapsed = flyable.t_s - flyable.t_s[0]
-        return transcription.initial_point(
+        return first.initial_point(
             boundary,
             north_km=flyable.north_km,
             east_km=flyable.east_km,
@@ -355,8 +366,21 @@ def plan_leg(
             theta=float(elapsed[-1]) * vehicle.speed_max_km_s / boundary.length_km,
         )
 
+    def solve(offset: float) -> LegSolution:
+        if relaxed is None:
+            return transcription.solve(problem, initial_guess(offset))
+        path = relaxed.solve(relaxed_problem, initial_guess(offset))
+        start = (
+            transcription.with_events(path.x)
+            if path.success
+            else transcription.with_events(initial_guess(offset))
+        )
+        solution = transcription.solve(problem, start)
+        solution.solve_time_s += path.solve_time_s
+        return solution
+
     def attempt(offset: float) -> Candidate:
-        solution = transcription.solve(problem, initial_guess(offset))
+        solution = solve(offset)
         samples = sample_leg(transcription, solution, t0_s)
         metrics = score_track(samples, scenario)
         return reference_cost(scenario, metrics, samples), solution, samples, metrics
@@ -398,7 +422,9 @@ def plan_leg(
     status: LegStatus
     if best is None:
         status = "failed"
-    elif cost > flyable_cost * (1 + 1e-9):
+    elif cost > flyable_cost * (1 + 1e-9) and not shape.temporal_events:
+        # (With temporal events the straight flight is no candidate: it ignores the signature
+        # limits of the high-PND periods, which the optimised track keeps.)
         # The reference evaluator decides: the optimiser's best is worse than just flying the
         # leg (seen on fig9 leg 5, which starts inside a zone pointing at its radar: the spline
         # cannot turn as tightly as the minimum-radius arc does).

@@ -610,6 +610,15 @@ class LegTranscription:
             lam_x=np.asarray(out["lam_x"], dtype=float).ravel(),
         )
 
+    def with_events(self, x_without_events: FloatArray) -> FloatArray:
+        """Unknowns of this shape from those of the same shape without temporal events.
+
+        The events start as equal periods; coefficients, T and lifted copies are kept.
+        """
+        core = self.event_slice.start
+        events = np.full(self.shape.temporal_events, 1.0 / max(self.shape.temporal_events, 1))
+        return np.concatenate([x_without_events[:core], events, x_without_events[core:]])
+
     def guess(self, boundary: LegBoundary, lateral_offset_km: float = 0.0) -> FloatArray:
         """Return an initial guess in the scaled unknowns.
 

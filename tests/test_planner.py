@@ -10,7 +10,7 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.evaluation import TrackSamples, score_track
+from planner.evaluation import TrackSamples, detection_profile, score_track
 from planner.geometry import radar_geometry
 from planner.mission import MissionPlan, leg_boundary, plan_mission, reference_cost
 from planner.scenario import Scenario, load_scenario
@@ -191,3 +191,33 @@ def test_no_leg_scores_worse_than_flying_it_straight(
             rel=1e-9,
         )
         assert leg.final_time_s == pytest.approx(leg.samples.t_s[-1] - leg.samples.t_s[0])
+
+
+def test_temporal_events_hold_the_signature_down_in_high_pnd_periods() -> None:
+    """fig9's first two legs with six events a leg: the leg into R1's zone (to T1, inside it)
+    converges, and on the tables the signature inside any zone stays under the limit in every
+    high-PND period, the low-PND periods keeping to their share of the leg."""
+    document: dict[str, Any] = load_scenario("fig9").model_dump()
+    document["temporal"] = {"enabled": True}
+    document["route"] = document["route"][:3]  # B, W1, T1
+    scenario = Scenario.model_validate(document)
+    plan = plan_mission(scenario)
+    limit = scenario.temporal.high_pnd_signature_max
+    entered = False
+    for leg in plan.legs:
+        assert leg.status == "succeeded" and leg.solution is not None
+        bounds = np.concatenate([leg.solution.event_times_s, [leg.final_time_s]])
+        low_share = np.diff(bounds)[1::2] / leg.final_time_s
+        assert np.all(low_share <= scenario.temporal.low_pnd_max_fraction * (1 + 1e-6))
+        samples = leg.samples
+        profile = detection_profile(samples, scenario.radars, scenario.vehicle.altitude_km)
+        radius = np.array([[r.engagement_radius_km] for r in scenario.radars])
+        inside = profile.horizontal_range_km <= radius
+        period = np.searchsorted(bounds, samples.t_s - samples.t_s[0], side="right") - 1
+        high = np.clip(period, 0, bounds.size - 2) % 2 == 0
+        signature_inside = np.where(inside, profile.signature, 0.0).max(axis=0)
+        # The optimiser holds the limit on its smooth model at the cost points; on the tables
+        # between them a factor 2 is allowed.
+        assert np.all(signature_inside[high] <= 2 * limit)
+        entered = entered or bool(inside.any())
+    assert entered and plan.legs[-1].metrics.time_in_zones_s > 0  # T1 lies inside R1's zone

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -13,14 +14,17 @@ import numpy as np
 
 from planner.evaluation import (
     FlightMetrics,
+    FloatArray,
     TrackSamples,
+    detection_profile,
     resample_polyline,
     score_track,
     time_integral,
     turn_then_straight,
 )
-from planner.scenario import Scenario, Temporal
+from planner.scenario import Radar, Scenario, Temporal
 from planner.transcription import (
+    EVENT_EDGE_WIDTH_TAU,
     LegBoundary,
     LegProblem,
     LegShape,
@@ -291,6 +295,57 @@ def _lower_bound_cost(scenario: Scenario, boundary: LegBoundary) -> float:
     )
 
 
+def low_pnd_cover(
+    scenario: Scenario, radars: list[Radar], samples: TrackSamples, shape: LegShape
+) -> FloatArray:
+    """Return event durations whose low-PND periods cover a track's breaches of the limit.
+
+    Durations are fractions of the leg; a breach is a signature over the high-PND limit inside a
+    zone, by the tables, and the low periods cover them as far as they can.
+
+    Periods alternate high, low, high, ...; the stretches of violation, merged until there are
+    no more than low periods, each get one low period (at most ``low_pnd_max_fraction`` long,
+    centred on the stretch if it is longer); periods left over get length 0.
+    """
+    temporal = scenario.temporal
+    n = shape.temporal_events
+    profile = detection_profile(samples, radars, scenario.vehicle.altitude_km)
+    radius = np.array([[r.engagement_radius_km] for r in radars])
+    over = np.any(
+        (profile.horizontal_range_km <= radius)
+        & (profile.signature > temporal.high_pnd_signature_max),
+        axis=0,
+    )
+    tau = (samples.t_s - samples.t_s[0]) / (samples.t_s[-1] - samples.t_s[0])
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], over.astype(int), [0]])))
+    stretches = [
+        [float(tau[a]), float(tau[b - 1])] for a, b in zip(edges[::2], edges[1::2], strict=True)
+    ]
+    while len(stretches) > n // 2:  # merge across the shortest gap
+        gaps = [b[0] - a[1] for a, b in itertools.pairwise(stretches)]
+        k = int(np.argmin(gaps))
+        stretches[k : k + 2] = [[stretches[k][0], stretches[k + 1][1]]]
+    if not stretches:
+        equal: FloatArray = np.full(n, 1.0 / n)
+        return equal
+    margin = 2 * EVENT_EDGE_WIDTH_TAU  # the periods' edges are smooth steps this wide
+    longest = temporal.low_pnd_max_fraction
+    durations: list[float] = []
+    at = 0.0
+    for a, b in stretches:
+        a, b = max(a - margin, at), min(b + margin, 1.0)
+        if b - a > longest:
+            middle = 0.5 * (a + b)
+            a, b = max(middle - 0.5 * longest, at), middle + 0.5 * longest
+        durations += [a - at, b - a]
+        at = b
+    durations.append(max(1.0 - at, 0.0))
+    durations += [0.0] * (n - len(durations))
+    out: FloatArray = np.asarray(durations[:n], dtype=float)
+    out /= out.sum()
+    return out
+
+
 def plan_leg(
     scenario: Scenario,
     index: int,
@@ -370,11 +425,11 @@ def plan_leg(
         if relaxed is None:
             return transcription.solve(problem, initial_guess(offset))
         path = relaxed.solve(relaxed_problem, initial_guess(offset))
-        start = (
-            transcription.with_events(path.x)
-            if path.success
-            else transcription.with_events(initial_guess(offset))
-        )
+        if path.success:
+            durations = low_pnd_cover(scenario, radars, sample_leg(relaxed, path, 0.0), shape)
+            start = transcription.with_events(path.x, durations)
+        else:
+            start = transcription.with_events(initial_guess(offset))
         solution = transcription.solve(problem, start)
         solution.solve_time_s += path.solve_time_s
         return solution

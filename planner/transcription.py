@@ -275,10 +275,17 @@ class LegTranscription:
             tau_row = ca.DM(self.tau).T
             low: Any = 0
             for i in range(1, shape.temporal_events, 2):
+                # A period that closes the leg has no closing event (the durations sum to the
+                # leg): a step at tau = 1 would relax the limit only halfway at the leg's end.
+                closes_leg = i + 1 == shape.temporal_events
                 low = (
                     low
                     + 0.5 * ca.tanh((tau_row - starts[i]) / EVENT_EDGE_WIDTH_TAU)
-                    - 0.5 * ca.tanh((tau_row - starts[i + 1]) / EVENT_EDGE_WIDTH_TAU)
+                    + (
+                        0.5
+                        if closes_leg
+                        else -0.5 * ca.tanh((tau_row - starts[i + 1]) / EVENT_EDGE_WIDTH_TAU)
+                    )
                 )
             log_limit = pv("log_signature_max") * (1 - low)
             for inside, log_signature in signature_rows:
@@ -481,6 +488,13 @@ class LegTranscription:
         }
         lower = [np.full(size, table[name][0]) for name, size in self._g_names]
         upper = [np.full(size, table[name][1]) for name, size in self._g_names]
+        if heading_imposed:
+            # The first point's position and heading are the previous leg's end, not unknowns:
+            # a limit there is met or not whatever the leg does (a leg starting at a target
+            # after a low-PND period would be infeasible at its first point), so it is dropped.
+            for (name, _), up in zip(self._g_names, upper, strict=True):
+                if name == "signature_limit":
+                    up[0] = np.inf
         return lbx, ubx, np.concatenate(lower), np.concatenate(upper)
 
     def _options(self, solver: SolverOptions, warm: bool) -> dict[str, Any]:
@@ -610,13 +624,17 @@ class LegTranscription:
             lam_x=np.asarray(out["lam_x"], dtype=float).ravel(),
         )
 
-    def with_events(self, x_without_events: FloatArray) -> FloatArray:
+    def with_events(
+        self, x_without_events: FloatArray, durations: FloatArray | None = None
+    ) -> FloatArray:
         """Unknowns of this shape from those of the same shape without temporal events.
 
-        The events start as equal periods; coefficients, T and lifted copies are kept.
+        The periods start with ``durations`` (fractions of the leg; default equal); coefficients,
+        T and lifted copies are kept.
         """
         core = self.event_slice.start
-        events = np.full(self.shape.temporal_events, 1.0 / max(self.shape.temporal_events, 1))
+        n = self.shape.temporal_events
+        events = np.full(n, 1.0 / max(n, 1)) if durations is None else np.asarray(durations)
         return np.concatenate([x_without_events[:core], events, x_without_events[core:]])
 
     def guess(self, boundary: LegBoundary, lateral_offset_km: float = 0.0) -> FloatArray:

@@ -14,7 +14,13 @@ from planner.evaluation import TrackSamples, detection_profile, score_track
 from planner.geometry import radar_geometry
 from planner.mission import MissionPlan, leg_boundary, plan_mission, reference_cost
 from planner.scenario import Scenario, load_scenario
-from planner.transcription import LegProblem, LegShape, LegTranscription
+from planner.transcription import (
+    EVENT_EDGE_WIDTH_TAU,
+    ZONE_EDGE_WIDTH_KM,
+    LegProblem,
+    LegShape,
+    LegTranscription,
+)
 
 
 @pytest.fixture(scope="module")
@@ -194,30 +200,47 @@ def test_no_leg_scores_worse_than_flying_it_straight(
 
 
 def test_temporal_events_hold_the_signature_down_in_high_pnd_periods() -> None:
-    """fig9's first two legs with six events a leg: the leg into R1's zone (to T1, inside it)
-    converges, and on the tables the signature inside any zone stays under the limit in every
-    high-PND period, the low-PND periods keeping to their share of the leg."""
+    """fig9 with six events a leg: every leg converges, and on the tables the signature inside any
+    zone stays under the limit in the high-PND periods, the low-PND ones keeping to their share.
+
+    The periods switch by tanh steps EVENT_EDGE_WIDTH_TAU of the leg wide, so a high period holds
+    the limit from three step widths inside its ends (tanh(3) = 0.995); a shorter high period
+    between two low ones holds nothing, and the two low periods count as one (with its steps)."""
     document: dict[str, Any] = load_scenario("fig9").model_dump()
     document["temporal"] = {"enabled": True}
-    document["route"] = document["route"][:3]  # B, W1, T1
     scenario = Scenario.model_validate(document)
     plan = plan_mission(scenario)
+    assert [leg.ipopt_status for leg in plan.legs] == ["Solve_Succeeded"] * 6
     limit = scenario.temporal.high_pnd_signature_max
-    entered = False
     for leg in plan.legs:
         assert leg.status == "succeeded" and leg.solution is not None
-        bounds = np.concatenate([leg.solution.event_times_s, [leg.final_time_s]])
-        low_share = np.diff(bounds)[1::2] / leg.final_time_s
-        assert np.all(low_share <= scenario.temporal.low_pnd_max_fraction * (1 + 1e-6))
-        samples = leg.samples
-        profile = detection_profile(samples, scenario.radars, scenario.vehicle.altitude_km)
+        final_time = leg.final_time_s
+        bounds = np.concatenate([leg.solution.event_times_s, [final_time]])
+        t = leg.samples.t_s - leg.samples.t_s[0]
+        period = np.clip(np.searchsorted(bounds, t, side="right") - 1, 0, bounds.size - 2)
+        settle = 3 * EVENT_EDGE_WIDTH_TAU * final_time
+        # Only the low periods' ends are steps (the leg's start and end are none).
+        after_step = (period == 0) | (t >= bounds[period] + settle)
+        before_step = (period == bounds.size - 2) | (t <= bounds[period + 1] - settle)
+        held = (period % 2 == 0) & after_step & before_step
+        if leg.index > 0:
+            # The leg starts where and as the previous one ended (maybe in a low-PND period, at
+            # the beam): the limit binds from its first free cost point on.
+            held &= t >= final_time / (scenario.solver.collocation_points - 1)
+        # Stretches not held, merged, stay within the low-PND share (plus one step each side).
+        edges = np.flatnonzero(np.diff(np.concatenate([[1], held.astype(int), [1]])))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            stretch = t[min(b, t.size - 1)] - t[max(a - 1, 0)]
+            low_s = scenario.temporal.low_pnd_max_fraction * final_time
+            assert stretch <= low_s + 2 * settle + 2 * (t[1] - t[0])
+        profile = detection_profile(leg.samples, scenario.radars, scenario.vehicle.altitude_km)
         radius = np.array([[r.engagement_radius_km] for r in scenario.radars])
-        inside = profile.horizontal_range_km <= radius
-        period = np.searchsorted(bounds, samples.t_s - samples.t_s[0], side="right") - 1
-        high = np.clip(period, 0, bounds.size - 2) % 2 == 0
+        # The limit's zone mask rises from 0 at the edge to 1 at ZONE_EDGE_WIDTH_KM inside.
+        inside = profile.horizontal_range_km <= radius - ZONE_EDGE_WIDTH_KM
         signature_inside = np.where(inside, profile.signature, 0.0).max(axis=0)
         # The optimiser holds the limit on its smooth model at the cost points; on the tables
         # between them a factor 2 is allowed.
-        assert np.all(signature_inside[high] <= 2 * limit)
-        entered = entered or bool(inside.any())
-    assert entered and plan.legs[-1].metrics.time_in_zones_s > 0  # T1 lies inside R1's zone
+        assert np.all(signature_inside[held] <= 2 * limit), signature_inside[held].max()
+    # Targets lie inside zones, so the mission does fly in them, in its low-PND periods.
+    assert plan.metrics.time_in_zones_s > 0
+    assert plan.metrics.expected_detections < 0.5 * plan.straight_line_metrics.expected_detections

@@ -58,11 +58,16 @@ def cache_dir() -> Path:
     return Path(base) / "lowobs" / "nlp"
 
 
-def compiler() -> str | None:
-    """Path of the C compiler (``$CC``, default ``cc``), or None when none is installed."""
+def compile_mode() -> str:
+    """``LOWOBS_NLP_COMPILE``: ``auto`` (default) or ``off``."""
     mode = os.environ.get("LOWOBS_NLP_COMPILE", "auto")
     if mode not in ("auto", "off"):
         raise ValueError(f"LOWOBS_NLP_COMPILE: got {mode!r}, expected 'auto' or 'off'")
+    return mode
+
+
+def compiler() -> str | None:
+    """Path of the C compiler (``$CC``, default ``cc``), or None when none is installed."""
     return shutil.which(os.environ.get("CC", "cc"))
 
 
@@ -103,9 +108,9 @@ def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
     CompiledNlp
         The library or, when none can be had, why (a failure is also logged).
     """
-    cc = compiler()  # validates LOWOBS_NLP_COMPILE
-    if os.environ.get("LOWOBS_NLP_COMPILE", "auto") == "off":
+    if compile_mode() == "off":
         return CompiledNlp(None, "off")
+    cc = compiler()
     directory = cache_dir()
     with tempfile.TemporaryDirectory(prefix="lowobs-nlp-") as scratch:
         t0 = time.perf_counter()

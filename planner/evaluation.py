@@ -301,7 +301,7 @@ def turn_then_straight(
     in_turn = t < turn_s
     phi = np.where(in_turn, t * speed_km_s / radius, angle)
     heading = heading_rad + side * phi
-    pos = np.array([_on_turn(p0, heading_rad, radius, side, a) for a in phi])
+    pos = _on_turn(p0, heading_rad, radius, side, phi).T
     exit_point = _on_turn(p0, heading_rad, radius, side, angle)
     direction = (end - exit_point) / np.hypot(*(end - exit_point))
     pos[~in_turn] = exit_point + (t[~in_turn] - turn_s)[:, None] * speed_km_s * direction
@@ -313,11 +313,12 @@ def turn_then_straight(
     return TrackSamples(t0_s + t, pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1])
 
 
-def _on_turn(p0: FloatArray, heading_rad: float, radius: float, side: float, angle: float) -> Any:
-    """Position after turning ``angle`` (rad) to ``side`` at ``radius`` from ``p0``."""
+def _on_turn(p0: FloatArray, heading_rad: float, radius: float, side: float, angle: Any) -> Any:
+    """Position after turning ``angle`` (rad; an array gives one column per angle)."""
     centre = p0 + side * radius * np.array([-np.sin(heading_rad), np.cos(heading_rad)])
-    psi = heading_rad + side * angle
-    return centre + side * radius * np.array([np.sin(psi), -np.cos(psi)])
+    psi = heading_rad + side * np.asarray(angle)
+    offset = side * radius * np.array([np.sin(psi), -np.cos(psi)])
+    return centre.reshape((2,) + (1,) * psi.ndim) + offset
 
 
 def _turn_angle_to_face(

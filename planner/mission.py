@@ -424,12 +424,13 @@ def plan_leg(
     def solve(offset: float) -> LegSolution:
         if relaxed is None:
             return transcription.solve(problem, initial_guess(offset))
-        path = relaxed.solve(relaxed_problem, initial_guess(offset))
+        guess = initial_guess(offset)
+        path = relaxed.solve(relaxed_problem, guess)
         if path.success:
             durations = low_pnd_cover(scenario, radars, sample_leg(relaxed, path, 0.0), shape)
             start = transcription.with_events(path.x, durations)
         else:
-            start = transcription.with_events(initial_guess(offset))
+            start = transcription.with_events(guess)
         solution = transcription.solve(problem, start)
         solution.solve_time_s += path.solve_time_s
         return solution

@@ -164,8 +164,10 @@ class LegSolution:
 class LegTranscription:
     """The compiled NLP of one leg shape.
 
-    Build once (``LegTranscription(shape)`` and its IPOPT solver: 0.8-1.1 s for fig7/fig8's two
-    radars in ``bench/bench_legs.py``), then call :meth:`solve` with each leg's data.
+    Build once (``LegTranscription(shape)``: the graph in 0.01 s, its functions compiled to C in
+    4-6 s the first time a shape is met and loaded from the cache after that, see
+    planner.compiled_nlp; ``bench/bench_legs.py`` prints these), then call :meth:`solve` with each
+    leg's data.
     """
 
     def __init__(self, shape: LegShape) -> None:
@@ -305,7 +307,6 @@ class LegTranscription:
         self._solvers: dict[tuple[tuple[str, Any], ...], list[ca.Function]] = {}
         self._lock = threading.Lock()
         self._build_lock = threading.Lock()
-        self.build_time_s = time.perf_counter() - t0
 
     def _getter(self, par: Any) -> Any:
         def pv(name: str) -> Any:

@@ -32,6 +32,12 @@ def fig7_plan() -> MissionPlan:
 
 
 @pytest.fixture(scope="session")
+def fig8_plan() -> MissionPlan:
+    """The fig8 mission, planned once per test session."""
+    return plan_mission(load_scenario("fig8"))
+
+
+@pytest.fixture(scope="session")
 def fig9_plan() -> MissionPlan:
     """The fig9 mission, planned once per test session."""
     return plan_mission(load_scenario("fig9"))

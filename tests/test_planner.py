@@ -23,16 +23,6 @@ from planner.transcription import (
 )
 
 
-@pytest.fixture(scope="module")
-def fig7() -> MissionPlan:
-    return plan_mission(load_scenario("fig7"))
-
-
-@pytest.fixture(scope="module")
-def fig8() -> MissionPlan:
-    return plan_mission(load_scenario("fig8"))
-
-
 def _kinematics_from_positions(samples: TrackSamples) -> tuple[np.ndarray, np.ndarray]:
     """Speed from position differences and curvature from the circle through three consecutive
     samples: independent of the solver's derivatives."""
@@ -46,7 +36,7 @@ def _kinematics_from_positions(samples: TrackSamples) -> tuple[np.ndarray, np.nd
     return speed, curvature
 
 
-@pytest.mark.parametrize("name", ["fig7", "fig8"])
+@pytest.mark.parametrize("name", ["fig7_plan", "fig8_plan"])
 def test_two_radar_experiments_avoid_the_zones(name: str, request: pytest.FixtureRequest) -> None:
     plan: MissionPlan = request.getfixturevalue(name)
     assert plan.succeeded, [leg.status for leg in plan.legs]
@@ -54,12 +44,12 @@ def test_two_radar_experiments_avoid_the_zones(name: str, request: pytest.Fixtur
         assert radar.closest_horizontal_km >= 40.0
     # The straight line crosses the zones (fig7: both, fig8: R2's) and is detected for sure.
     crossed = [r.time_in_zone_s > 0 for r in plan.straight_line_metrics.radars]
-    assert crossed == ([True, True] if name == "fig7" else [False, True])
+    assert crossed == ([True, True] if name == "fig7_plan" else [False, True])
     assert plan.straight_line_metrics.detection_probability > 0.99
     assert plan.metrics.detection_probability < 1e-3
 
 
-@pytest.mark.parametrize("name", ["fig7", "fig8"])
+@pytest.mark.parametrize("name", ["fig7_plan", "fig8_plan"])
 def test_speed_and_turn_limits_hold_on_the_samples(
     name: str, request: pytest.FixtureRequest
 ) -> None:
@@ -183,7 +173,7 @@ def test_temporal_events_are_consistent_decision_variables() -> None:
     np.testing.assert_allclose(exact, fd, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("name", ["fig7", "fig8", "fig9_plan"])
+@pytest.mark.parametrize("name", ["fig7_plan", "fig8_plan", "fig9_plan"])
 def test_no_leg_scores_worse_than_flying_it_straight(
     name: str, request: pytest.FixtureRequest
 ) -> None:

@@ -30,13 +30,18 @@ import control.flatsys as fs
 import numpy as np
 from scipy.optimize import NonlinearConstraint
 
-from planner.detection import PD_LOG_CAP
-from planner.evaluation import TrackSamples, evaluate_track
+from planner.detection import PD_CAP
+from planner.evaluation import evaluate_track
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
-from planner.mission import lateral_offsets, leg_boundary, reference_cost, sample_leg
+from planner.leg.detection_cost import ZONE_EDGE_WIDTH_KM
+from planner.leg.judging import reference_cost
+from planner.leg.problem import LegProblem, LegShape
+from planner.leg.starts import lateral_offsets
+from planner.leg.transcription import LegTranscription
+from planner.mission import leg_boundary
 from planner.scenario import load_scenario
-from planner.transcription import ZONE_EDGE_WIDTH_KM, LegProblem, LegShape, LegTranscription
+from planner.track import TrackSamples
 
 GUESS_SCALE = 1e3
 OURS_REPEATS = 7
@@ -117,7 +122,7 @@ def main() -> None:
         coefficients_east=boundary.start_km[1] + length * x[p : 2 * p],
         final_time_s=final_time,
     )
-    ours_samples = sample_leg(tr, ours, 0.0)
+    ours_samples = tr.trajectory(ours, 0.0).sample()
 
     # flatsys: flat outputs n, e; state (n, e, vn, ve), input (an, ae).
     def forward(state: np.ndarray, inp: np.ndarray, params: dict | None = None) -> list:
@@ -146,7 +151,7 @@ def main() -> None:
                     (radar.engagement_radius_km - geo.horizontal_range_km) / ZONE_EDGE_WIDTH_KM
                 )
             )
-            hazard += -np.log(1 - PD_LOG_CAP * pd * inside) / radar.scan_period_s
+            hazard += -np.log(1 - PD_CAP * pd * inside) / radar.scan_period_s
         return weights.time_weight + weights.risk_weight * hazard
 
     vmin, vmax = vehicle.speed_min_km_s, vehicle.speed_max_km_s

@@ -10,7 +10,7 @@ that plan, with the radars its NLP models:
 - cold, best start: one IPOPT solve from the initial guess that won in the plan;
 - warm: a re-solve from the previous solution after every radar moved by up to 0.5 km.
 Then the whole mission (every multi-start included, NLPs already built) is timed. Each of these
-runs twice, side by side: with the NLP's functions compiled to C (planner.compiled_nlp) and in
+runs twice, side by side: with the NLP's functions compiled to C (planner.leg.compiled) and in
 CasADi's virtual machine. Build times (graph, C source, compile from an empty cache, solver load)
 are a table of their own.
 """
@@ -29,15 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.leg.problem import LegProblem, LegShape
+from planner.leg.transcription import LegTranscription, clear_transcriptions, transcription_for
 from planner.mission import leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
-from planner.transcription import (
-    LegProblem,
-    LegShape,
-    LegTranscription,
-    clear_transcriptions,
-    transcription_for,
-)
 
 
 def _p90(values: list[float]) -> float:

@@ -20,9 +20,9 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.mission_raw import MissionRaw
 
-from service.mavlink_link import MavlinkLink
-from service.mission_items import MissionItem, straight_line_items
-from service.mission_protocol import MissionClient
+from service.mavlink.items import MissionItem, straight_line_items
+from service.mavlink.link import MavlinkLink
+from service.mavlink.protocol import MissionClient
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 

@@ -22,10 +22,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from planner.evaluation import TrackSamples
 from planner.mission import MissionPlan, plan_mission
 from planner.plots import draw_scenario
 from planner.scenario import load_scenario
+from planner.track import TrackSamples
 
 REVERSAL_FRACTION = 0.05
 

@@ -14,7 +14,7 @@ COPY sitl_mock ./sitl_mock
 RUN python3 -m venv /opt/lowobs \
  && /opt/lowobs/bin/pip install -q --upgrade pip \
  && /opt/lowobs/bin/pip install -q . \
- && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.app" \
+ && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.api.app" \
  && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null
 # The leg NLPs of the built-in scenarios, compiled to C here (planner/compiled_nlp.py): the image
 # ships the libraries and no compiler; a scenario of another shape is solved in CasADi's virtual

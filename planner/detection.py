@@ -9,9 +9,10 @@ from numpy.typing import ArrayLike, NDArray
 
 #: Engagement radius that fits the paper's three figures (FACTS.md 4).
 DEFAULT_ENGAGEMENT_RADIUS_KM = 40.0
-#: PD is capped here before -ln(1 - PD) in the cumulative detection (one scan never detects for
-#: sure; the table's top column). The evaluator and the optimiser's integrand both use it.
-PD_LOG_CAP = 0.99
+#: The most one scan detects: Table 2's top column. The evaluator caps PD here before
+#: -ln(1 - PD), the optimiser's integrand does the same, and the monotone detection network's
+#: output saturates at it.
+PD_CAP = 0.99
 
 
 def engagement_masked_pd(

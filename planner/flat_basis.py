@@ -6,10 +6,9 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.interpolate import BSpline
 
-FloatArray = NDArray[np.float64]
+from planner.arrays import FloatArray
 
 
 def ntg_knots(intervals: int, order: int, smoothness: int) -> FloatArray:

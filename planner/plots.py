@@ -14,15 +14,10 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.patches import Circle
 
-from planner.evaluation import (
-    FlightMetrics,
-    TrackSamples,
-    detection_profile,
-    resample_polyline,
-    score_track,
-)
+from planner.evaluation import FlightMetrics, detection_profile, score_track
 from planner.mission import MissionPlan
 from planner.scenario import Scenario
+from planner.track import TrackSamples, resample_polyline
 
 
 def draw_scenario(ax: Any, scenario: Scenario) -> None:

@@ -32,11 +32,13 @@ IPOPT_OPTIONS = frozenset({
 })  # fmt: skip
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
+    """Base of every lowobs document: unknown fields are errors, and values are immutable."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class Origin(_Strict):
+class Origin(StrictModel):
     """Geodetic anchor of the local north/east frame (WGS84)."""
 
     lat_deg: Annotated[float, Field(ge=-90, le=90)]
@@ -44,7 +46,7 @@ class Origin(_Strict):
     alt_m: Annotated[float, Field(ge=-500, le=10_000)] = 0.0
 
 
-class Vehicle(_Strict):
+class Vehicle(StrictModel):
     """Flight limits of the aircraft (constant altitude, zero pitch and bank: the paper's model)."""
 
     altitude_km: Annotated[float, Field(gt=0, le=30)]
@@ -63,7 +65,7 @@ class Vehicle(_Strict):
         return self
 
 
-class Radar(_Strict):
+class Radar(StrictModel):
     """A ground radar; all radars share the paper's signature and detection tables."""
 
     name: Annotated[str, Field(max_length=100)] = ""
@@ -74,7 +76,7 @@ class Radar(_Strict):
     scan_period_s: Annotated[float, Field(gt=0, le=3600)] = 10.0
 
 
-class RoutePoint(_Strict):
+class RoutePoint(StrictModel):
     """A waypoint of the coarse route (base, waypoints, targets)."""
 
     name: Annotated[str, Field(max_length=100)] = ""
@@ -82,13 +84,13 @@ class RoutePoint(_Strict):
     east_km: LocalKm
 
 
-class Objective(_Strict):
+class Objective(StrictModel):
     """What a leg minimises.
 
     ``risk`` (default): W_t T + W_r * integral of sum_k -ln(1 - PD_k) / scan_period_k dt, the
     expected number of detecting scans (bounded below, so the problem has a minimiser).
     ``paper``: W_t T + integral of (W_u v^2 - W_p PND) dt (Sec. III.D); it is unbounded below
-    unless W_p < W_t + W_u v_min^2 (FACTS.md 7), which is checked.
+    unless W_p < W_t + W_u v_min^2 (README: Planning a mission), which is checked.
     """
 
     kind: Literal["risk", "paper"] = "risk"
@@ -98,7 +100,7 @@ class Objective(_Strict):
     pnd_weight: Annotated[float, Field(ge=0, le=1e9)] = 0.5
 
 
-class Temporal(_Strict):
+class Temporal(StrictModel):
     """Temporal observability events of Sec. II.B / III.C (Fig. 3)."""
 
     enabled: bool = False
@@ -107,7 +109,7 @@ class Temporal(_Strict):
     low_pnd_max_fraction: Annotated[float, Field(gt=0, le=1)] = 0.2
 
 
-class SolverOptions(_Strict):
+class SolverOptions(StrictModel):
     """Transcription sizes and solve limits."""
 
     intervals: Annotated[int, Field(ge=1, le=200)] = 10
@@ -147,7 +149,7 @@ class SolverOptions(_Strict):
         return self
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     """A mission: origin, vehicle, radars, coarse route and how to plan it."""
 
     name: Annotated[str, Field(max_length=200)] = "scenario"
@@ -180,7 +182,7 @@ class Scenario(_Strict):
                 raise ValueError(
                     f"objective.pnd_weight: got {objective.pnd_weight}, expected less than "
                     f"time_weight + speed_weight * speed_min_km_s^2 = {bound:.6g}: otherwise the "
-                    "paper's cost falls without limit as the flight is stretched (FACTS.md 7)"
+                    "paper's cost falls without limit as the flight is stretched"
                 )
         return self
 

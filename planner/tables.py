@@ -14,9 +14,8 @@ from functools import lru_cache
 from importlib import resources
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from planner.arrays import FloatArray
 
 
 def _read_csv(name: str) -> tuple[list[str], list[list[str]]]:

@@ -1,14 +1,16 @@
-"""The ``lowobs`` command line."""
+"""The ``lowobs`` command line: the composition root, the one module that may import every part."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from planner.document import PlanDocument
 
 
 def _guidance_report(args: argparse.Namespace) -> int:
@@ -75,8 +77,7 @@ def _plan(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
     from tqdm import tqdm
 
-    from planner.mission import plan_mission
-    from planner.scenario import load_scenario
+    from planner import load_scenario, plan
 
     try:
         scenario = load_scenario(args.scenario)
@@ -91,31 +92,31 @@ def _plan(args: argparse.Namespace) -> int:
             bar.set_postfix_str(str(what))
             bar.update(1)
 
-        plan = plan_mission(scenario, progress)
-    for leg in plan.legs:
+        mission = plan(scenario, progress)
+    for leg in mission.legs:
         m = leg.metrics
         print(
             f"leg {leg.index + 1}: {leg.status} ({leg.ipopt_status}, {leg.iterations} it, "
             f"{leg.solve_time_s:.2f} s) T={leg.final_time_s:.0f} s, P(detect)="
             f"{m.detection_probability:.3g}, expected detections {m.expected_detections:.3g}"
         )
-    m, s = plan.metrics, plan.straight_line_metrics
+    m, s = mission.metrics, mission.straight_line_metrics
     print(
         f"mission: {m.mission_time_s:.0f} s, {m.path_length_km:.1f} km, P(detect) "
         f"{m.detection_probability:.3g} (straight route {s.detection_probability:.3g}), "
         f"expected detections {m.expected_detections:.3g} (straight {s.expected_detections:.3g})"
     )
     if args.json:
-        Path(args.json).write_text(json.dumps(plan.to_json()) + "\n", encoding="utf-8")
+        Path(args.json).write_text(mission.to_document().model_dump_json() + "\n", encoding="utf-8")
     if args.plot:
         from planner.plots import plot_mission
 
-        plot_mission(plan, Path(args.plot))
-    return 0 if plan.succeeded else 1
+        plot_mission(mission, Path(args.plot))
+    return 0 if mission.succeeded else 1
 
 
-def _read_plan(path: str) -> Any:
-    from service.mission_items import ConversionError, PlannedTrack
+def _read_plan(path: str) -> PlanDocument:
+    from service.mavlink.conversion import ConversionError, read_plan
 
     try:
         document = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -123,13 +124,16 @@ def _read_plan(path: str) -> Any:
         raise ConversionError(f"PLAN_JSON: cannot read {path!r} as JSON ({exc})") from exc
     if not isinstance(document, dict):
         raise ConversionError(f"PLAN_JSON: got a {type(document).__name__}, expected an object")
-    return PlannedTrack.from_json(document)
+    return read_plan(document)
 
 
 def _signing_key(passphrase: str | None) -> bytes | None:
-    from service.mavlink_link import signing_key
+    """Return the signing key of ``--signing-passphrase``, else of ``LOWOBS_SIGNING_PASSPHRASE``."""
+    from service.mavlink.link import signing_key
+    from service.settings import Settings
 
-    passphrase = passphrase or os.environ.get("LOWOBS_SIGNING_PASSPHRASE")
+    configured = Settings().signing_passphrase
+    passphrase = passphrase or (configured.get_secret_value() if configured else None)
     return signing_key(passphrase) if passphrase else None
 
 
@@ -137,9 +141,9 @@ def _upload(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
     from tqdm import tqdm
 
-    from service.mavlink_link import ConnectionStringError, MavlinkError
-    from service.mission_items import ConversionError
-    from service.upload import UploadRequest, upload_plan
+    from service.mavlink.conversion import ConversionError
+    from service.mavlink.link import ConnectionStringError, MavlinkError
+    from service.mavlink.upload import UploadRequest, upload_plan
 
     try:
         plan = _read_plan(args.plan_json)
@@ -166,8 +170,8 @@ def _upload(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from service.mission_export import export_text
-    from service.mission_items import ConversionError, ConversionOptions, convert_plan
+    from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan
+    from service.mavlink.files import export_text
 
     try:
         plan = _read_plan(args.plan_json)
@@ -215,12 +219,13 @@ def _mock_vehicle(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from service.app import create_app
+    from service.api.app import create_app
     from service.settings import Settings
 
     settings = Settings()
+    port = args.port or settings.port
     app = create_app(settings)
-    base = f"http://{args.host}:{args.port}"
+    base = f"http://{args.host}:{port}"
     token_note = (
         "with the token in LOWOBS_API_TOKEN"
         if settings.api_token
@@ -236,7 +241,7 @@ def _serve(args: argparse.Namespace) -> int:
         f"  API docs: {base}/docs",
         flush=True,
     )
-    uvicorn.run(app, host=args.host, port=args.port, log_level="warning")
+    uvicorn.run(app, host=args.host, port=port, log_level="warning")
     return 0
 
 
@@ -308,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve = commands.add_parser("serve", help="run the HTTP API (uvicorn)")
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument(
-        "--port", type=int, default=int(os.environ.get("LOWOBS_PORT", "8080")),
+        "--port", type=int, default=None,
         help="default: $LOWOBS_PORT or 8080",
     )  # fmt: skip
     serve.set_defaults(handler=_serve)

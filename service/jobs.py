@@ -58,7 +58,7 @@ def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
             limit_s: float = time_limit_s,
         ) -> None:
             conn.send(("progress", job_id, {
-                "legs_done": p.leg + (1 if p.starts_done == p.starts else 0), "legs": p.legs,
+                "legs_done": p.legs_done, "legs": p.legs,
                 "leg": p.leg + 1, "starts_done": p.starts_done, "starts": p.starts,
             }))  # fmt: skip
             if cancel.is_set():
@@ -68,11 +68,7 @@ def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
 
         try:
             scenario = Scenario.model_validate(document)
-            started = time.monotonic()
-            plan = plan_mission(scenario, progress)
-            result = plan.to_json()
-            result["planning_time_s"] = time.monotonic() - started
-            conn.send(("succeeded", job_id, result))
+            conn.send(("succeeded", job_id, plan_mission(scenario, progress).to_json()))
         except _StopError as stop:
             conn.send(("cancelled" if str(stop) == "cancelled" else "failed", job_id, str(stop)))
         except Exception as exc:  # reported as the job's error, the worker lives on

@@ -1,4 +1,4 @@
-"""Service settings from the environment (``LOWOBS_`` prefix), through pydantic-settings."""
+"""Everything lowobs reads from the environment (``LOWOBS_`` prefix), through pydantic-settings."""
 
 from __future__ import annotations
 
@@ -6,13 +6,14 @@ from pathlib import Path
 from typing import Annotated
 
 from pydantic import Field, SecretStr, field_validator
-from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+from pydantic_settings import NoDecode, SettingsConfigDict
 
-from service.mavlink_link import check_connection_string
+from planner.settings import PlannerSettings
+from service.mavlink.link import check_connection_string
 
 
-class Settings(BaseSettings):
-    """Everything the service reads from its environment.
+class Settings(PlannerSettings):
+    """Everything lowobs reads from its environment: the planner's part, and the service's.
 
     Attributes
     ----------
@@ -34,9 +35,18 @@ class Settings(BaseSettings):
         Largest request body accepted (413 beyond).
     cors_origins
         Origins allowed by CORS (comma-separated); empty: CORS off.
+    upload_heartbeat_timeout_s
+        How long an upload waits for the vehicle's heartbeat.
+    port
+        Port of ``lowobs serve`` (``LOWOBS_PORT``; the container's HEALTHCHECK reads it too).
+    signing_passphrase
+        MAVLink 2 signing passphrase of ``lowobs upload`` and ``lowobs mock-vehicle``
+        (``LOWOBS_SIGNING_PASSPHRASE``; the command-line option wins).
+    log_level
+        Level of the JSON logs.
     """
 
-    model_config = SettingsConfigDict(env_prefix="LOWOBS_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="LOWOBS_", extra="ignore", populate_by_name=True)
 
     api_token: SecretStr | None = None
     upload_allowlist: Annotated[list[str], NoDecode] = Field(default_factory=list)
@@ -47,6 +57,8 @@ class Settings(BaseSettings):
     max_request_bytes: Annotated[int, Field(ge=1024)] = 1_048_576
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     upload_heartbeat_timeout_s: Annotated[float, Field(gt=0)] = 10.0
+    port: Annotated[int, Field(ge=1, le=65535)] = 8080
+    signing_passphrase: SecretStr | None = None
     log_level: str = "INFO"
 
     @field_validator("upload_allowlist", "cors_origins", mode="before")

@@ -9,10 +9,11 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.compiled_nlp import compile_nlp, compiler
+from planner.leg.compiled import compile_nlp, compiler
+from planner.leg.problem import LegProblem, LegShape
+from planner.leg.transcription import LegTranscription
 from planner.mission import leg_boundary
 from planner.scenario import load_scenario
-from planner.transcription import LegProblem, LegShape, LegTranscription
 
 SMALL = {"intervals": 4, "collocation_points": 12, "constraint_points": 12}
 needs_compiler = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc) on this machine")
@@ -44,7 +45,7 @@ def test_compiled_functions_equal_the_graph_and_the_hessian_matches_differences(
     tr, problem = _small_leg()
     assert tr.compiled.status == "compiled" and tr.library is not None
     assert tr.library.parent == cache
-    symbolic = ca.nlpsol("s", "ipopt", tr._nlp, {"expand": False})
+    symbolic = ca.nlpsol("s", "ipopt", tr.nlp, {"expand": False})
     par = tr.parameters(problem)
     x = tr.guess(problem.boundary, 20.0) + rng.normal(0, 0.01, tr.n_x)
     lam_g = rng.normal(0, 1, tr.n_g)

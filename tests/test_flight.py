@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from planner.evaluation import TrackSamples, score_track
+from planner.evaluation import score_track
 from planner.mission import MissionPlan
+from planner.track import TrackSamples
 from service.cli import main
-from service.geodesy import geodetic_to_local
-from service.mission_items import PlannedTrack
-from service.upload import UploadRequest, upload_plan
+from service.mavlink.geodesy import geodetic_to_local
+from service.mavlink.upload import UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port
 
@@ -39,7 +39,7 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
     config = VehicleConfig(time_scale=1000.0)
     with MockVehicle(f"udpin:127.0.0.1:{port}", config) as vehicle:
         outcome = upload_plan(
-            PlannedTrack.of(fig9_plan),
+            fig9_plan.to_document(),
             UploadRequest(f"udpout:127.0.0.1:{port}", verify=True, start=True),
         )
         assert vehicle.wait_complete(60.0)

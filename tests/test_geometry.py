@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from planner.evaluation import turn_then_straight
 from planner.geometry import radar_geometry
+from planner.track import turn_then_straight
 
 
 @pytest.mark.parametrize(

@@ -13,16 +13,10 @@ from pymavlink import mavwp
 
 from planner.mission import MissionPlan
 from planner.scenario import Origin
-from service.geodesy import geodetic_to_local, local_to_geodetic
-from service.mission_export import to_geojson, to_qgc_plan, to_wpl
-from service.mission_items import (
-    MAV_CMD_DO_CHANGE_SPEED,
-    MAV_CMD_NAV_WAYPOINT,
-    ConversionError,
-    ConversionOptions,
-    PlannedTrack,
-    convert_plan,
-)
+from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan, read_plan
+from service.mavlink.files import to_geojson, to_qgc_plan, to_wpl
+from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
+from service.mavlink.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT
 
 ORIGIN = Origin(lat_deg=35.0, lon_deg=-117.0, alt_m=700.0)
 
@@ -105,24 +99,24 @@ def test_conversion_follows_the_track_and_the_profile(fig7_plan: MissionPlan, pr
 
 
 def test_a_plan_with_a_failed_leg_is_refused(fig7_plan: MissionPlan) -> None:
-    track = PlannedTrack.of(fig7_plan)
-    broken = PlannedTrack(track.scenario, track.legs, ["failed"])
+    document = fig7_plan.to_document()
+    broken = document.model_copy(
+        update={"legs": [leg.model_copy(update={"status": "failed"}) for leg in document.legs]}
+    )
     with pytest.raises(ConversionError, match=r"legs\[0\]\.status: got 'failed'"):
         convert_plan(broken)
 
 
 def test_plan_json_reads_back(fig7_plan: MissionPlan) -> None:
     document = json.loads(json.dumps(fig7_plan.to_json()))
-    track = PlannedTrack.from_json(document)
+    track = read_plan(document).track()
     original = fig7_plan.samples
-    np.testing.assert_allclose(track.samples.north_km, original.north_km, atol=1e-12)
-    np.testing.assert_allclose(
-        track.samples.velocity_east_km_s, original.velocity_east_km_s, atol=1e-12
-    )
+    np.testing.assert_allclose(track.north_km, original.north_km, atol=1e-12)
+    np.testing.assert_allclose(track.velocity_east_km_s, original.velocity_east_km_s, atol=1e-12)
     with pytest.raises(ConversionError, match="legs"):
-        PlannedTrack.from_json({"scenario": document["scenario"], "legs": []})
+        read_plan({"scenario": document["scenario"], "legs": []})
     with pytest.raises(ConversionError, match="scenario: missing"):
-        PlannedTrack.from_json({"legs": []})
+        read_plan({"legs": []})
 
 
 def test_wpl_export_loads_in_pymavlink(fig7_plan: MissionPlan, tmp_path: Path) -> None:
@@ -149,7 +143,7 @@ def test_qgc_plan_and_geojson(fig7_plan: MissionPlan) -> None:
     assert len(plan["mission"]["items"]) == len(conversion.items) - 1  # home kept apart
     first = plan["mission"]["items"][0]
     assert len(first["params"]) == 7
-    geojson = to_geojson(PlannedTrack.of(fig7_plan), conversion)
+    geojson = to_geojson(fig7_plan.to_document(), conversion)
     kinds = [f["properties"]["kind"] for f in geojson["features"]]
     assert kinds.count("radar") == kinds.count("engagement_zone") == 2
     zone = next(f for f in geojson["features"] if f["properties"]["kind"] == "engagement_zone")

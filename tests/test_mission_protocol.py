@@ -17,10 +17,12 @@ from typing import Any
 import pytest
 
 from planner.mission import MissionPlan
-from service.mavlink_link import MavlinkLink, mavlink, signing_key
-from service.mission_export import to_wpl
-from service.mission_items import MissionItem, convert_plan, straight_line_items
-from service.mission_protocol import (
+from service.mavlink.conversion import convert_plan
+from service.mavlink.dialect import mavlink
+from service.mavlink.files import to_wpl
+from service.mavlink.items import MissionItem, straight_line_items
+from service.mavlink.link import MavlinkLink, signing_key
+from service.mavlink.protocol import (
     MissionClient,
     MissionRejectedError,
     MissionTimeoutError,

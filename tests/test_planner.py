@@ -10,17 +10,16 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.evaluation import TrackSamples, detection_profile, score_track
+from planner.evaluation import detection_profile, score_track
 from planner.geometry import radar_geometry
-from planner.mission import MissionPlan, leg_boundary, plan_mission, reference_cost
+from planner.leg.detection_cost import ZONE_EDGE_WIDTH_KM
+from planner.leg.judging import reference_cost
+from planner.leg.nlp import EVENT_EDGE_WIDTH_TAU
+from planner.leg.problem import LegProblem, LegShape
+from planner.leg.transcription import LegTranscription
+from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
-from planner.transcription import (
-    EVENT_EDGE_WIDTH_TAU,
-    ZONE_EDGE_WIDTH_KM,
-    LegProblem,
-    LegShape,
-    LegTranscription,
-)
+from planner.track import TrackSamples
 
 
 def _kinematics_from_positions(samples: TrackSamples) -> tuple[np.ndarray, np.ndarray]:
@@ -86,7 +85,7 @@ def test_nlp_derivatives_match_finite_differences() -> None:
         boundary, scenario.vehicle, scenario.radars, scenario.objective, scenario.solver
     )
     par = tr.parameters(problem)
-    nlp: dict[str, Any] = tr._nlp
+    nlp: dict[str, Any] = tr.nlp
     f = ca.Function("f", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
     jac = ca.Function(
         "j",
@@ -156,11 +155,11 @@ def test_temporal_events_are_consistent_decision_variables() -> None:
         scenario.temporal,
     )  # fmt: skip
     par = tr.parameters(problem)
-    nlp: dict[str, Any] = tr._nlp
+    nlp: dict[str, Any] = tr.nlp
     g = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
     jac = ca.Function("j", [nlp["x"], nlp["p"]], [ca.jacobian(nlp["g"], nlp["x"])])
     x0 = tr.guess(boundary, 30.0)
-    columns = tr.event_slice
+    columns = tr.leg_nlp.variables.events
     assert columns.stop - columns.start == 6
     exact = np.asarray(jac(x0, par))[:, columns]
 

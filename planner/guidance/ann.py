@@ -32,11 +32,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from planner.guidance.base import FloatArray, GuidanceModel, clamp_signature, wrap_angle_rad
+from planner.arrays import FloatArray
+from planner.detection import PD_CAP
+from planner.guidance.base import GuidanceModel, clamp_signature, wrap_angle_rad
 from planner.symbolic import is_symbolic, ops_for
 
 WEIGHTS_FILE = "ann_weights.json"
-PD_CAP = 0.99
 MIN_RANGE_KM = 1e-3
 
 

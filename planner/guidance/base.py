@@ -8,9 +8,9 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-FloatArray = NDArray[np.float64]
+from planner.arrays import FloatArray
 
 #: Signatures are clamped to this range before PD is looked up (the reference-evaluator rule).
 SIGNATURE_MIN = 1e-6
@@ -114,13 +114,13 @@ class GuidanceModel(ABC):
         return self._scalar_function("pd", ("signature", "range_km"), self._pd_expr)
 
     def _scalar_function(self, what: str, names: tuple[str, str], build: Any) -> ca.Function:
-        sym = ca.MX.sym if self._needs_mx else ca.SX.sym
+        sym = ca.MX.sym if self.needs_mx else ca.SX.sym
         a: Any = sym(names[0])
         b: Any = sym(names[1])
         return ca.Function(f"{self.name}_{what}", [a, b], [build(a, b)], list(names), [what])
 
     #: True when the expressions use MX-only nodes (casadi's B-spline), so functions are MX.
-    _needs_mx: bool = False
+    needs_mx: bool = False
 
     @abstractmethod
     def _signature_expr(self, elevation_rad: Any, azimuth_rad: Any) -> Any:

@@ -28,7 +28,8 @@ import casadi as ca
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline, make_lsq_spline
 
-from planner.guidance.base import FloatArray, GuidanceModel, clamp_signature, wrap_angle_rad
+from planner.arrays import FloatArray
+from planner.guidance.base import GuidanceModel, clamp_signature, wrap_angle_rad
 from planner.guidance.table import TableGuidance
 from planner.tables import load_detection_table, load_signature_table
 
@@ -170,7 +171,7 @@ class BSplineGuidance(GuidanceModel):
 
     name = "bspline"
     description = "paper B-splines: s cubic(elev) x linear(azim) 9x11, PD linear(s) x cubic(r) 7x30"
-    _needs_mx = True
+    needs_mx = True
     axes = SplineAxes(elevation_order=4, azimuth_order=2)
 
     def __init__(self) -> None:

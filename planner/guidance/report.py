@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from planner.arrays import FloatArray
 from planner.guidance import GUIDANCE_NAMES, load_guidance
-from planner.guidance.base import SIGNATURE_MAX, SIGNATURE_MIN, FloatArray, GuidanceModel
+from planner.guidance.base import SIGNATURE_MAX, SIGNATURE_MIN, GuidanceModel
 from planner.tables import load_detection_table, load_signature_table
 
 #: Changes smaller than this are float noise, not violations.

@@ -14,7 +14,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.guidance.base import FloatArray, GuidanceModel, clamp_signature, wrap_angle_rad
+from planner.arrays import FloatArray
+from planner.guidance.base import GuidanceModel, clamp_signature, wrap_angle_rad
 from planner.tables import load_detection_table, load_signature_table
 
 

@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from planner.arrays import FloatArray
+from planner.detection import PD_CAP
 from planner.guidance.ann import (
-    PD_CAP,
     MonotoneDetection,
     TanhNetwork,
     log10_signature,
@@ -41,7 +42,6 @@ from planner.guidance.ann import (
     log_signature_features,
     paper_signature_features,
 )
-from planner.guidance.base import FloatArray
 from planner.guidance.table import TableGuidance
 from planner.tables import load_detection_table, load_signature_table
 

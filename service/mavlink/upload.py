@@ -6,15 +6,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from service.mavlink_link import MavlinkLink
-from service.mission_items import (
-    ConversionOptions,
-    MissionConversion,
-    PlannedTrack,
-    Profile,
-    convert_plan,
-)
-from service.mission_protocol import MissionClient, Progress, ProtocolTimeouts, verify
+from planner.document import PlanDocument
+from service.mavlink.conversion import ConversionOptions, MissionConversion, Profile, convert_plan
+from service.mavlink.link import MavlinkLink
+from service.mavlink.protocol import MissionClient, ProtocolTimeouts, TransferProgress, verify
 
 
 @dataclass(frozen=True)
@@ -79,15 +74,15 @@ class UploadOutcome:
 
 
 def upload_plan(
-    plan: PlannedTrack, request: UploadRequest, progress: Progress | None = None
+    plan: PlanDocument, request: UploadRequest, progress: TransferProgress | None = None
 ) -> UploadOutcome:
     """Convert ``plan`` for ``request.profile`` and upload it; verify and start if asked.
 
     Raises
     ------
-    service.mavlink_link.MavlinkError
+    service.mavlink.link.MavlinkError
         Typed: timeouts, rejections (the vehicle keeps its previous mission), verification.
-    service.mission_items.ConversionError
+    service.mavlink.conversion.ConversionError
         For a plan that must not be flown.
     """
     conversion = convert_plan(

@@ -10,15 +10,8 @@ Where no C compiler is found, compilation fails or ``LOWOBS_NLP_COMPILE=off``, t
 back to the virtual machine: slower, same mathematics (results agree to IPOPT's tolerance, not
 bit for bit, since the operations round differently).
 
-Environment
------------
-``LOWOBS_NLP_COMPILE``
-    ``auto`` (default: compile when a compiler is found) or ``off``.
-``LOWOBS_NLP_CACHE``
-    Directory of the compiled libraries (default ``$XDG_CACHE_HOME/lowobs/nlp``, else
-    ``~/.cache/lowobs/nlp``).
-``CC``
-    The C compiler (default ``cc``).
+The environment (``LOWOBS_NLP_COMPILE``, ``LOWOBS_NLP_CACHE``, ``CC``) is read through
+:class:`planner.settings.PlannerSettings`.
 """
 
 from __future__ import annotations
@@ -41,6 +34,8 @@ from typing import Any
 
 import casadi as ca
 
+from planner.settings import PlannerSettings
+
 log = logging.getLogger(__name__)
 
 #: -O1 runs within a few percent of -O2 on these functions and compiles in about half the time.
@@ -49,26 +44,9 @@ COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
 COMPILE_TIMEOUT_S = 300.0
 
 
-def cache_dir() -> Path:
-    """Directory of the compiled libraries (``LOWOBS_NLP_CACHE`` or the user's cache)."""
-    configured = os.environ.get("LOWOBS_NLP_CACHE")
-    if configured:
-        return Path(configured)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "lowobs" / "nlp"
-
-
-def compile_mode() -> str:
-    """``LOWOBS_NLP_COMPILE``: ``auto`` (default) or ``off``."""
-    mode = os.environ.get("LOWOBS_NLP_COMPILE", "auto")
-    if mode not in ("auto", "off"):
-        raise ValueError(f"LOWOBS_NLP_COMPILE: got {mode!r}, expected 'auto' or 'off'")
-    return mode
-
-
-def compiler() -> str | None:
-    """Path of the C compiler (``$CC``, default ``cc``), or None when none is installed."""
-    return shutil.which(os.environ.get("CC", "cc"))
+def compiler(settings: PlannerSettings | None = None) -> str | None:
+    """Path of the C compiler (``CC``, default ``cc``), or None when none is installed."""
+    return shutil.which((settings or PlannerSettings()).cc)
 
 
 @dataclass(frozen=True)
@@ -108,10 +86,11 @@ def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
     CompiledNlp
         The library or, when none can be had, why (a failure is also logged).
     """
-    if compile_mode() == "off":
+    settings = PlannerSettings()  # read at each build: a changed environment takes effect
+    if settings.nlp_compile == "off":
         return CompiledNlp(None, "off")
-    cc = compiler()
-    directory = cache_dir()
+    cc = compiler(settings)
+    directory = settings.nlp_cache_dir
     with tempfile.TemporaryDirectory(prefix="lowobs-nlp-") as scratch:
         t0 = time.perf_counter()
         source = _generate(nlp, name, Path(scratch))

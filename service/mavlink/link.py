@@ -1,16 +1,15 @@
 """One MAVLink 2 link over pymavlink: connection strings, signing, heartbeats, typed timeouts.
 
 Both the uploader and the mock vehicle talk through :class:`MavlinkLink`, so the two facts that
-bite (FACTS.md) live here once: MAVLINK20 must be set before mavutil is imported, and
-``recv_match`` returns None on timeout instead of raising; :meth:`MavlinkLink.recv` turns that
-into :class:`LinkTimeoutError`.
+bite live in one place each: MAVLINK20 must be set before mavutil is imported
+(:mod:`service.mavlink.dialect`), and ``recv_match`` returns None on timeout instead of raising;
+:meth:`MavlinkLink.recv` turns that into :class:`LinkTimeoutError`.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import os
 import re
 import threading
 import time
@@ -18,14 +17,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")  # before mavutil: else mission_type is not on the wire
-
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink
+from service.mavlink.dialect import mavlink, mavutil
 
 __all__ = [
     "ConnectionStringError", "Heartbeat", "LinkTimeoutError", "MavlinkError", "MavlinkLink",
-    "check_connection_string", "mavlink", "signing_key",
+    "check_connection_string", "signing_key",
 ]  # fmt: skip
 
 #: pymavlink connection strings this service accepts (udpin/udpout/udp/tcp/tcpin, or a serial
@@ -218,7 +214,7 @@ class MavlinkLink:
     def wait_heartbeat(self, timeout_s: float = 5.0) -> Any:
         """Wait for the peer's heartbeat and take its system and component as the target.
 
-        pymavlink's own ``wait_heartbeat`` leaves the target component at 0 (FACTS.md), so the
+        pymavlink's own ``wait_heartbeat`` leaves the target component at 0 (docs/facts.md), so the
         ids come from the message itself.
         """
         own = self._conn.source_system

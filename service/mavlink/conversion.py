@@ -12,81 +12,37 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import astuple, dataclass, field, replace
-from typing import Any, Literal
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import shapely
+from pydantic import ValidationError
 
-from planner.evaluation import FlightMetrics, TrackSamples, score_track
-from planner.mission import MissionPlan
+from planner.document import PlanDocument
+from planner.evaluation import FlightMetrics, score_track
 from planner.scenario import Scenario
-from service.geodesy import local_to_geodetic
+from planner.track import TrackSamples
+from service.mavlink.geodesy import local_to_geodetic
+from service.mavlink.items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
+    MissionItem,
+)
+
+if TYPE_CHECKING:
+    from planner.mission import MissionPlan
 
 Profile = Literal["ardupilot", "px4"]
 PROFILES: tuple[Profile, ...] = ("ardupilot", "px4")
 
-# MAVLink enums used here (common.xml); pymavlink is not needed to build items.
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_MISSION = 2
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-MAV_MISSION_TYPE_MISSION = 0
-#: Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT).
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
-#: ArduPilot stores NAV_WAYPOINT's acceptance radius in one byte (FACTS.md).
+#: ArduPilot stores NAV_WAYPOINT's acceptance radius in one byte (docs/facts.md).
 ARDUPILOT_MAX_ACCEPTANCE_M = 255.0
 MIN_ACCEPTANCE_M = 30.0
 SPEED_TYPE_GROUNDSPEED = 1.0  # DO_CHANGE_SPEED param1: the plan is ground-referenced (no wind)
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """One MISSION_ITEM_INT, field for field (x, y in degE7 for global frames, z in m)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = MAV_MISSION_TYPE_MISSION
-
-    @classmethod
-    def of(cls, source: Any) -> MissionItem:
-        """Read the MISSION_ITEM_INT fields of any object that has them.
-
-        A pymavlink MISSION_ITEM_INT, a MAVSDK ``MissionItem`` of either plugin, a stored dict's
-        namespace: one conversion instead of one per peer.
-        """
-        return cls(
-            int(source.seq), int(source.frame), int(source.command), int(source.current),
-            int(source.autocontinue), float(source.param1), float(source.param2),
-            float(source.param3), float(source.param4), int(source.x), int(source.y),
-            float(source.z), int(getattr(source, "mission_type", 0)),
-        )  # fmt: skip
-
-    def fields(self) -> tuple[Any, ...]:
-        """Return the fields in MISSION_ITEM_INT order (seq ... z, mission_type)."""
-        return astuple(self)
-
-    @property
-    def lat_deg(self) -> float:
-        """Latitude of a global-frame item."""
-        return self.x / 1e7
-
-    @property
-    def lon_deg(self) -> float:
-        """Longitude of a global-frame item."""
-        return self.y / 1e7
 
 
 @dataclass(frozen=True)
@@ -124,43 +80,23 @@ class ConversionError(ValueError):
     """A plan that must not become a mission (e.g. a leg failed to converge)."""
 
 
-@dataclass(frozen=True)
-class PlannedTrack:
-    """What conversion needs of a plan: its scenario and each leg's samples and status."""
+def read_plan(document: object) -> PlanDocument:
+    """Validate a plan document (what ``lowobs plan --json`` wrote).
 
-    scenario: Scenario
-    legs: list[TrackSamples]
-    statuses: list[str]
-
-    @classmethod
-    def of(cls, plan: MissionPlan) -> PlannedTrack:
-        """Take a plan fresh from the planner."""
-        return cls(
-            plan.scenario, [leg.samples for leg in plan.legs], [leg.status for leg in plan.legs]
+    Raises
+    ------
+    ConversionError
+        Naming each offending field, what was received and what was expected.
+    """
+    try:
+        return PlanDocument.model_validate(document)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(part) for part in error['loc']) or 'document'}: {error['type']} "
+            f"({error['msg']})"
+            for error in exc.errors()[:5]
         )
-
-    @classmethod
-    def from_json(cls, document: dict[str, Any]) -> PlannedTrack:
-        """Read the document written by ``lowobs plan --json``."""
-        for key in ("scenario", "legs"):
-            if key not in document:
-                raise ConversionError(f"{key}: missing from the plan document")
-        scenario = Scenario.model_validate(document["scenario"])
-        legs, statuses = [], []
-        for i, leg in enumerate(document["legs"]):
-            try:
-                legs.append(TrackSamples.from_json(leg["samples"]))
-                statuses.append(str(leg["status"]))
-            except (KeyError, TypeError, ValueError) as exc:
-                raise ConversionError(f"legs[{i}]: not a planned leg ({exc!r})") from exc
-        if not legs:
-            raise ConversionError("legs: got an empty list, expected at least one planned leg")
-        return cls(scenario, legs, statuses)
-
-    @property
-    def samples(self) -> TrackSamples:
-        """The whole flight's samples."""
-        return TrackSamples.concatenate(self.legs)
+        raise ConversionError(f"plan document: {problems}") from exc
 
 
 @dataclass(frozen=True)
@@ -189,27 +125,6 @@ class MissionConversion:
     #: Largest distance (m) of any planned sample from the waypoint polyline.
     max_deviation_m: float
     home: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
-
-
-def straight_line_items(count: int) -> list[MissionItem]:
-    """``count`` NAV_WAYPOINTs on a line near 35 N 117 W at 12 km (protocol tests and benches)."""
-    return [
-        MissionItem(
-            i,
-            MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            MAV_CMD_NAV_WAYPOINT,
-            int(i == 0),
-            1,
-            0.0,
-            50.0,
-            0.0,
-            0.0,
-            350_000_000 + 1000 * i,
-            -1_170_000_000 + 700 * i,
-            12_000.0,
-        )
-        for i in range(count)
-    ]
 
 
 def decimate_leg(samples: TrackSamples, tolerance_m: float) -> list[int]:
@@ -254,10 +169,10 @@ def _turn_angles(points: np.ndarray) -> np.ndarray:
     return turns
 
 
-def plan_waypoints(plan: PlannedTrack, options: ConversionOptions) -> list[Waypoint]:
+def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypoint]:
     """Decimate every leg of ``plan`` and attach segment speeds and acceptance radii."""
     chosen: list[tuple[float, float, float]] = []
-    for samples in plan.legs:
+    for samples in plan.leg_tracks():
         for k, i in enumerate(decimate_leg(samples, options.tolerance_m)):
             if chosen and k == 0:
                 continue  # a leg starts where the previous one ended
@@ -320,14 +235,14 @@ def _item(
 
 
 def convert_plan(
-    plan: PlannedTrack | MissionPlan, options: ConversionOptions | None = None
+    plan: PlanDocument | MissionPlan, options: ConversionOptions | None = None
 ) -> MissionConversion:
     """Turn a planned mission into MISSION_ITEM_INT items for ``options.profile``.
 
     Parameters
     ----------
     plan
-        A plan from :func:`planner.mission.plan_mission` or read back from its JSON. A plan with
+        A plan from :func:`planner.plan` or its document read back from JSON. A plan with
         a failed leg is refused (:class:`ConversionError`): its samples must not be flown.
     options
         Profile, decimation tolerance and speed-change threshold.
@@ -339,8 +254,8 @@ def convert_plan(
         metrics of the waypoint polyline beside the optimised track's.
     """
     options = options or ConversionOptions()
-    if isinstance(plan, MissionPlan):
-        plan = PlannedTrack.of(plan)
+    if not isinstance(plan, PlanDocument):
+        plan = plan.to_document()
     failed = [i for i, s in enumerate(plan.statuses) if s == "failed"]
     if failed:
         raise ConversionError(
@@ -404,7 +319,7 @@ def convert_plan(
         )
     items[0] = replace(items[0], current=1)
     flown = fly_waypoints(waypoints, waypoints[0].t_s)
-    samples = plan.samples
+    samples = plan.track()
     return MissionConversion(
         items=items,
         waypoints=waypoints,

@@ -18,12 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from pymap3d.vincenty import vdist, vreckon
 
+from planner.arrays import FloatArray
 from planner.scenario import Origin
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

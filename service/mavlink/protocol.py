@@ -6,7 +6,7 @@ wait is bounded by the spec's timeout (1500 ms) and the last message is re-sent 
 before :class:`MissionTimeoutError`; a request for an item out of order is simply answered (the
 vehicle re-requests what it lost); an error ACK is final and raises :class:`MissionRejectedError`
 with the MAV_MISSION_RESULT it carried. ArduPilot NACKs a duplicated item with INVALID_SEQUENCE
-and carries on (FACTS.md), so that result does not end an upload in progress.
+and carries on (docs/facts.md), so that result does not end an upload in progress.
 """
 
 from __future__ import annotations
@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
-from service.mavlink_link import LinkTimeoutError, MavlinkError, MavlinkLink, mavlink
-from service.mission_items import GLOBAL_FRAMES, MissionItem
+from service.mavlink.dialect import mavlink
+from service.mavlink.items import MissionItem
+from service.mavlink.link import LinkTimeoutError, MavlinkError, MavlinkLink
 
 #: MAV_MISSION_RESULT, taken from pymavlink's dialect rather than retyped.
 MissionResult = enum.IntEnum(  # type: ignore[misc]
@@ -115,7 +116,8 @@ class TransferReport:
     log: list[str] = field(default_factory=list)
 
 
-Progress = Callable[[int, int], None]
+#: Called with (items done, items in all) during a transfer.
+TransferProgress = Callable[[int, int], None]
 
 
 class MissionClient:
@@ -186,7 +188,7 @@ class MissionClient:
         )  # fmt: skip
 
     def upload(
-        self, items: Sequence[MissionItem], progress: Progress | None = None
+        self, items: Sequence[MissionItem], progress: TransferProgress | None = None
     ) -> TransferReport:
         """Upload ``items`` (seq 0..n-1) and return when the vehicle has ACCEPTED them.
 
@@ -243,7 +245,7 @@ class MissionClient:
             if progress:
                 progress(len(served), count)
 
-    def download(self, progress: Progress | None = None) -> list[MissionItem]:
+    def download(self, progress: TransferProgress | None = None) -> list[MissionItem]:
         """Read the vehicle's mission back (MISSION_REQUEST_LIST, then each item by seq)."""
         ts, tc = self._target
         report = TransferReport(0)
@@ -334,7 +336,7 @@ def compare_missions(
 ) -> list[str]:
     """Differences between two missions beyond the wire's precision (empty if they agree).
 
-    Positions compare to 1 degE7 (a client may truncate instead of rounding, FACTS.md), params
+    Positions compare to 1 degE7 (a client may truncate instead of rounding, docs/facts.md), params
     and z as float32 (relative 1e-6), everything else exactly. ``skip_home`` ignores seq 0
     (ArduPilot overwrites home with its own).
     """
@@ -355,7 +357,7 @@ def compare_missions(
                 x, y, rel_tol=1e-6, abs_tol=1e-6
             ):
                 problems.append(f"item {a.seq}.{name}: sent {x!r}, got {y!r}")
-        tolerance = 1 if a.frame in GLOBAL_FRAMES else 0
+        tolerance = 1 if a.is_global else 0
         for name in ("x", "y"):
             if abs(getattr(a, name) - getattr(b, name)) > tolerance:
                 problems.append(

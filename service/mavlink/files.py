@@ -8,14 +8,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from service.geodesy import local_to_geodetic
-from service.mission_items import (
-    GLOBAL_FRAMES,
-    MAV_CMD_NAV_WAYPOINT,
-    MissionConversion,
-    MissionItem,
-    PlannedTrack,
-)
+from planner.document import PlanDocument
+from service.mavlink.conversion import MissionConversion
+from service.mavlink.geodesy import local_to_geodetic
+from service.mavlink.items import MAV_CMD_NAV_WAYPOINT, MissionItem
 
 ExportFormat = Literal["wpl", "plan", "geojson"]
 EXPORT_FORMATS: tuple[ExportFormat, ...] = ("wpl", "plan", "geojson")
@@ -26,7 +22,7 @@ _CIRCLE_VERTICES = 72
 
 
 def _coordinates(item: MissionItem) -> tuple[float, float]:
-    if item.frame in GLOBAL_FRAMES:
+    if item.is_global:
         return item.x / 1e7, item.y / 1e7
     return float(item.x), float(item.y)
 
@@ -90,7 +86,7 @@ def to_qgc_plan(conversion: MissionConversion) -> dict[str, Any]:
     }
 
 
-def to_geojson(plan: PlannedTrack, conversion: MissionConversion) -> dict[str, Any]:
+def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, Any]:
     """GeoJSON FeatureCollection: planned track, waypoint route, radars and engagement circles.
 
     Coordinates are [lon, lat, alt_m] (RFC 7946 order).
@@ -98,7 +94,7 @@ def to_geojson(plan: PlannedTrack, conversion: MissionConversion) -> dict[str, A
     scenario = plan.scenario
     origin = scenario.origin
     altitude_m = scenario.vehicle.altitude_km * 1000.0
-    samples = plan.samples
+    samples = plan.track()
     track = local_to_geodetic(origin, samples.north_km, samples.east_km, 0.0)
     features: list[dict[str, Any]] = [
         {
@@ -126,7 +122,7 @@ def to_geojson(plan: PlannedTrack, conversion: MissionConversion) -> dict[str, A
                     [it.y / 1e7, it.x / 1e7, it.z]
                     for it in conversion.items
                     if it.command == MAV_CMD_NAV_WAYPOINT
-                    and it.frame in GLOBAL_FRAMES
+                    and it.is_global
                     and not (conversion.options.profile == "ardupilot" and it.seq == 0)
                 ],
             },
@@ -173,7 +169,7 @@ def to_geojson(plan: PlannedTrack, conversion: MissionConversion) -> dict[str, A
     return {"type": "FeatureCollection", "features": features}
 
 
-def export_text(plan: PlannedTrack, conversion: MissionConversion, fmt: ExportFormat) -> str:
+def export_text(plan: PlanDocument, conversion: MissionConversion, fmt: ExportFormat) -> str:
     """Return the file contents of one export format."""
     if fmt == "wpl":
         return to_wpl(conversion.items)

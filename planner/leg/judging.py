@@ -1,0 +1,133 @@
+"""How a leg's solves are judged: on the reference evaluator, against the flights it could fly.
+
+Every attempt is scored on the tables (:func:`reference_cost`), never only on the smooth model
+it was optimised on, and the chosen solve is compared with flying the leg straight from its
+initial heading (:class:`LegReferences`); :func:`judge` picks the status.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from planner.evaluation import FlightMetrics, score_track
+from planner.leg.problem import LegBoundary
+from planner.leg.results import LegStatus
+from planner.scenario import Scenario
+from planner.track import TrackSamples, resample_polyline, time_integral, turn_then_straight
+
+
+def reference_cost(scenario: Scenario, metrics: FlightMetrics, samples: TrackSamples) -> float:
+    """Evaluate the leg objective on the reference model instead of the smooth one."""
+    objective = scenario.objective
+    if objective.kind == "risk":
+        return (
+            objective.time_weight * metrics.mission_time_s
+            + objective.risk_weight * metrics.expected_detections
+        )
+    # Paper: W_t T + integral (W_u v^2 - W_p PND) dt, PND from the tables.
+    pnd_integral = metrics.pnd_mean * metrics.mission_time_s
+    speed_integral = time_integral(samples.speed_km_s**2, samples.t_s)
+    return (
+        objective.time_weight * metrics.mission_time_s
+        + objective.speed_weight * speed_integral
+        - objective.pnd_weight * pnd_integral
+    )
+
+
+@dataclass(frozen=True)
+class ScoredFlight:
+    """A sampled flight with its reference metrics and cost."""
+
+    samples: TrackSamples
+    metrics: FlightMetrics
+    cost: float
+
+    @classmethod
+    def of(cls, samples: TrackSamples, scenario: Scenario) -> ScoredFlight:
+        """Score ``samples`` on the reference evaluator."""
+        metrics = score_track(samples, scenario)
+        return cls(samples, metrics, reference_cost(scenario, metrics, samples))
+
+
+@dataclass(frozen=True)
+class LegReferences:
+    """What a leg's solves are measured against.
+
+    Attributes
+    ----------
+    straight
+        The straight line at top speed (reported).
+    flyable
+        Flying the leg straight from its initial heading: a minimum-radius turn toward the end,
+        then the straight line (the straight line itself when the heading is free). The leg's
+        status is judged against this, which the aircraft can actually fly.
+    floor_cost
+        A reference cost no track of the leg can beat (top speed, unseen).
+    """
+
+    straight: ScoredFlight
+    flyable: ScoredFlight
+    floor_cost: float
+
+    @classmethod
+    def of(cls, scenario: Scenario, boundary: LegBoundary, t0_s: float) -> LegReferences:
+        """Return the references of one leg starting at mission time ``t0_s``."""
+        vehicle = scenario.vehicle
+        line = resample_polyline([boundary.start_km, boundary.end_km], vehicle.speed_max_km_s, t0_s)
+        straight = ScoredFlight.of(line, scenario)
+        heading = boundary.imposed_heading_rad
+        flyable = (
+            ScoredFlight.of(
+                turn_then_straight(
+                    boundary.start_km,
+                    heading,
+                    boundary.end_km,
+                    vehicle.min_turn_radius_km,
+                    vehicle.speed_max_km_s,
+                    t0_s,
+                ),
+                scenario,
+            )
+            if heading is not None
+            else straight
+        )
+        return cls(straight, flyable, _lower_bound_cost(scenario, boundary))
+
+    @property
+    def flyable_differs(self) -> bool:
+        """Whether the flyable flight is not just the straight line (a start of its own)."""
+        return self.flyable is not self.straight
+
+    def reaches_floor(self, cost: float) -> bool:
+        """Whether ``cost`` is the floor: nothing can beat it, so the other starts can stop."""
+        return cost <= self.floor_cost * (1 + 1e-3)
+
+
+def _lower_bound_cost(scenario: Scenario, boundary: LegBoundary) -> float:
+    """Return a reference cost no track of the leg can beat (top speed, no detection)."""
+    objective, vehicle = scenario.objective, scenario.vehicle
+    reach_km = max(boundary.length_km - scenario.solver.final_radius_km, 0.0)
+    fastest_s = reach_km / vehicle.speed_max_km_s
+    if objective.kind == "risk":
+        return objective.time_weight * fastest_s
+    return objective.time_weight * fastest_s - objective.pnd_weight * (
+        reach_km / vehicle.speed_min_km_s
+    )
+
+
+def judge(
+    best_converged: ScoredFlight | None, references: LegReferences, temporal_events: bool
+) -> LegStatus:
+    """Return the leg's status: failed, succeeded, or straight_line (the flyable flight is better).
+
+    With temporal events the straight flight is no candidate: it ignores the signature limits of
+    the high-PND periods, which the optimised track keeps.
+    """
+    if best_converged is None:
+        return "failed"
+    if best_converged.cost > references.flyable.cost * (1 + 1e-9) and not temporal_events:
+        # The reference evaluator decides: the optimiser's best is worse than just flying the
+        # leg (seen on fig9 leg 5, which starts inside a zone pointing at its radar: the spline
+        # cannot turn as tightly as the minimum-radius arc does).
+        return "straight_line"
+    return "succeeded"

@@ -1,0 +1,160 @@
+"""IPOPT on a leg NLP: its options, a per-thread pool of solver instances, the typed result."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from planner.arrays import FloatArray
+from planner.scenario import SolverOptions
+
+#: IPOPT's statuses of a converged solve.
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass
+class LegSolution:
+    """Outcome of one IPOPT solve of a leg.
+
+    Attributes
+    ----------
+    success
+        IPOPT reported success (``Solve_Succeeded`` or ``Solved_To_Acceptable_Level``).
+    ipopt_status
+        IPOPT's return status string.
+    iterations, solve_time_s, cost
+        IPOPT iteration count, wall time of the solve, final objective.
+    final_time_s
+        T.
+    coefficients_north, coefficients_east
+        Flat-output coefficients.
+    event_times_s
+        Times (from the leg start) where the temporal periods begin: high-PND periods start at
+        even indices, low-PND ones at odd indices (empty without temporal constraints).
+    x, lam_g, lam_x
+        Raw primal and dual solution (for warm starts).
+    """
+
+    success: bool
+    ipopt_status: str
+    iterations: int
+    solve_time_s: float
+    cost: float
+    final_time_s: float
+    coefficients_north: FloatArray
+    coefficients_east: FloatArray
+    event_times_s: FloatArray
+    x: FloatArray = field(repr=False)
+    lam_g: FloatArray = field(repr=False)
+    lam_x: FloatArray = field(repr=False)
+
+
+def ipopt_options(solver: SolverOptions, warm: bool) -> dict[str, Any]:
+    """IPOPT options of a solve; ``warm`` adds the warm-start ones."""
+    warm_options: dict[str, Any] = (
+        {
+            "warm_start_init_point": "yes",
+            "mu_init": 1e-6,
+            "warm_start_bound_push": 1e-9,
+            "warm_start_bound_frac": 1e-9,
+            "warm_start_slack_bound_push": 1e-9,
+            "warm_start_slack_bound_frac": 1e-9,
+            "warm_start_mult_bound_push": 1e-9,
+        }
+        if warm
+        else {}
+    )
+    return {
+        "print_level": 0,
+        "sb": "yes",
+        "max_iter": solver.max_iterations,
+        "max_wall_time": solver.max_wall_time_s,
+        "tol": 1e-6,
+        "acceptable_tol": 1e-4,
+        # Measured on fig9's 16 starts (compiled functions): adaptive 1,075 iterations / 3.3 s,
+        # monotone 947 / 2.2 s, monotone without MUMPS' scaling (these KKT systems are already
+        # O(1)-scaled) 969 / 1.8 s, the same optima.
+        "mu_strategy": "monotone",
+        "mumps_permuting_scaling": 0,
+        "mumps_scaling": 0,
+        **warm_options,
+        **solver.ipopt,
+    }
+
+
+class SolverPool:
+    """IPOPT instances of one NLP, lent to one thread at a time.
+
+    One instance must not run in two threads at once (IPOPT's memory is per instance), so
+    :meth:`checkout` lends a free one or builds another. Instances are kept per option set.
+
+    Parameters
+    ----------
+    nlp
+        The NLP's MX expressions (the virtual machine evaluates them when ``library`` is None).
+    library
+        A compiled library of the NLP's functions (:mod:`planner.leg.compiled`), or None.
+    expand
+        Evaluate in SX rather than MX in the virtual machine (several times faster; impossible
+        for models with MX-only nodes).
+    """
+
+    def __init__(self, nlp: dict[str, Any], library: Path | None, expand: bool) -> None:
+        self._nlp, self.library, self._expand = nlp, library, expand
+        self._free: dict[tuple[tuple[str, Any], ...], list[ca.Function]] = {}
+        self._lock = threading.Lock()
+        self._build_lock = threading.Lock()
+
+    def _new_solver(self, options: dict[str, Any]) -> ca.Function:
+        common: dict[str, Any] = {
+            "ipopt": options,
+            "print_time": False,
+            # Multipliers of the parameters are never used (and their NaN at zero-speed points
+            # only printed warnings); IPOPT itself cuts a step that meets a NaN.
+            "calc_lam_p": False,
+            "show_eval_warnings": False,
+        }
+        if self.library is not None:
+            return ca.nlpsol("leg", "ipopt", str(self.library), common)
+        return ca.nlpsol("leg", "ipopt", self._nlp, {**common, "expand": self._expand})
+
+    @contextmanager
+    def checkout(self, options: dict[str, Any]) -> Iterator[ca.Function]:
+        """Lend a solver instance that no other thread is using (building one if none is free)."""
+        key = tuple(sorted(options.items()))
+        with self._lock:
+            free = self._free.setdefault(key, [])
+            nlpsol = free.pop() if free else None
+        if nlpsol is None:
+            # Building from the shared MX graph is not thread-safe (seen: segfaults); solving is.
+            with self._build_lock:
+                nlpsol = self._new_solver(options)
+        try:
+            yield nlpsol
+        finally:
+            with self._lock:
+                self._free[key].append(nlpsol)
+
+    def solve(
+        self, options: dict[str, Any], args: dict[str, Any]
+    ) -> tuple[Any, dict[str, Any], float]:
+        """Run one solve; return IPOPT's outputs, its stats and the wall time."""
+        with self.checkout(options) as nlpsol:
+            t0 = time.perf_counter()
+            out = nlpsol(**args)
+            elapsed = time.perf_counter() - t0
+            return out, nlpsol.stats(), elapsed
+
+
+def vector(value: Any) -> FloatArray:
+    """Return a CasADi DM (or anything array-like) as a flat float array."""
+    out: FloatArray = np.asarray(value, dtype=float).ravel()
+    return out

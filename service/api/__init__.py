@@ -1,0 +1,1 @@
+"""The HTTP API: the app factory, dependencies, schemas, observability, a router per resource."""

@@ -1,0 +1,95 @@
+"""The lowobs HTTP API (FastAPI, versioned under /v1): the app factory.
+
+Planning jobs go to :class:`service.jobs.PlanningPool` (worker processes); uploads to
+:class:`service.upload_jobs.UploadQueue` (threads: they wait on sockets, not the CPU) and may
+only target connections on the operator's allowlist. Jobs and uploads live in the
+:class:`service.store.Store`; a restart re-queues what was interrupted. Mutating endpoints need
+the bearer token. The endpoints are in ``service.api.routes``, one router per resource.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+
+from service.api.deps import ServiceState, token_ok
+from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
+from service.api.routes import missions, operations, plans, scenarios, uploads
+from service.jobs import PlanningPool, QueueFullError
+from service.mavlink.conversion import ConversionError
+from service.settings import Settings
+from service.store import SQLiteStore, Store
+from service.upload_jobs import UploadQueue
+
+log = logging.getLogger("lowobs.api")
+
+
+def create_app(
+    settings: Settings | None = None, store: Store | None = None, pool: PlanningPool | None = None
+) -> FastAPI:
+    """Build the app (settings from the environment, a SQLite store and a pool by default).
+
+    The pool's workers start with the app's lifespan (and stop with it), after the store has
+    recovered what a previous process left running.
+    """
+    settings = settings or Settings()
+    configure_logging(settings.log_level)
+    store = store or SQLiteStore(settings.database_path)
+    metrics = Metrics()
+    pool = pool or PlanningPool(
+        store, settings.workers, settings.queue_size, settings.job_time_limit_s
+    )
+    pool.on_change = metrics.job_changed
+    upload_queue = UploadQueue(
+        store, on_finish=lambda upload_id, status: metrics.uploads.labels(status).inc()
+    )
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        requeued, failed = store.recover()
+        for job_id in requeued:
+            log.warning("job re-queued after a restart", extra={"job_id": job_id})
+        for job_id in failed:
+            log.warning("job failed: interrupted too often", extra={"job_id": job_id})
+        pool.start()
+        yield
+        pool.shutdown()
+        upload_queue.shutdown()
+
+    app = FastAPI(
+        title="lowobs",
+        version="1.0.0",
+        summary="Low-observable trajectory planning and MAVLink mission upload",
+        lifespan=lifespan,
+    )
+    app.state.lowobs = ServiceState(settings, store, pool, upload_queue, metrics)
+    app.add_middleware(BodySizeLimit, limit=settings.max_request_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
+            allow_headers=["Authorization", "Content-Type"],
+        )  # fmt: skip
+    app.middleware("http")(
+        request_context(metrics, lambda authorization: token_ok(settings, authorization))
+    )
+    for module in (plans, missions, uploads, scenarios, operations):
+        app.include_router(module.router)
+
+    @app.exception_handler(ConversionError)
+    async def conversion_refused(request: Request, exc: ConversionError) -> JSONResponse:
+        """Return a plan that must not become a mission (a failed leg): 409."""
+        return JSONResponse({"detail": str(exc)}, status_code=409)
+
+    @app.exception_handler(QueueFullError)
+    async def queue_full(request: Request, exc: QueueFullError) -> JSONResponse:
+        """No room for another job: 429 with Retry-After."""
+        return JSONResponse(
+            {"detail": str(exc)}, status_code=429, headers={"Retry-After": str(exc.retry_after_s)}
+        )
+
+    return app

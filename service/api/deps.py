@@ -1,0 +1,111 @@
+"""The API's dependencies, as ``Annotated`` types: settings, store, pools, the token, a job."""
+
+from __future__ import annotations
+
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from planner.document import PlanDocument
+from service.api.observability import Metrics
+from service.jobs import PlanningPool
+from service.settings import Settings
+from service.store import JobRecord, Store
+from service.upload_jobs import UploadQueue
+
+
+def token_ok(settings: Settings, authorization: str | None) -> bool:
+    """Whether an Authorization header carries the service's bearer token.
+
+    Compared with :func:`secrets.compare_digest` (time independent of where the strings differ);
+    with no token configured nothing passes.
+    """
+    expected = settings.api_token.get_secret_value() if settings.api_token else ""
+    scheme, _, given = (authorization or "").partition(" ")
+    return (
+        bool(expected)
+        and scheme.lower() == "bearer"
+        and secrets.compare_digest(given.strip().encode(), expected.encode())
+    )
+
+
+@dataclass(frozen=True)
+class ServiceState:
+    """What the app's endpoints share (``app.state.lowobs``)."""
+
+    settings: Settings
+    store: Store
+    pool: PlanningPool
+    uploads: UploadQueue
+    metrics: Metrics
+
+
+def _state(request: Request) -> ServiceState:
+    state: ServiceState = request.app.state.lowobs
+    return state
+
+
+StateDep = Annotated[ServiceState, Depends(_state)]
+
+
+def _part(name: str) -> Callable[[ServiceState], Any]:
+    """Return a dependency that hands one part of the shared state to an endpoint."""
+
+    def part(state: StateDep) -> Any:
+        return getattr(state, name)
+
+    return part
+
+
+SettingsDep = Annotated[Settings, Depends(_part("settings"))]
+StoreDep = Annotated[Store, Depends(_part("store"))]
+PoolDep = Annotated[PlanningPool, Depends(_part("pool"))]
+UploadsDep = Annotated[UploadQueue, Depends(_part("uploads"))]
+MetricsDep = Annotated[Metrics, Depends(_part("metrics"))]
+
+_bearer = HTTPBearer(auto_error=False)
+
+
+def require_token(
+    settings: SettingsDep,
+    request: Request,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """Dependency of the mutating endpoints (also declares the scheme in OpenAPI).
+
+    The request-context middleware has already refused a request without the token before its
+    body was read; this keeps the rule stated at the route too.
+    """
+    if not token_ok(settings, request.headers.get("authorization")):
+        raise HTTPException(
+            401, "Authorization: a valid bearer token is required",
+            headers={"WWW-Authenticate": "Bearer"},
+        )  # fmt: skip
+
+
+Authorized = [Depends(require_token)]
+
+
+def job_or_404(plan_id: str, store: StoreDep) -> JobRecord:
+    """Return the job ``plan_id``, or 404."""
+    job = store.get_job(plan_id)
+    if job is None:
+        raise HTTPException(404, f"plan_id: no plan {plan_id!r}")
+    return job
+
+
+JobDep = Annotated[JobRecord, Depends(job_or_404)]
+
+
+def succeeded_plan(job: JobDep) -> PlanDocument:
+    """Return the plan document of a succeeded job, or 409."""
+    if job.status != "succeeded" or job.result is None:
+        raise HTTPException(409, f"plan {job.id}: status is {job.status!r}, expected 'succeeded'")
+    return PlanDocument.model_validate(job.result)
+
+
+PlanDep = Annotated[PlanDocument, Depends(succeeded_plan)]

@@ -1,0 +1,47 @@
+"""A succeeded plan as a mission: MISSION_ITEM_INT items, and files to take elsewhere."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from tempfile import TemporaryDirectory
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Response
+
+from service.api.deps import PlanDep
+from service.api.schemas import MissionView
+from service.mavlink.conversion import ConversionOptions, Profile, convert_plan
+from service.mavlink.files import EXPORT_FORMATS, export_text
+
+router = APIRouter(prefix="/v1/plans/{plan_id}", tags=["missions"])
+_MEDIA = {
+    "wpl": "text/plain", "plan": "application/json", "geojson": "application/geo+json",
+}  # fmt: skip
+
+
+@router.get("/mission", response_model=MissionView)
+def get_mission(
+    plan: PlanDep,
+    profile: Profile = "ardupilot",
+    tolerance_m: Annotated[float, Query(gt=0, le=10_000)] = 100.0,
+) -> MissionView:
+    """Return the MISSION_ITEM_INT items of a succeeded plan, and the route's detection."""
+    return MissionView.of(convert_plan(plan, ConversionOptions(profile, tolerance_m)))
+
+
+@router.get("/export", response_class=Response)
+def export_plan(
+    plan: PlanDep,
+    format: Literal["wpl", "plan", "geojson", "png"] = "wpl",
+    profile: Profile = "ardupilot",
+) -> Response:
+    """Export the plan as a QGC WPL file, a QGroundControl .plan, GeoJSON or a PNG."""
+    if format == "png":
+        from planner.plots import plot_flight  # matplotlib only when a picture is asked for
+
+        with TemporaryDirectory() as tmp:
+            path = plot_flight(plan.scenario, plan.track(), Path(tmp) / "plan.png")
+            return Response(path.read_bytes(), media_type="image/png")
+    assert format in EXPORT_FORMATS
+    conversion = convert_plan(plan, ConversionOptions(profile))
+    return Response(export_text(plan, conversion, format), media_type=_MEDIA[format])

@@ -1,0 +1,41 @@
+"""Liveness, readiness and metrics."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+from fastapi.responses import JSONResponse, PlainTextResponse
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+
+from service.api.deps import MetricsDep, PoolDep, StoreDep
+
+router = APIRouter(tags=["operations"])
+
+
+@router.get("/healthz")
+def healthz() -> dict[str, str]:
+    """Report that the process answers."""
+    return {"status": "ok"}
+
+
+@router.get("/readyz")
+def readyz(store: StoreDep, pool: PoolDep) -> JSONResponse:
+    """Report whether the workers are alive and the store reachable."""
+    try:
+        store.jobs_with_status("running")
+        store_ok = True
+    except Exception:  # any store failure means not ready
+        store_ok = False
+    ok = store_ok and pool.ready
+    return JSONResponse(
+        {"status": "ready" if ok else "not ready", "workers": pool.ready, "store": store_ok},
+        status_code=200 if ok else 503,
+    )
+
+
+@router.get("/metrics", response_class=PlainTextResponse)
+def metrics(metrics: MetricsDep, pool: PoolDep) -> Response:
+    """Return the Prometheus metrics."""
+    queued, running = pool.depth()
+    metrics.queue_depth.set(queued)
+    metrics.jobs_running.set(running)
+    return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)

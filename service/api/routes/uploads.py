@@ -1,0 +1,60 @@
+"""Uploads of a plan's mission to vehicles on the operator's allowlist, and their history."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Response
+
+from service.api.deps import Authorized, JobDep, PlanDep, SettingsDep, StoreDep, UploadsDep
+from service.api.schemas import UploadIn, UploadView
+from service.mavlink.upload import UploadRequest
+
+router = APIRouter(prefix="/v1/plans/{plan_id}/uploads", tags=["uploads"])
+
+
+def _allowed(body: UploadIn, settings: SettingsDep) -> UploadIn:
+    """Return the upload's connection, if it is on the allowlist (checked before anything else)."""
+    if body.connection not in settings.upload_allowlist:
+        raise HTTPException(
+            403, f"connection: {body.connection!r} is not on LOWOBS_UPLOAD_ALLOWLIST"
+        )
+    return body
+
+
+@router.post(
+    "", status_code=202, response_model=UploadView, dependencies=Authorized,
+    responses={403: {"description": "connection not on the allowlist"}},
+)  # fmt: skip
+def create_upload(
+    # Dependencies are solved in order: the allowlist before the plan is even looked up.
+    body: Annotated[UploadIn, Depends(_allowed)],
+    plan: PlanDep,
+    plan_id: str,
+    response: Response,
+    settings: SettingsDep,
+    uploads: UploadsDep,
+) -> UploadView:
+    """Upload the plan's mission to a vehicle on the allowlist (a job; poll its status)."""
+    request = UploadRequest(
+        body.connection, body.profile, body.tolerance_m, body.verify, body.start,
+        heartbeat_timeout_s=settings.upload_heartbeat_timeout_s,
+    )  # fmt: skip
+    upload = uploads.submit(plan_id, plan, request)
+    response.headers["Location"] = f"/v1/plans/{plan_id}/uploads/{upload.id}"
+    return UploadView.of(upload)
+
+
+@router.get("", response_model=list[UploadView])
+def list_uploads(job: JobDep, store: StoreDep) -> list[UploadView]:
+    """List every upload of a plan: what went to which vehicle, when, with what outcome."""
+    return [UploadView.of(u) for u in store.uploads_of(job.id)]
+
+
+@router.get("/{upload_id}", response_model=UploadView)
+def get_upload(plan_id: str, upload_id: str, store: StoreDep) -> UploadView:
+    """Return one upload's status and outcome."""
+    upload = store.get_upload(upload_id)
+    if upload is None or upload.job_id != plan_id:
+        raise HTTPException(404, f"upload_id: no upload {upload_id!r} of plan {plan_id!r}")
+    return UploadView.of(upload)

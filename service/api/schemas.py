@@ -1,0 +1,96 @@
+"""What the API's requests and answers look like (the plan itself is ``planner.PlanDocument``)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import Field
+
+from planner.document import PlanDocument
+from planner.evaluation import FlightMetrics
+from planner.scenario import StrictModel
+from service.mavlink.conversion import MissionConversion, Profile
+from service.store import JobRecord, UploadRecord
+
+
+class JobCreated(StrictModel):
+    """The answer to POST /v1/plans."""
+
+    id: str
+    status: str
+    location: str
+
+
+class JobView(StrictModel):
+    """A planning job: status, progress, and when done its plan document."""
+
+    id: str
+    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    attempts: int
+    progress: dict[str, Any]
+    error: str | None
+    result: PlanDocument | None = None
+
+    @classmethod
+    def of(cls, job: JobRecord, with_result: bool = True) -> JobView:
+        """Return the view of a stored job (its result only when asked for)."""
+        return cls(
+            id=job.id, status=job.status, created_at=job.created_at, started_at=job.started_at,
+            finished_at=job.finished_at, attempts=job.attempts, progress=job.progress,
+            error=job.error,
+            result=PlanDocument.model_validate(job.result) if with_result and job.result else None,
+        )  # fmt: skip
+
+
+class UploadIn(StrictModel):
+    """What to upload where."""
+
+    connection: Annotated[str, Field(examples=["udpout:127.0.0.1:14550"])]
+    profile: Profile = "ardupilot"
+    verify: bool = True
+    start: bool = False
+    tolerance_m: Annotated[float, Field(gt=0, le=10_000)] = 100.0
+
+
+class UploadView(StrictModel):
+    """An upload: request, status and outcome."""
+
+    id: str
+    job_id: str
+    status: Literal["queued", "running", "succeeded", "failed"]
+    request: dict[str, Any]
+    created_at: float
+    finished_at: float | None
+    outcome: dict[str, Any] | None
+    error: str | None
+
+    @classmethod
+    def of(cls, upload: UploadRecord) -> UploadView:
+        """Return the view of a stored upload."""
+        return cls(**upload.__dict__)
+
+
+class MissionView(StrictModel):
+    """A plan's mission items for one profile, with how the waypoint route scores."""
+
+    profile: Profile
+    tolerance_m: float
+    max_deviation_m: float
+    items: list[dict[str, Any]]
+    waypoint_metrics: FlightMetrics
+    track_metrics: FlightMetrics
+
+    @classmethod
+    def of(cls, conversion: MissionConversion) -> MissionView:
+        """Return the view of a conversion."""
+        return cls(
+            profile=conversion.options.profile,
+            tolerance_m=conversion.options.tolerance_m,
+            max_deviation_m=conversion.max_deviation_m,
+            items=[item.__dict__ for item in conversion.items],
+            waypoint_metrics=conversion.waypoint_metrics,
+            track_metrics=conversion.track_metrics,
+        )

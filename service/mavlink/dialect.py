@@ -1,0 +1,17 @@
+"""pymavlink's MAVLink 2 ``common`` dialect, imported so that mission_type is on the wire.
+
+pymavlink picks MAVLink 1 or 2 when ``mavutil`` is first imported, from the ``MAVLINK20``
+environment variable; without it the MISSION_* messages lose their mission_type extension. Every
+module of lowobs that needs the dialect or ``mavutil`` imports them from here.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # before mavutil: else mission_type is not on the wire
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+__all__ = ["mavlink", "mavutil"]

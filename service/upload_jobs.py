@@ -1,0 +1,69 @@
+"""Upload jobs: a plan's mission sent to a vehicle from a worker thread, recorded in the store.
+
+Uploads wait on sockets, not the CPU, so a few threads carry them; every state change goes to
+the store before anyone is told.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+from planner.document import PlanDocument
+from service.mavlink.conversion import ConversionError
+from service.mavlink.link import MavlinkError
+from service.mavlink.upload import UploadRequest, upload_plan
+from service.store import Store, UploadRecord
+
+log = logging.getLogger("lowobs.uploads")
+
+
+class UploadQueue:
+    """Runs uploads in ``threads`` threads; ``on_finish`` gets (upload id, final status)."""
+
+    def __init__(
+        self,
+        store: Store,
+        threads: int = 4,
+        on_finish: Callable[[str, str], None] | None = None,
+    ) -> None:
+        self.store = store
+        self.on_finish = on_finish or (lambda upload_id, status: None)
+        self._executor = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="upload")
+
+    def submit(self, job_id: str, plan: PlanDocument, request: UploadRequest) -> UploadRecord:
+        """Record an upload of ``plan`` (the job ``job_id``'s) and start it."""
+        upload = self.store.create_upload(
+            job_id,
+            {
+                "connection": request.connection, "profile": request.profile,
+                "verify": request.verify, "start": request.start,
+                "tolerance_m": request.tolerance_m,
+            },
+        )  # fmt: skip
+        self._executor.submit(self._run, upload.id, plan, request)
+        return upload
+
+    def _run(self, upload_id: str, plan: PlanDocument, request: UploadRequest) -> None:
+        self.store.update_upload(upload_id, status="running")
+        try:
+            outcome = upload_plan(plan, request)
+        except (MavlinkError, ConversionError, OSError, ValueError) as exc:
+            self.store.update_upload(
+                upload_id, status="failed", finished_at=time.time(),
+                error=f"{type(exc).__name__}: {exc}",
+            )  # fmt: skip
+            self.on_finish(upload_id, "failed")
+            log.warning("upload failed: %s", exc, extra={"upload_id": upload_id})
+            return
+        self.store.update_upload(
+            upload_id, status="succeeded", finished_at=time.time(), outcome=outcome.to_json()
+        )
+        self.on_finish(upload_id, "succeeded")
+        log.info("upload succeeded", extra={"upload_id": upload_id})
+
+    def shutdown(self) -> None:
+        """Stop taking uploads; queued ones are dropped (in-flight ones end with the process)."""
+        self._executor.shutdown(wait=False, cancel_futures=True)

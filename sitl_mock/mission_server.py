@@ -1,0 +1,297 @@
+"""The vehicle side of the MAVLink mission protocol (https://mavlink.io/en/services/mission.html).
+
+It drives uploads (requests each item, re-requests after ``item_timeout_s``, gives up after
+``retries`` tries with its mission unchanged), serves downloads, clears, sets the current item
+and answers the commands a ground station sends before a flight. What the vehicle does with a
+start command is the vehicle's (:class:`VehicleCommands`).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal, Protocol
+
+from service.mavlink.dialect import mavlink
+from service.mavlink.items import GLOBAL_FRAMES, TERRAIN_FRAMES, MissionItem
+from service.mavlink.link import MavlinkLink
+
+Autopilot = Literal["ardupilot", "px4"]
+#: ArduPlane's AUTO custom mode; PX4's AUTO.MISSION (main 4, sub 4 in the top bytes).
+ARDUPLANE_AUTO = 10
+PX4_AUTO_MISSION = (4 << 16) | (4 << 24)
+# What the mock flies; anything else is refused (UNSUPPORTED) rather than accepted and then
+# mis-flown (an RTL or LAND item carries no position, so it would be flown to lat/lon 0).
+NAV_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT})
+DO_COMMANDS = frozenset({mavlink.MAV_CMD_DO_CHANGE_SPEED})
+#: Global frames the mock can fly (it has no terrain data).
+FLOWN_FRAMES = GLOBAL_FRAMES - TERRAIN_FRAMES
+_MISSION_MESSAGES = frozenset({
+    "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
+})  # fmt: skip
+#: Every message the server handles.
+HANDLED = sorted(_MISSION_MESSAGES | {"MISSION_ACK", "MISSION_SET_CURRENT", "COMMAND_LONG"})
+
+
+@dataclass
+class MissionState:
+    """The mission the vehicle holds and where it is in it (shared with the flight thread)."""
+
+    mission: list[MissionItem] = field(default_factory=list)
+    current: int = 0
+    flying: bool = False
+    complete: bool = False
+    reached: list[int] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    lock: threading.RLock = field(default_factory=threading.RLock, repr=False)
+
+    @property
+    def mission_state(self) -> int:
+        """MISSION_CURRENT's mission_state."""
+        if self.complete:
+            return int(mavlink.MISSION_STATE_COMPLETE)
+        if self.flying:
+            return int(mavlink.MISSION_STATE_ACTIVE)
+        if self.mission:
+            return int(mavlink.MISSION_STATE_NOT_STARTED)
+        return int(mavlink.MISSION_STATE_NO_MISSION)
+
+
+class VehicleCommands(Protocol):
+    """What the server asks of the vehicle it serves."""
+
+    def begin_flight(self) -> bool:
+        """Start flying the mission from its first navigation item (False: nothing to fly)."""
+
+    def send_mission_current(self) -> None:
+        """Report MISSION_CURRENT now."""
+
+
+@dataclass
+class _Upload:
+    count: int
+    items: list[MissionItem] = field(default_factory=list)
+    last_request: float = 0.0
+    tries: int = 0
+    #: The message that started or last fed the upload: where re-requests go.
+    peer: Any = None
+
+
+class MissionServer:
+    """Answers a ground station's mission-protocol messages on ``link`` for ``vehicle``."""
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        state: MissionState,
+        vehicle: VehicleCommands,
+        autopilot: Autopilot,
+        capacity: int,
+        item_timeout_s: float,
+        retries: int,
+    ) -> None:
+        self.link, self.state, self.vehicle, self.autopilot = link, state, vehicle, autopilot
+        self.capacity, self.item_timeout_s, self.retries = capacity, item_timeout_s, retries
+        self._upload: _Upload | None = None
+        self._completed_count: int | None = None
+
+    def _send_to(self, msg: Any, name: str, *args: Any) -> None:
+        self.link.send(name, msg.get_srcSystem(), msg.get_srcComponent(), *args)
+
+    def _ack(self, msg: Any, result: int, mission_type: int = 0) -> None:
+        self._send_to(msg, "mission_ack", result, mission_type)
+
+    def handle(self, msg: Any) -> None:
+        """Answer one message (fence and rally missions are refused: the mock has none)."""
+        kind = msg.get_type()
+        mission_type = int(getattr(msg, "mission_type", 0))
+        if kind in _MISSION_MESSAGES and mission_type:
+            self._ack(msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        handler = getattr(self, f"_on_{kind.lower()}", None)
+        if handler is not None:
+            handler(msg)
+
+    # -- upload ------------------------------------------------------------------------------
+    def _request(self, msg: Any, seq: int) -> None:
+        self._send_to(msg, "mission_request_int", seq, 0)
+        assert self._upload is not None
+        self._upload.last_request = time.monotonic()
+        self._upload.peer = msg
+
+    def _on_mission_count(self, msg: Any) -> None:
+        count = int(msg.count)
+        state = self.state
+        with state.lock:
+            if count > self.capacity:
+                self._upload = None
+                state.events.append(f"NO_SPACE for {count} > {self.capacity}")
+                self._ack(msg, mavlink.MAV_MISSION_NO_SPACE)
+                return
+            if count == 0:
+                state.mission, state.current, self._upload = [], 0, None
+                self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
+                return
+            if self._upload is not None and self._upload.count == count and not self._upload.items:
+                self._request(msg, 0)  # a re-sent count: our first request was lost
+                return
+            self._upload = _Upload(count)
+            self._completed_count = None
+            self._request(msg, 0)
+
+    def check_upload_timeout(self) -> None:
+        """Re-request the awaited item after ``item_timeout_s``; give up after ``retries``."""
+        with self.state.lock:
+            upload = self._upload
+            if upload is None or time.monotonic() - upload.last_request < self.item_timeout_s:
+                return
+            upload.tries += 1
+            if upload.tries > self.retries:
+                self.state.events.append(
+                    f"upload abandoned at item {len(upload.items)} (mission kept)"
+                )
+                self._upload = None
+                return
+            self._request(upload.peer, len(upload.items))
+
+    def _item_from(self, msg: Any) -> MissionItem:
+        item = MissionItem.of(msg)
+        if msg.get_type() == "MISSION_ITEM" and item.frame in FLOWN_FRAMES:
+            # The legacy float message carries degrees.
+            item = replace(item, x=round(msg.x * 1e7), y=round(msg.y * 1e7))
+        return item
+
+    def _rejection(self, item: MissionItem) -> int | None:
+        """MAV_MISSION_RESULT for an item this autopilot would refuse, or None."""
+        if item.command not in NAV_COMMANDS | DO_COMMANDS:
+            return int(mavlink.MAV_MISSION_UNSUPPORTED)
+        if item.command in NAV_COMMANDS and item.frame not in FLOWN_FRAMES:
+            return int(mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
+        if (
+            self.autopilot == "px4"
+            and item.command in DO_COMMANDS
+            and item.frame != mavlink.MAV_FRAME_MISSION
+        ):
+            return int(mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
+        return None
+
+    def _on_mission_item_int(self, msg: Any) -> None:
+        state = self.state
+        with state.lock:
+            upload = self._upload
+            seq = int(msg.seq)
+            if upload is None:
+                if self._completed_count is not None and seq == self._completed_count - 1:
+                    self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)  # our ACK was lost
+                return
+            expected = len(upload.items)
+            if seq != expected:
+                if self.autopilot == "ardupilot":
+                    self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)  # and carry on
+                self._request(msg, expected)
+                return
+            item = self._item_from(msg)
+            problem = self._rejection(item)
+            if problem is not None:
+                self._upload = None
+                state.events.append(f"item {seq} rejected ({problem}); mission kept")
+                self._ack(msg, problem)
+                return
+            upload.items.append(item)
+            upload.tries = 0
+            if len(upload.items) < upload.count:
+                self._request(msg, len(upload.items))
+                return
+            state.mission = upload.items
+            state.current = 1 if self.autopilot == "ardupilot" and len(state.mission) > 1 else 0
+            self._upload = None
+            self._completed_count = len(state.mission)
+            state.events.append(f"mission of {len(state.mission)} items accepted")
+            self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
+
+    _on_mission_item = _on_mission_item_int
+
+    # -- download, clear, current ------------------------------------------------------------
+    def _on_mission_request_list(self, msg: Any) -> None:
+        with self.state.lock:
+            self._send_to(msg, "mission_count", len(self.state.mission), 0)
+
+    def _on_mission_request_int(self, msg: Any) -> None:
+        state = self.state
+        with state.lock:
+            seq = int(msg.seq)
+            if not 0 <= seq < len(state.mission):
+                self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+                return
+            it = state.mission[seq]
+            self._send_to(
+                msg, "mission_item_int", it.seq, it.frame, it.command,
+                1 if seq == state.current else 0, it.autocontinue, it.param1, it.param2,
+                it.param3, it.param4, it.x, it.y, it.z, 0,
+            )  # fmt: skip
+
+    _on_mission_request = _on_mission_request_int
+
+    def _on_mission_clear_all(self, msg: Any) -> None:
+        state = self.state
+        with state.lock:
+            state.mission, state.current, self._upload = [], 0, None
+            state.flying = False
+            self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
+
+    def _set_current(self, seq: int) -> bool:
+        state = self.state
+        with state.lock:
+            if not 0 <= seq < len(state.mission):
+                return False
+            state.current = seq
+            state.complete = False
+            return True
+
+    def _on_mission_set_current(self, msg: Any) -> None:
+        if self._set_current(int(msg.seq)):
+            self.vehicle.send_mission_current()
+
+    # -- commands ----------------------------------------------------------------------------
+    def _command_ack(self, msg: Any, command: int, result: int) -> None:
+        self.link.send(
+            "command_ack", command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+
+    def _on_command_long(self, msg: Any) -> None:
+        command = int(msg.command)
+        accepted, denied = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+        if command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            ok = self._set_current(int(msg.param1))
+            self._command_ack(msg, command, accepted if ok else denied)
+            if ok:
+                self.vehicle.send_mission_current()
+        elif command == mavlink.MAV_CMD_MISSION_START:
+            self._command_ack(msg, command, accepted if self.vehicle.begin_flight() else denied)
+        elif command == mavlink.MAV_CMD_DO_SET_MODE:
+            auto = int(msg.param2) in (ARDUPLANE_AUTO, PX4_AUTO_MISSION, 4)
+            ok = self.vehicle.begin_flight() if auto else True
+            self._command_ack(msg, command, accepted if ok else denied)
+        elif command in (
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+            mavlink.MAV_CMD_REQUEST_MESSAGE,
+        ) and (
+            command != mavlink.MAV_CMD_REQUEST_MESSAGE
+            or int(msg.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        ):
+            self._command_ack(msg, command, accepted)
+            self._send_autopilot_version()
+        else:
+            self._command_ack(msg, command, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _send_autopilot_version(self) -> None:
+        capabilities = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
+        self.link.send(
+            "autopilot_version", capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0,
+        )  # fmt: skip

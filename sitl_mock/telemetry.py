@@ -1,0 +1,84 @@
+"""What the mock tells the ground station while it lives: the messages and rates an autopilot uses.
+
+ATTITUDE 10 Hz, GLOBAL_POSITION_INT 5 Hz, VFR_HUD 2 Hz and MISSION_CURRENT 1 Hz once it flies;
+before that MISSION_CURRENT 1 Hz while it holds a mission. (HEARTBEAT at 1 Hz is the link's.)
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+
+from service.mavlink.link import MavlinkLink
+from sitl_mock.flight import FixedWingModel
+from sitl_mock.mission_server import MissionState
+
+#: The fastest message's period; the others go every few ticks.
+TICK_S = 0.1
+
+
+class Telemetry:
+    """Publishes the vehicle's state on ``link`` until :meth:`run`'s ``stop`` is set.
+
+    Parameters
+    ----------
+    link
+        Where to send.
+    model, state
+        The aircraft and its mission.
+    geodetic
+        (lat deg, lon deg, alt m) of the aircraft, or None before its first flight.
+    """
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        model: FixedWingModel,
+        state: MissionState,
+        geodetic: Callable[[], tuple[float, float, float] | None],
+    ) -> None:
+        self.link, self.model, self.state, self.geodetic = link, model, state, geodetic
+
+    def send_mission_current(self) -> None:
+        """MISSION_CURRENT: the current item, the mission's size and state."""
+        state = self.state
+        self.link.send("mission_current", state.current, len(state.mission), state.mission_state)
+
+    def run(self, stop: threading.Event) -> None:
+        """Publish every :data:`TICK_S` until ``stop`` is set."""
+        tick = 0
+        boot = time.monotonic()
+        while not stop.wait(TICK_S):
+            tick += 1
+            try:
+                self.publish(tick, int((time.monotonic() - boot) * 1000) & 0xFFFFFFFF)
+            except OSError:
+                pass  # udpin before the peer is known
+
+    def publish(self, tick: int, ms: int) -> None:
+        """Send what is due at ``tick`` (``ms``: time since boot)."""
+        position = self.geodetic()
+        if position is None:
+            if tick % 10 == 0 and self.state.mission:
+                self.send_mission_current()
+            return
+        model = self.model
+        heading = model.heading_rad % (2 * math.pi)
+        self.link.send("attitude", ms, model.bank_rad, 0.0, heading, 0.0, 0.0, 0.0)
+        if tick % 2 == 0:
+            lat, lon, alt = position
+            vn, ve = model.velocity_m_s
+            self.link.send(
+                "global_position_int", ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                int(alt * 1000), int(vn * 100), int(ve * 100), 0,
+                int(math.degrees(heading) * 100) % 36000,
+            )  # fmt: skip
+        if tick % 5 == 0:
+            self.link.send(
+                "vfr_hud", model.speed_m_s, model.speed_m_s, int(math.degrees(heading)) % 360, 50,
+                model.alt_m, 0.0,
+            )  # fmt: skip
+        if tick % 10 == 0:
+            self.send_mission_current()

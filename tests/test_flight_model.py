@@ -1,0 +1,58 @@
+"""The mock's flight model on its own: kinematics without sockets or threads."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sitl_mock.flight import GRAVITY_M_S2, AirframeLimits, FixedWingModel
+
+
+def _fly(model: FixedWingModel, target: np.ndarray, dt: float, steps: int) -> list[float]:
+    headings = [model.heading_rad]
+    for _ in range(steps):
+        if model.step(dt, target, 1000.0, 30.0):
+            break
+        headings.append(model.heading_rad)
+    return headings
+
+
+def test_a_turn_is_flown_at_the_bank_limit_and_no_faster() -> None:
+    limits = AirframeLimits(max_bank_deg=45.0, max_accel_m_s2=5.0)
+    model = FixedWingModel(limits, speed_m_s=100.0)
+    model.reset(heading_rad=0.0, alt_m=1000.0)
+    # A waypoint behind and to the right: the aircraft must turn about 180 degrees.
+    headings = _fly(model, np.array([-5000.0, 3000.0]), dt=0.2, steps=50)
+    rates = np.abs(np.diff(headings)) / 0.2
+    expected = GRAVITY_M_S2 * math.tan(math.radians(45.0)) / 100.0  # g tan(phi) / v
+    assert rates.max() == pytest.approx(expected, rel=1e-9)
+    assert math.degrees(model.bank_rad) == pytest.approx(45.0, abs=1e-6)
+    assert model.heading_rad > 0  # turned right, toward the target
+
+
+def test_speed_follows_the_command_within_the_acceleration_limit() -> None:
+    model = FixedWingModel(AirframeLimits(max_accel_m_s2=2.0), speed_m_s=50.0)
+    model.reset(heading_rad=0.0, alt_m=100.0)
+    model.commanded_speed_m_s = 60.0
+    far = np.array([1e6, 0.0])
+    for _ in range(10):
+        model.step(0.5, far, 100.0, 30.0)
+    assert model.speed_m_s == pytest.approx(60.0)  # 10 m/s at 2 m/s^2 takes 5 s
+    model.commanded_speed_m_s = 40.0
+    model.step(0.5, far, 100.0, 30.0)
+    assert model.speed_m_s == pytest.approx(59.0)
+
+
+def test_a_straight_segment_is_tracked_and_its_waypoint_reached() -> None:
+    model = FixedWingModel(AirframeLimits(), speed_m_s=50.0)
+    model.reset(heading_rad=math.radians(30.0), alt_m=100.0)  # off the segment's direction
+    target = np.array([3000.0, 0.0])
+    steps = 0
+    while not model.step(0.2, target, 120.0, 30.0):
+        steps += 1
+        assert steps < 2000
+    assert float(np.hypot(*(model.position_m - target))) < 60.0
+    assert model.alt_m == 120.0 and model.sim_time_s == pytest.approx(0.2 * (steps + 1))
+    assert model.segment_start_m is target  # the next segment starts at this waypoint

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the lowobs image with podman, run the service beside a mock vehicle (two containers),
-# plan fig7 and upload it through the API. Follows the podman recipe of FACTS.md (no registry:
+# plan fig7 and upload it through the API. Follows the podman recipe of docs/facts.md (no registry:
 # a Debian base made with debootstrap; vfs storage; runc; host network).
 # Usage: bash docker/smoke.sh   (root; installs podman, runc and debootstrap with apt if missing)
 set -euo pipefail

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-#: Engagement radius that fits the paper's three figures (FACTS.md 4).
+#: Engagement radius that fits the paper's three figures (docs/facts.md: engagement zones).
 DEFAULT_ENGAGEMENT_RADIUS_KM = 40.0
 #: The most one scan detects: Table 2's top column. The evaluator caps PD here before
 #: -ln(1 - PD), the optimiser's integrand does the same, and the monotone detection network's

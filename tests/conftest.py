@@ -10,6 +10,9 @@ import pytest
 from planner.mission import MissionPlan, plan_mission
 from planner.scenario import load_scenario
 
+# Before any test module imports pymavlink (mavwp, mavutil): MAVLink 2, as the service uses it.
+import service.mavlink.dialect  # noqa: F401  isort: skip
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:

@@ -63,7 +63,7 @@ def test_table_model_reproduces_every_detection_entry() -> None:
 
 
 def test_radar_equation_holds_within_quarter_percent() -> None:
-    # FACTS.md 2: r_PD(s) = r_PD(1) s^(1/4) to within 0.25 %.
+    # docs/facts.md, Table 2: r_PD(s) = r_PD(1) s^(1/4) to within 0.25 %.
     table = load_detection_table()
     top = table.range_km[table.signature == 1.0][0]
     predicted = top[None, :] * table.signature[:, None] ** 0.25

@@ -11,12 +11,13 @@ Three models share one weights file (``planner/data/ann_weights.json``, written 
     even in azimuth and continuous through +-180 deg; and (log10 s, r) -> PD.
 ``ann_physics``
     ``ann_log``'s signature network, and PD as a monotone function of rho = r s^(-1/4) alone
-    (FACTS.md 2, the radar equation): PD = 0.99 sum_j c_j sigmoid(a_j (b_j - ln rho)) with
+    (docs/facts.md: Table 2): PD = 0.99 sum_j c_j sigmoid(a_j (b_j - ln rho)) with
     c_j > 0, sum c_j = 1 and a_j > 0, so 0 <= PD <= 0.99, PD falls with range and rises with
     signature by construction.
 
 Input and output normalisation are folded into the first and last layers, so each network is
-exactly the paper's parameter count: 2-7-5-1 has 67 weights and biases, 2-5-3-1 has 37 (FACTS.md 9).
+exactly the paper's parameter count: 2-7-5-1 has 67 weights and biases, 2-5-3-1 has 37
+(docs/facts.md).
 """
 
 from __future__ import annotations
@@ -179,7 +180,7 @@ def log10_signature(signature: Any) -> Any:
 
 
 def log_rho(signature: Any, range_km: Any) -> Any:
-    """ln(rho) with rho = r s^(-1/4), the radar-equation invariant of Table 2 (FACTS.md 2)."""
+    """ln(rho) with rho = r s^(-1/4), the radar-equation invariant of Table 2 (docs/facts.md)."""
     ops = ops_for(signature, range_km)
     # Ranges below 1 m are clamped: ln(0) would make PD undefined at the radar itself.
     if is_symbolic(range_km):

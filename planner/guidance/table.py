@@ -32,7 +32,7 @@ def _bracket(grid: FloatArray, x: FloatArray) -> tuple[NDArray[np.intp], FloatAr
 
 
 class TableGuidance(GuidanceModel):
-    """Tables 1 and 2 interpolated by the reference-evaluator rule (FACTS.md).
+    """Tables 1 and 2 interpolated by the reference-evaluator rule (docs/facts.md).
 
     This is the model every plan is scored with. Its numpy methods are exact at every table entry;
     its CasADi counterparts are piecewise-linear (casadi ``interpolant`` and ``if_else``) and agree

@@ -234,6 +234,66 @@ def _item(
     return MissionItem(seq, frame, command, 0, 1, *params, x, y, z)
 
 
+def mission_items(
+    waypoints: list[Waypoint], scenario: Scenario, options: ConversionOptions
+) -> list[MissionItem]:
+    """Return a waypoint route as items: home slot (ArduPilot), DO_CHANGE_SPEED, NAV_WAYPOINT."""
+    origin = scenario.origin
+    geo = local_to_geodetic(
+        origin, [w.north_km for w in waypoints], [w.east_km for w in waypoints], 0.0
+    )
+    lat_e7 = np.rint(geo.lat_deg * 1e7).astype(np.int64)
+    lon_e7 = np.rint(geo.lon_deg * 1e7).astype(np.int64)
+    altitude_m = scenario.vehicle.altitude_km * 1000.0  # above home (the paper's flat model)
+    items: list[MissionItem] = []
+    if options.profile == "ardupilot":
+        # Seq 0 is home on ArduPilot; the vehicle overwrites it, but the slot must be filled.
+        home = local_to_geodetic(origin, 0.0, 0.0, 0.0)
+        items.append(
+            _item(
+                0,
+                MAV_FRAME_GLOBAL,
+                MAV_CMD_NAV_WAYPOINT,
+                (0.0, 0.0, 0.0, 0.0),
+                round(float(home.lat_deg) * 1e7),
+                round(float(home.lon_deg) * 1e7),
+                origin.alt_m,
+            )
+        )
+    commanded: float | None = None
+    # Take off is the operator's business: the mission starts at the first planned point.
+    for i, w in enumerate(waypoints):
+        speed = waypoints[i + 1].speed_m_s if i + 1 < len(waypoints) else None
+        if speed is not None and (
+            commanded is None or abs(speed - commanded) > options.speed_change_threshold_m_s
+        ):
+            items.append(
+                _item(
+                    len(items),
+                    MAV_FRAME_MISSION,
+                    MAV_CMD_DO_CHANGE_SPEED,
+                    (SPEED_TYPE_GROUNDSPEED, round(speed, 2), -1.0, 0.0),
+                    0,
+                    0,
+                    0.0,
+                )
+            )
+            commanded = speed
+        items.append(
+            _item(
+                len(items),
+                MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                MAV_CMD_NAV_WAYPOINT,
+                (0.0, round(w.acceptance_m, 1), 0.0, 0.0),
+                int(lat_e7[i]),
+                int(lon_e7[i]),
+                altitude_m,
+            )
+        )
+    items[0] = replace(items[0], current=1)
+    return items
+
+
 def convert_plan(
     plan: PlanDocument | MissionPlan, options: ConversionOptions | None = None
 ) -> MissionConversion:
@@ -265,59 +325,7 @@ def convert_plan(
     scenario: Scenario = plan.scenario
     waypoints = plan_waypoints(plan, options)
     origin = scenario.origin
-    geo = local_to_geodetic(
-        origin, [w.north_km for w in waypoints], [w.east_km for w in waypoints], 0.0
-    )
-    lat_e7 = np.rint(geo.lat_deg * 1e7).astype(np.int64)
-    lon_e7 = np.rint(geo.lon_deg * 1e7).astype(np.int64)
-    altitude_m = scenario.vehicle.altitude_km * 1000.0  # above home (the paper's flat model)
-    items: list[MissionItem] = []
-    if options.profile == "ardupilot":
-        # Seq 0 is home on ArduPilot; the vehicle overwrites it, but the slot must be filled.
-        home = local_to_geodetic(origin, 0.0, 0.0, 0.0)
-        items.append(
-            _item(
-                0,
-                MAV_FRAME_GLOBAL,
-                MAV_CMD_NAV_WAYPOINT,
-                (0.0, 0.0, 0.0, 0.0),
-                round(float(home.lat_deg) * 1e7),
-                round(float(home.lon_deg) * 1e7),
-                origin.alt_m,
-            )
-        )
-    nav_frame = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    commanded: float | None = None
-    # Take off is the operator's business: the mission starts at the first planned point.
-    for i, w in enumerate(waypoints):
-        speed = waypoints[i + 1].speed_m_s if i + 1 < len(waypoints) else None
-        if speed is not None and (
-            commanded is None or abs(speed - commanded) > options.speed_change_threshold_m_s
-        ):
-            items.append(
-                _item(
-                    len(items),
-                    MAV_FRAME_MISSION,
-                    MAV_CMD_DO_CHANGE_SPEED,
-                    (SPEED_TYPE_GROUNDSPEED, round(speed, 2), -1.0, 0.0),
-                    0,
-                    0,
-                    0.0,
-                )
-            )
-            commanded = speed
-        items.append(
-            _item(
-                len(items),
-                nav_frame,
-                MAV_CMD_NAV_WAYPOINT,
-                (0.0, round(w.acceptance_m, 1), 0.0, 0.0),
-                int(lat_e7[i]),
-                int(lon_e7[i]),
-                altitude_m,
-            )
-        )
-    items[0] = replace(items[0], current=1)
+    items = mission_items(waypoints, scenario, options)
     flown = fly_waypoints(waypoints, waypoints[0].t_s)
     samples = plan.track()
     return MissionConversion(

@@ -9,6 +9,7 @@ from typing import Any, Literal
 import numpy as np
 
 from planner.document import PlanDocument
+from planner.scenario import Origin, Radar
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import MAV_CMD_NAV_WAYPOINT, MissionItem
@@ -128,45 +129,52 @@ def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, A
             },
         },
     ]
-    angles = np.linspace(0.0, 2 * math.pi, _CIRCLE_VERTICES + 1)
     for radar in scenario.radars:
-        centre = local_to_geodetic(origin, radar.north_km, radar.east_km, 0.0)
-        features.append(
-            {
-                "type": "Feature",
-                "properties": {"kind": "radar", "name": radar.name},
-                "geometry": {
-                    "type": "Point",
-                    "coordinates": [float(centre.lon_deg), float(centre.lat_deg)],
-                },
-            }
-        )
-        ring = local_to_geodetic(
-            origin,
-            radar.north_km + radar.engagement_radius_km * np.cos(angles),
-            radar.east_km + radar.engagement_radius_km * np.sin(angles),
-            0.0,
-        )
-        features.append(
-            {
-                "type": "Feature",
-                "properties": {
-                    "kind": "engagement_zone",
-                    "name": radar.name,
-                    "radius_km": radar.engagement_radius_km,
-                },
-                "geometry": {
-                    "type": "Polygon",
-                    "coordinates": [
-                        [
-                            [round(float(lo), 7), round(float(la), 7)]
-                            for la, lo in zip(ring.lat_deg, ring.lon_deg, strict=True)
-                        ]
-                    ],
-                },
-            }
-        )
+        features += _radar_features(origin, radar)
     return {"type": "FeatureCollection", "features": features}
+
+
+def _radar_features(origin: Origin, radar: Radar) -> list[dict[str, Any]]:
+    """Return a radar as GeoJSON: its position and its engagement zone's circle."""
+    features: list[dict[str, Any]] = []
+    angles = np.linspace(0.0, 2 * math.pi, _CIRCLE_VERTICES + 1)
+    centre = local_to_geodetic(origin, radar.north_km, radar.east_km, 0.0)
+    features.append(
+        {
+            "type": "Feature",
+            "properties": {"kind": "radar", "name": radar.name},
+            "geometry": {
+                "type": "Point",
+                "coordinates": [float(centre.lon_deg), float(centre.lat_deg)],
+            },
+        }
+    )
+    ring = local_to_geodetic(
+        origin,
+        radar.north_km + radar.engagement_radius_km * np.cos(angles),
+        radar.east_km + radar.engagement_radius_km * np.sin(angles),
+        0.0,
+    )
+    features.append(
+        {
+            "type": "Feature",
+            "properties": {
+                "kind": "engagement_zone",
+                "name": radar.name,
+                "radius_km": radar.engagement_radius_km,
+            },
+            "geometry": {
+                "type": "Polygon",
+                "coordinates": [
+                    [
+                        [round(float(lo), 7), round(float(la), 7)]
+                        for la, lo in zip(ring.lat_deg, ring.lon_deg, strict=True)
+                    ]
+                ],
+            },
+        }
+    )
+    return features
 
 
 def export_text(plan: PlanDocument, conversion: MissionConversion, fmt: ExportFormat) -> str:

@@ -16,7 +16,7 @@ RUN python3 -m venv /opt/lowobs \
  && /opt/lowobs/bin/pip install -q . \
  && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.api.app" \
  && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null
-# The leg NLPs of the built-in scenarios, compiled to C here (planner/compiled_nlp.py): the image
+# The leg NLPs of the built-in scenarios, compiled to C here (planner/leg/compiled.py): the image
 # ships the libraries and no compiler; a scenario of another shape is solved in CasADi's virtual
 # machine (about half as fast), which the service logs.
 ENV LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache

@@ -56,7 +56,8 @@ fi
 "${P[@]}" exec lowobs-smoke-api python3 -c '
 import shutil
 from planner.scenario import load_scenario
-from planner.transcription import LegShape, LegTranscription
+from planner.leg.problem import LegShape
+from planner.leg.transcription import LegTranscription
 s = load_scenario("fig7")
 status = LegTranscription(LegShape.of(2, s.solver, s.guidance, s.objective)).compiled.status
 assert status == "cached" and shutil.which("cc") is None, status

@@ -33,7 +33,7 @@ class SamplesDocument(StrictModel):
 
     @model_validator(mode="after")
     def _one_length(self) -> SamplesDocument:
-        lengths = {k: len(v) for k, v in self.model_dump().items()}
+        lengths = {name: len(getattr(self, name)) for name in type(self).model_fields}
         if len(set(lengths.values())) != 1 or not lengths["t_s"]:
             raise ValueError(f"samples: got lengths {lengths}, expected one non-zero length")
         if np.any(np.diff(self.t_s) <= 0):

@@ -13,14 +13,17 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, Protocol
 
-from service.mavlink.dialect import mavlink
+from service.mavlink.dialect import mavlink, mavutil
 from service.mavlink.items import GLOBAL_FRAMES, TERRAIN_FRAMES, MissionItem
 from service.mavlink.link import MavlinkLink
 
 Autopilot = Literal["ardupilot", "px4"]
-#: ArduPlane's AUTO custom mode; PX4's AUTO.MISSION (main 4, sub 4 in the top bytes).
-ARDUPLANE_AUTO = 10
-PX4_AUTO_MISSION = (4 << 16) | (4 << 24)
+#: ArduPlane's AUTO custom mode and PX4's AUTO.MISSION (main mode in bits 16-23, sub mode in
+#: bits 24-31), from pymavlink's mode tables.
+ARDUPLANE_AUTO: int = mavutil.mode_mapping_byname(mavlink.MAV_TYPE_FIXED_WING)["AUTO"]
+PX4_AUTO_MISSION: int = (mavutil.PX4_CUSTOM_MAIN_MODE_AUTO << 16) | (
+    mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION << 24
+)
 # What the mock flies; anything else is refused (UNSUPPORTED) rather than accepted and then
 # mis-flown (an RTL or LAND item carries no position, so it would be flown to lat/lon 0).
 NAV_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT})
@@ -271,7 +274,11 @@ class MissionServer:
         elif command == mavlink.MAV_CMD_MISSION_START:
             self._command_ack(msg, command, accepted if self.vehicle.begin_flight() else denied)
         elif command == mavlink.MAV_CMD_DO_SET_MODE:
-            auto = int(msg.param2) in (ARDUPLANE_AUTO, PX4_AUTO_MISSION, 4)
+            auto = int(msg.param2) in (
+                ARDUPLANE_AUTO,
+                PX4_AUTO_MISSION,
+                mavutil.PX4_CUSTOM_MAIN_MODE_AUTO,
+            )
             ok = self.vehicle.begin_flight() if auto else True
             self._command_ack(msg, command, accepted if ok else denied)
         elif command in (

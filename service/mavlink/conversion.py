@@ -23,6 +23,7 @@ from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, score_track
 from planner.scenario import Scenario
 from planner.track import TrackSamples
+from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -42,7 +43,8 @@ PROFILES: tuple[Profile, ...] = ("ardupilot", "px4")
 #: ArduPilot stores NAV_WAYPOINT's acceptance radius in one byte (docs/facts.md).
 ARDUPILOT_MAX_ACCEPTANCE_M = 255.0
 MIN_ACCEPTANCE_M = 30.0
-SPEED_TYPE_GROUNDSPEED = 1.0  # DO_CHANGE_SPEED param1: the plan is ground-referenced (no wind)
+#: DO_CHANGE_SPEED param1: the plan is ground-referenced (no wind).
+SPEED_TYPE_GROUNDSPEED = float(mavlink.SPEED_TYPE_GROUNDSPEED)
 
 
 @dataclass(frozen=True)

@@ -11,14 +11,14 @@ import numpy as np
 from planner.document import PlanDocument
 from planner.scenario import Origin, Radar
 from service.mavlink.conversion import MissionConversion
+from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import MAV_CMD_NAV_WAYPOINT, MissionItem
 
 ExportFormat = Literal["wpl", "plan", "geojson"]
 EXPORT_FORMATS: tuple[ExportFormat, ...] = ("wpl", "plan", "geojson")
-#: QGroundControl's firmware and vehicle codes (MAV_AUTOPILOT, MAV_TYPE).
-_QGC_FIRMWARE = {"ardupilot": 3, "px4": 12}
-_MAV_TYPE_FIXED_WING = 1
+#: QGroundControl's firmware codes are MAV_AUTOPILOT values.
+_QGC_FIRMWARE = {"ardupilot": mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": mavlink.MAV_AUTOPILOT_PX4}
 _CIRCLE_VERTICES = 72
 
 
@@ -76,7 +76,7 @@ def to_qgc_plan(conversion: MissionConversion) -> dict[str, Any]:
         "mission": {
             "version": 2,
             "firmwareType": _QGC_FIRMWARE[profile],
-            "vehicleType": _MAV_TYPE_FIXED_WING,
+            "vehicleType": mavlink.MAV_TYPE_FIXED_WING,
             "cruiseSpeed": float(np.median(speeds)) if speeds else 0.0,
             "hoverSpeed": 0.0,
             "plannedHomePosition": list(conversion.home),

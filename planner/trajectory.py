@@ -111,7 +111,9 @@ class LegTrajectory:
         ValueError
             For a time outside [start_time_s, start_time_s + final_time_s].
         """
-        tau = self._tau(t_s)
+        return self._state(self._tau(t_s), np.asarray(t_s, dtype=float))
+
+    def _state(self, tau: FloatArray, t_s: FloatArray) -> TrajectoryState:
         first, second = self._derivatives
         position = self._spline(tau)
         d1 = first(tau) / self.final_time_s  # km/s
@@ -120,7 +122,7 @@ class LegTrajectory:
         speed = np.hypot(d1[..., 0], d1[..., 1])
         curvature = np.divide(cross, speed**3, out=np.zeros_like(cross), where=speed > 0)
         return TrajectoryState(
-            np.asarray(t_s, dtype=float),
+            t_s,
             position[..., 0],
             position[..., 1],
             d1[..., 0],
@@ -135,9 +137,12 @@ class LegTrajectory:
 
     def sample(self, spacing_s: float = MAX_SAMPLE_SPACING_S) -> TrackSamples:
         """Return samples every ``spacing_s`` from the leg's start, and at its end."""
-        local = np.arange(0.0, self.final_time_s, spacing_s)
-        t = self.start_time_s + np.unique(np.concatenate([local, [self.final_time_s]]))
-        state = self.eval(np.clip(t, self.start_time_s, self.end_time_s))
+        local = np.unique(
+            np.concatenate([np.arange(0.0, self.final_time_s, spacing_s), [self.final_time_s]])
+        )
+        # tau from the leg's own clock: the last sample is exactly tau = 1.
+        state = self._state(local / self.final_time_s, self.start_time_s + local)
+        t = state.t_s
         return TrackSamples(
             t, state.north_km, state.east_km, state.velocity_north_km_s, state.velocity_east_km_s
         )

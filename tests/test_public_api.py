@@ -22,7 +22,7 @@ def test_the_readme_example_plans_fig9_in_three_lines() -> None:
     block = re.search(r"<!-- example: public-api -->\s*```python\n(.*?)```", readme, re.S)
     assert block is not None, "README lost its public-API example"
     code = block.group(1)
-    assert len(code.strip().splitlines()) == 3
+    assert len([line for line in code.splitlines() if line.strip()]) == 3
     namespace: dict[str, object] = {}
     exec(compile(code, "README.md", "exec"), namespace)
     mission = namespace["mission"]

@@ -11,13 +11,14 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 from service.mavlink.dialect import mavlink, mavutil
-from service.mavlink.items import GLOBAL_FRAMES, TERRAIN_FRAMES, MissionItem
+from service.mavlink.items import GLOBAL_FRAMES, TERRAIN_FRAMES, MissionItem, Profile, read_back
 from service.mavlink.link import MavlinkLink
 
-Autopilot = Literal["ardupilot", "px4"]
+#: Which autopilot the mock behaves like (its rules at upload and read-back).
+Autopilot = Profile
 #: ArduPlane's AUTO custom mode and PX4's AUTO.MISSION (main mode in bits 16-23, sub mode in
 #: bits 24-31), from pymavlink's mode tables.
 ARDUPLANE_AUTO: int = mavutil.mode_mapping_byname(mavlink.MAV_TYPE_FIXED_WING)["AUTO"]
@@ -48,6 +49,8 @@ class MissionState:
     complete: bool = False
     reached: list[int] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
+    #: (lat deg, lon deg, alt m) of the vehicle's home once it has one (set at the flight's start).
+    home: tuple[float, float, float] | None = None
     lock: threading.RLock = field(default_factory=threading.RLock, repr=False)
 
     @property
@@ -228,7 +231,7 @@ class MissionServer:
             if not 0 <= seq < len(state.mission):
                 self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
                 return
-            it = state.mission[seq]
+            it = self._read_back(state.mission[seq])
             self._send_to(
                 msg, "mission_item_int", it.seq, it.frame, it.command,
                 1 if seq == state.current else 0, it.autocontinue, it.param1, it.param2,
@@ -236,6 +239,16 @@ class MissionServer:
             )  # fmt: skip
 
     _on_mission_request = _on_mission_request_int
+
+    def _read_back(self, item: MissionItem) -> MissionItem:
+        """Return the item as this autopilot reports it (ArduPilot: its own home at seq 0)."""
+        home = self.state.home
+        if self.autopilot == "ardupilot" and item.seq == 0 and home is not None:
+            lat, lon, alt = home
+            item = replace(
+                item, frame=mavlink.MAV_FRAME_GLOBAL, x=round(lat * 1e7), y=round(lon * 1e7), z=alt
+            )
+        return read_back(self.autopilot, item)
 
     def _on_mission_clear_all(self, msg: Any) -> None:
         state = self.state

@@ -226,6 +226,7 @@ class MockVehicle:
                 return False
             first = state.mission[navs[0]]
             self._home = Origin(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_m=0.0)
+            state.home = (first.lat_deg, first.lon_deg, 0.0)  # as ArduPilot sets home at arming
             heading = self.model.heading_rad
             following = [i for i in navs if i > navs[0]]
             if following:

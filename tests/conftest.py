@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,3 +50,83 @@ def fig8_plan() -> MissionPlan:
 def fig9_plan() -> MissionPlan:
     """The fig9 mission, planned once per test session."""
     return plan_mission(load_scenario("fig9"))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def arduplane_sitl_binary() -> Path | None:
+    """ArduPlane SITL: ``$LOWOBS_ARDUPLANE_SITL`` (the binary or its folder), else ../shared."""
+    configured = os.environ.get("LOWOBS_ARDUPLANE_SITL")
+    candidates = [Path(configured)] if configured else []
+    candidates.append(ROOT.parent / "shared" / "ardupilot-sitl")
+    for candidate in candidates:
+        binary = candidate / "arduplane" if candidate.is_dir() else candidate
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return binary
+    return None
+
+
+@dataclass(frozen=True)
+class ArduPlaneSitl:
+    """A running ArduPlane SITL: where to connect, and where it says its home is."""
+
+    connection: str
+    home: tuple[float, float, float]
+
+
+def _free_sitl_instance() -> int:
+    """An instance number whose SERIAL0 port (5760 + 10 N) nothing listens on."""
+    for instance in range(1, 40):
+        with socket.socket() as sock:
+            if sock.connect_ex(("127.0.0.1", 5760 + 10 * instance)) != 0:
+                return instance
+    raise RuntimeError("no free ArduPlane SITL instance port in 5770-6150")
+
+
+@pytest.fixture(scope="session")
+def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPlaneSitl]:
+    """One ArduPlane SITL for the session (its README: ../shared/ardupilot-sitl), or a skip."""
+    binary = arduplane_sitl_binary()
+    if binary is None:
+        pytest.skip(
+            "ArduPlane SITL not found: set LOWOBS_ARDUPLANE_SITL or put it in "
+            "../shared/ardupilot-sitl/arduplane"
+        )
+    from service.mavlink.items import straight_line_items
+    from service.mavlink.link import MavlinkError, MavlinkLink
+    from service.mavlink.protocol import MissionClient
+
+    workdir = tmp_path_factory.mktemp("arduplane")  # it writes eeprom.bin and logs here
+    instance = _free_sitl_instance()
+    home = (35.0, -117.0, 0.0)
+    log = (workdir / "sitl.log").open("w")
+    proc = subprocess.Popen(
+        [str(binary), "--model", "plane", "--home", f"{home[0]},{home[1]},{home[2]},225",
+         "--defaults", str(binary.parent / "plane.parm"), "--speedup", "10", "-w",
+         f"-I{instance}"],
+        cwd=workdir, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    connection = f"tcp:127.0.0.1:{5760 + 10 * instance}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # its mission storage answers NO_SPACE for the first seconds after boot
+            assert proc.poll() is None, (workdir / "sitl.log").read_text()[-2000:]
+            try:
+                with MavlinkLink(connection) as link:
+                    link.wait_heartbeat(10.0)
+                    MissionClient(link).upload(straight_line_items(2))
+                break
+            except (MavlinkError, OSError) as exc:
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"ArduPlane SITL not ready in 60 s: {exc}") from exc
+                time.sleep(1.0)
+        yield ArduPlaneSitl(connection, home)
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()

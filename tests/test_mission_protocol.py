@@ -11,6 +11,7 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from planner.mission import MissionPlan
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
 from service.mavlink.files import to_wpl
-from service.mavlink.items import MissionItem, straight_line_items
+from service.mavlink.items import MissionItem, read_back, straight_line_items
 from service.mavlink.link import MavlinkLink, signing_key
 from service.mavlink.protocol import (
     MissionClient,
@@ -68,7 +69,7 @@ def test_upload_download_set_current_clear(autopilot: str) -> None:
         report = client.upload(items)
         assert report.resends == 0
         assert vehicle.mission == items
-        assert compare_missions(items, client.download()) == []
+        assert compare_missions(items, client.download(), autopilot) == []  # type: ignore[arg-type]
         client.set_current(7)
         assert vehicle.current == 7
         client.clear()
@@ -266,3 +267,22 @@ def test_an_upload_cut_off_midway_leaves_the_previous_mission() -> None:
         time.sleep(0.3)  # the vehicle gives up after its own retries
         assert vehicle.mission == first
         assert any("abandoned" in event for event in vehicle.events)
+
+
+def test_arduplanes_read_back_form_as_seen_on_sitl() -> None:
+    """What ArduPlane SITL returned for our items (tests/test_arduplane_sitl.py checks it live)."""
+    waypoint = MissionItem(2, 6, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 69.5, 0, 0, 1, 2, 100.0)
+    speed = MissionItem(1, 2, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1, 249.59, -1, 0, 0, 0, 0.0)
+    assert read_back("ardupilot", waypoint) == replace(waypoint, frame=3, param2=69.0)
+    assert read_back("ardupilot", replace(waypoint, param2=300.0)).param2 == 255.0
+    assert read_back("ardupilot", speed) == replace(speed, frame=0)
+    assert read_back("px4", waypoint) == waypoint and read_back(None, speed) == speed
+    # The mock answers a download in that form, and verification accepts it as the same mission.
+    items = [MissionItem(0, 0, 16, 1, 1, 0, 0, 0, 0, 350_000_000, -1_170_000_000, 0.0), speed,
+             waypoint]  # fmt: skip
+    with vehicle_and_client(VehicleConfig(autopilot="ardupilot")) as (_, client):
+        client.upload(items)
+        back = client.download()
+        assert [(it.frame, it.param2) for it in back[1:]] == [(0, pytest.approx(249.59)), (3, 69.0)]
+        assert compare_missions(items, back, "ardupilot") == []
+        assert compare_missions(items, back) != []

@@ -9,7 +9,8 @@ from pydantic import Field
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics
 from planner.scenario import StrictModel
-from service.mavlink.conversion import MissionConversion, Profile
+from service.mavlink.conversion import MissionConversion
+from service.mavlink.items import Profile
 from service.store import JobRecord, UploadRecord
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -26,22 +26,20 @@ from planner.track import TrackSamples
 from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import (
+    ARDUPILOT_MAX_ACCEPTANCE_M,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_FRAME_MISSION,
+    PROFILES,
     MissionItem,
+    Profile,
 )
 
 if TYPE_CHECKING:
     from planner.mission import MissionPlan
 
-Profile = Literal["ardupilot", "px4"]
-PROFILES: tuple[Profile, ...] = ("ardupilot", "px4")
-
-#: ArduPilot stores NAV_WAYPOINT's acceptance radius in one byte (docs/facts.md).
-ARDUPILOT_MAX_ACCEPTANCE_M = 255.0
 MIN_ACCEPTANCE_M = 30.0
 #: DO_CHANGE_SPEED param1: the plan is ground-referenced (no wind).
 SPEED_TYPE_GROUNDSPEED = float(mavlink.SPEED_TYPE_GROUNDSPEED)

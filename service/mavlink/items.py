@@ -6,10 +6,14 @@ nothing of the planner.
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass
-from typing import Any
+from dataclasses import astuple, dataclass, replace
+from typing import Any, Literal
 
 from service.mavlink.dialect import mavlink
+
+#: The autopilots lowobs writes missions for; each reads items back in its own way.
+Profile = Literal["ardupilot", "px4"]
+PROFILES: tuple[Profile, ...] = ("ardupilot", "px4")
 
 MAV_CMD_NAV_WAYPOINT: int = mavlink.MAV_CMD_NAV_WAYPOINT
 MAV_CMD_DO_CHANGE_SPEED: int = mavlink.MAV_CMD_DO_CHANGE_SPEED
@@ -27,6 +31,15 @@ GLOBAL_FRAMES: frozenset[int] = frozenset(
 TERRAIN_FRAMES: frozenset[int] = frozenset(
     value for value, entry in mavlink.enums["MAV_FRAME"].items() if "TERRAIN" in entry.name
 )
+
+#: Each ``*_INT`` frame and the frame it is (MISSION_ITEM_INT sends degE7 whichever is named).
+BASE_FRAMES: dict[int, int] = {
+    value: getattr(mavlink, entry.name.removesuffix("_INT"))
+    for value, entry in mavlink.enums["MAV_FRAME"].items()
+    if entry.name.endswith("_INT") and hasattr(mavlink, entry.name.removesuffix("_INT"))
+}
+#: ArduPilot stores NAV_WAYPOINT's acceptance radius in one byte of whole metres.
+ARDUPILOT_MAX_ACCEPTANCE_M = 255.0
 
 
 @dataclass(frozen=True)
@@ -79,6 +92,24 @@ class MissionItem:
     def lon_deg(self) -> float:
         """Longitude of a global-frame item."""
         return self.y / 1e7
+
+
+def read_back(profile: Profile | None, item: MissionItem) -> MissionItem:
+    """Return ``item`` as the autopilot of ``profile`` reads it back after storing it.
+
+    ArduPilot (seen on ArduPlane SITL, README: From plan to autopilot) stores no frame of its own:
+    a position item comes back in the non-INT form of its frame (6 -> 3), a command without a
+    position in GLOBAL (2 -> 0), and NAV_WAYPOINT's acceptance radius truncated to whole metres
+    (at most 255); its seq 0 is the vehicle's own home, which no upload sets. Other profiles (and
+    None) read back what was sent.
+    """
+    if profile != "ardupilot":
+        return item
+    frame = BASE_FRAMES.get(item.frame, item.frame) if item.is_global else MAV_FRAME_GLOBAL
+    param2 = item.param2
+    if item.command == MAV_CMD_NAV_WAYPOINT:
+        param2 = float(min(int(param2), int(ARDUPILOT_MAX_ACCEPTANCE_M)))
+    return replace(item, frame=frame, param2=param2)
 
 
 def straight_line_items(count: int) -> list[MissionItem]:

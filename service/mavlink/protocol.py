@@ -20,7 +20,7 @@ from functools import partial
 from typing import Any
 
 from service.mavlink.dialect import mavlink
-from service.mavlink.items import MissionItem
+from service.mavlink.items import BASE_FRAMES, MissionItem, Profile, read_back
 from service.mavlink.link import LinkTimeoutError, MavlinkError, MavlinkLink
 
 #: MAV_MISSION_RESULT, taken from pymavlink's dialect rather than retyped.
@@ -332,31 +332,36 @@ class MissionClient:
 
 
 def compare_missions(
-    sent: Sequence[MissionItem], received: Sequence[MissionItem], skip_home: bool = False
+    sent: Sequence[MissionItem], received: Sequence[MissionItem], profile: Profile | None = None
 ) -> list[str]:
-    """Differences between two missions beyond the wire's precision (empty if they agree).
+    """Differences between a mission sent and one read back, item by item (empty if they agree).
 
-    Positions compare to 1 degE7 (a client may truncate instead of rounding, docs/facts.md), params
-    and z as float32 (relative 1e-6), everything else exactly. ``skip_home`` ignores seq 0
-    (ArduPilot overwrites home with its own).
+    What was sent is first put in the form the autopilot of ``profile`` reads it back in
+    (:func:`service.mavlink.items.read_back`: on ArduPilot frames without INT, the acceptance
+    radius in whole metres, and seq 0, its own home, not compared). Frames compare as the frame
+    they are (6 and 3 are one frame), positions to 1 degE7 (a client may truncate instead of
+    rounding, docs/facts.md), params and z as float32 (relative 1e-6), everything else exactly.
     """
-    problems: list[str] = []
     if len(sent) != len(received):
         return [f"count: sent {len(sent)}, vehicle holds {len(received)}"]
-    for a, b in zip(sent, received, strict=True):
-        if skip_home and a.seq == 0:
+    problems: list[str] = []
+    for original, b in zip(sent, received, strict=True):
+        if profile == "ardupilot" and original.seq == 0:
             continue
-        for name in ("seq", "frame", "command", "autocontinue", "mission_type"):
+        a = read_back(profile, original)
+        for name in ("seq", "command", "autocontinue", "mission_type"):
             if getattr(a, name) != getattr(b, name):
                 problems.append(
                     f"item {a.seq}.{name}: sent {getattr(a, name)}, got {getattr(b, name)}"
                 )
+        if BASE_FRAMES.get(a.frame, a.frame) != BASE_FRAMES.get(b.frame, b.frame):
+            problems.append(f"item {a.seq}.frame: sent {original.frame}, got {b.frame}")
         for name in ("param1", "param2", "param3", "param4", "z"):
             x, y = getattr(a, name), getattr(b, name)
             if not (math.isnan(x) and math.isnan(y)) and not math.isclose(
                 x, y, rel_tol=1e-6, abs_tol=1e-6
             ):
-                problems.append(f"item {a.seq}.{name}: sent {x!r}, got {y!r}")
+                problems.append(f"item {a.seq}.{name}: sent {getattr(original, name)!r}, got {y!r}")
         tolerance = 1 if a.is_global else 0
         for name in ("x", "y"):
             if abs(getattr(a, name) - getattr(b, name)) > tolerance:
@@ -367,11 +372,15 @@ def compare_missions(
 
 
 def verify(
-    client: MissionClient, sent: Sequence[MissionItem], skip_home: bool = False
+    client: MissionClient, sent: Sequence[MissionItem], profile: Profile | None = None
 ) -> list[MissionItem]:
-    """Download the vehicle's mission and raise :class:`VerificationError` if it differs."""
+    """Download the vehicle's mission and raise :class:`VerificationError` if it differs.
+
+    "Differs" as :func:`compare_missions` says for the autopilot of ``profile``: the vehicle
+    holds this mission, in the form that autopilot stores it.
+    """
     received = client.download()
-    problems = compare_missions(sent, received, skip_home)
+    problems = compare_missions(sent, received, profile)
     if problems:
         shown = "; ".join(problems[:5])
         raise VerificationError(f"readback differs in {len(problems)} place(s): {shown}")

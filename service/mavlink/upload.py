@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from planner.document import PlanDocument
-from service.mavlink.conversion import ConversionOptions, MissionConversion, Profile, convert_plan
+from service.mavlink.conversion import ConversionOptions, MissionConversion, convert_plan
+from service.mavlink.items import Profile
 from service.mavlink.link import MavlinkLink
 from service.mavlink.protocol import MissionClient, ProtocolTimeouts, TransferProgress, verify
 
@@ -96,7 +97,7 @@ def upload_plan(
         report = client.upload(conversion.items, progress)
         upload_s = time.monotonic() - t0
         if request.verify:
-            verify(client, conversion.items, skip_home=request.profile == "ardupilot")
+            verify(client, conversion.items, request.profile)
         if request.start:
             first = 1 if request.profile == "ardupilot" else 0
             client.set_current(first)

@@ -10,8 +10,9 @@ from fastapi import APIRouter, Query, Response
 
 from service.api.deps import PlanDep
 from service.api.schemas import MissionView
-from service.mavlink.conversion import ConversionOptions, Profile, convert_plan
+from service.mavlink.conversion import ConversionOptions, convert_plan
 from service.mavlink.files import EXPORT_FORMATS, export_text
+from service.mavlink.items import Profile
 
 router = APIRouter(prefix="/v1/plans/{plan_id}", tags=["missions"])
 _MEDIA = {

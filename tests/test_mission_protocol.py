@@ -28,6 +28,7 @@ from service.mavlink.protocol import (
     MissionRejectedError,
     MissionTimeoutError,
     ProtocolTimeouts,
+    RoundTripTimer,
     compare_missions,
     verify,
 )
@@ -123,14 +124,14 @@ def test_a_silent_vehicle_times_out_within_the_spec_retry_budget() -> None:
 
 def _lossy_run(seed: int, items: list[MissionItem]) -> tuple[bool, str, float]:
     vehicle_port = free_udp_port()
-    config = VehicleConfig(item_timeout_s=0.02)
+    config = VehicleConfig()  # the spec's 250 ms re-request on the vehicle side
     with (
         MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", config) as vehicle,
         LossyRelay(vehicle_port, LossModel(loss=0.2, duplicate=0.05, reorder=0.05), seed) as relay,
         MavlinkLink(f"udpout:127.0.0.1:{relay.listen_port}") as link,
     ):
         link.wait_heartbeat(10.0)
-        client = MissionClient(link, FAST)
+        client = MissionClient(link)  # the shipped timeouts: the spec's, adaptive per item
         started = time.monotonic()
         try:
             client.upload(items)
@@ -286,3 +287,25 @@ def test_arduplanes_read_back_form_as_seen_on_sitl() -> None:
         assert [(it.frame, it.param2) for it in back[1:]] == [(0, pytest.approx(249.59)), (3, 69.0)]
         assert compare_missions(items, back, "ardupilot") == []
         assert compare_missions(items, back) != []
+
+
+def test_the_item_timeout_follows_the_measured_round_trip_within_the_spec() -> None:
+    timer = RoundTripTimer(ProtocolTimeouts())
+    assert timer.item_timeout_s == 0.25  # nothing measured: the spec's 250 ms
+    for rtt in (0.004, 0.005, 0.006, 0.9):  # a held-back packet does not pull it up
+        timer.measured(rtt)
+    assert timer.item_timeout_s == pytest.approx(3 * 0.0055)
+    timer.measured(0.001)
+    assert timer.item_timeout_s == pytest.approx(0.015)  # 3 x median 5 ms
+    slow = RoundTripTimer(ProtocolTimeouts())
+    for rtt in (0.2, 0.3, 0.25):  # a radio link: capped at the spec's value
+        slow.measured(rtt)
+    assert slow.item_timeout_s == 0.25
+    fixed = RoundTripTimer(ProtocolTimeouts(adaptive=False))
+    fixed.measured(0.001)
+    assert fixed.item_timeout_s == 0.25
+    floor = RoundTripTimer(ProtocolTimeouts())
+    floor.measured(1e-4)
+    assert floor.item_timeout_s == 0.01
+    with pytest.raises(ValueError, match=r"min_item_s: got 0\.5"):
+        ProtocolTimeouts(min_item_s=0.5)

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import enum
 import math
+import statistics
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -95,6 +97,10 @@ class ProtocolTimeouts:
     reply_s: float = 1.5
     item_s: float = 0.25
     retries: int = 5
+    #: Wait for an item's answer from the measured round trip (:class:`RoundTripTimer`), at least
+    #: ``min_item_s`` and at most the spec's ``item_s``; False: always ``item_s``.
+    adaptive: bool = True
+    min_item_s: float = 0.01
 
     def __post_init__(self) -> None:
         if not (self.reply_s > 0 and self.item_s > 0):
@@ -103,6 +109,42 @@ class ProtocolTimeouts:
             )
         if self.retries < 0:
             raise ValueError(f"retries: got {self.retries}, expected >= 0")
+        if not 0 < self.min_item_s <= self.item_s:
+            raise ValueError(
+                f"min_item_s: got {self.min_item_s}, expected in (0, item_s = {self.item_s}]"
+            )
+
+
+class RoundTripTimer:
+    """The item timeout from measured round trips: three times their recent median, clamped.
+
+    A lost datagram then costs a few round trips instead of the spec's fixed 250 ms, while a slow
+    link (a telemetry radio) still gets up to the spec's value. The median, not RFC 6298's mean
+    and deviation: on a lossy, reordering link the tail is packets held back (seen with the
+    seeded relay: a request held until the next telemetry datagram, 100 ms and more), and a
+    timeout pulled up by that tail waits out what a re-send would fix (RFC 6298's SRTT + 4 RTTVAR
+    climbed to the 250 ms ceiling there). Only exchanges answered without a re-send are measured
+    (Karn's rule).
+    """
+
+    WINDOW = 32
+    FACTOR = 3.0
+
+    def __init__(self, timeouts: ProtocolTimeouts) -> None:
+        self.timeouts = timeouts
+        self.samples_s: deque[float] = deque(maxlen=self.WINDOW)
+
+    def measured(self, rtt_s: float) -> None:
+        """Take one round-trip sample."""
+        self.samples_s.append(rtt_s)
+
+    @property
+    def item_timeout_s(self) -> float:
+        """How long to wait for an item's answer before re-sending it."""
+        t = self.timeouts
+        if not t.adaptive or not self.samples_s:
+            return t.item_s
+        return min(max(self.FACTOR * statistics.median(self.samples_s), t.min_item_s), t.item_s)
 
 
 @dataclass
@@ -135,6 +177,8 @@ class MissionClient:
         self.link = link
         self.timeouts = timeouts or ProtocolTimeouts()
         self.mission_type = mission_type
+        #: Round trips measured on this link, shared by every transfer of this client.
+        self.timer = RoundTripTimer(self.timeouts)
 
     @property
     def _target(self) -> tuple[int, int]:
@@ -147,30 +191,38 @@ class MissionClient:
         awaited: Sequence[str],
         timeout_s: float,
         report: TransferReport,
+        spec_timeout_s: float | None = None,
     ) -> Any:
         """Wait for one of ``awaited``, re-sending via ``resend`` on each timeout.
 
-        A timeout spends one of the spec's retries only when the vehicle has been silent (nothing
-        at all heard from it for ``reply_s``); while its heartbeats and telemetry keep coming, a
+        ``timeout_s`` is the wait while the vehicle is heard (the measured one, see
+        :class:`RoundTripTimer`); once it has been silent for ``reply_s`` the wait is the spec's,
+        ``spec_timeout_s`` (default ``timeout_s``). A timeout spends one of the spec's retries
+        only while the vehicle is silent; while its heartbeats and telemetry keep coming, a
         timeout means a lost datagram, and the message is re-sent without spending a retry, up to
-        :data:`MAX_RESENDS_PER_MESSAGE` times. A silent vehicle therefore fails after
-        ``retries + 1`` timeouts, as the spec says, and a lossy link is ridden out.
+        :data:`MAX_RESENDS_PER_MESSAGE` times and for at least ``retries + 1`` spec timeouts. A
+        silent vehicle therefore fails after ``retries + 1`` spec timeouts, as the spec says, and
+        a lossy link is ridden out.
         """
+        spec_s = timeout_s if spec_timeout_s is None else spec_timeout_s
         silent_timeouts = 0
         resends = 0
+        started = time.monotonic()
         while True:
+            silent = self.link.silent_for_s() >= self.timeouts.reply_s
             try:
-                return self.link.recv(awaited, timeout_s)
+                return self.link.recv(awaited, spec_s if silent else timeout_s)
             except LinkTimeoutError:
                 if self.link.silent_for_s() >= self.timeouts.reply_s:
                     silent_timeouts += 1
                 if silent_timeouts > self.timeouts.retries:
                     raise MissionTimeoutError(
                         f"{operation}: no {'/'.join(awaited)} from system {self._target[0]}: "
-                        f"silent through {self.timeouts.retries} retries of {timeout_s:.3g} s"
+                        f"silent through {self.timeouts.retries} retries of {spec_s:.3g} s"
                     ) from None
                 resends += 1
-                if resends > MAX_RESENDS_PER_MESSAGE:
+                budget_s = (self.timeouts.retries + 1) * spec_s
+                if resends > MAX_RESENDS_PER_MESSAGE and time.monotonic() - started > budget_s:
                     raise MissionTimeoutError(
                         f"{operation}: no {'/'.join(awaited)} from system {self._target[0]} "
                         f"after {MAX_RESENDS_PER_MESSAGE} re-sends (the vehicle is heard but "
@@ -212,12 +264,24 @@ class MissionClient:
         last()
         served: set[int] = set()
         awaited = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
-        wait_s = self.timeouts.reply_s
+        wait_s, spec_s = self.timeouts.reply_s, self.timeouts.reply_s
+        sent_at, last_seq = time.monotonic(), None  # the count's answer is not a round trip
         while True:
-            # After an item the wait is the per-item timeout and the item is re-sent when it
-            # expires: the vehicle re-requests too, so one lost datagram costs one short timeout
-            # rather than the vehicle's whole retry budget.
-            msg = self._exchange("upload", last, awaited, wait_s, report)
+            # After an item the wait is the per-item timeout (from the measured round trip) and
+            # the item is re-sent when it expires: the vehicle re-requests too, so one lost
+            # datagram costs one short timeout rather than the vehicle's whole retry budget.
+            resends_before = report.resends
+            msg = self._exchange("upload", last, awaited, wait_s, report, spec_s)
+            # A round trip is an item answered by the next request (or the ACK), without a
+            # re-send (Karn's rule) and without a duplicate or stale request in between.
+            if report.resends == resends_before and last_seq is not None:
+                if (
+                    msg.type == mavlink.MAV_MISSION_ACCEPTED
+                    if msg.get_type() == "MISSION_ACK"
+                    else int(msg.seq) == last_seq + 1 and int(msg.seq) not in served
+                ):
+                    self.timer.measured(time.monotonic() - sent_at)
+                    last_seq = None  # one sample per send
             if getattr(msg, "mission_type", 0) != self.mission_type:
                 continue
             if msg.get_type() == "MISSION_ACK":
@@ -241,7 +305,8 @@ class MissionClient:
             item = items[seq]
             last = partial(self._send_item, item)
             last()
-            wait_s = self.timeouts.item_s
+            sent_at, last_seq = time.monotonic(), seq
+            wait_s, spec_s = self.timer.item_timeout_s, self.timeouts.item_s
             if progress:
                 progress(len(served), count)
 
@@ -268,12 +333,16 @@ class MissionClient:
                 self.link.send("mission_request_int", ts, tc, seq, self.mission_type)
 
             request()
+            sent_at, resends_before = time.monotonic(), report.resends
             while True:
                 msg = self._exchange(
-                    "download", request, ("MISSION_ITEM_INT",), self.timeouts.item_s, report
-                )
+                    "download", request, ("MISSION_ITEM_INT",), self.timer.item_timeout_s,
+                    report, self.timeouts.item_s,
+                )  # fmt: skip
                 if int(msg.seq) == seq and getattr(msg, "mission_type", 0) == self.mission_type:
                     break
+            if report.resends == resends_before:  # Karn: only an answer to a single send
+                self.timer.measured(time.monotonic() - sent_at)
             items.append(MissionItem.of(msg))
             if progress:
                 progress(seq + 1, count)

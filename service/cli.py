@@ -165,6 +165,9 @@ def _upload(args: argparse.Namespace) -> int:
     except MavlinkError as exc:
         print(f"lowobs upload: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # refused TCP, a missing serial device, ...
+        print(f"lowobs upload: cannot open {args.connection!r}: {exc}", file=sys.stderr)
+        return 1
     print(json.dumps(outcome.to_json(), indent=2))
     return 0
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import shapely
 
 from planner.evaluation import score_track
@@ -15,7 +17,7 @@ from planner.mission import MissionPlan
 from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.geodesy import geodetic_to_local
-from service.mavlink.upload import UploadRequest, upload_plan
+from service.mavlink.upload import ProfileMismatchError, UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port
 
@@ -107,3 +109,30 @@ def test_cli_export_upload_and_mock_vehicle(fig7_plan: MissionPlan, tmp_path: Pa
     assert flown["complete"] and len(flown["samples"]) > 1000
     # A bad connection string is a usage error naming the field.
     assert main(["upload", str(plan_json), "--connection", "http://example.com"]) == 2
+
+
+def test_a_profile_the_vehicle_does_not_run_is_refused_before_upload(
+    fig7_plan: MissionPlan,
+) -> None:
+    port = free_udp_port()
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig(autopilot="px4")) as vehicle:
+        with pytest.raises(ProfileMismatchError, match=r"profile: got 'ardupilot'.*autopilot 12"):
+            upload_plan(
+                fig7_plan.to_document(),
+                UploadRequest(f"udpout:127.0.0.1:{port}", profile="ardupilot", verify=True),
+            )
+        assert vehicle.mission == [] and not any("accepted" in e for e in vehicle.events)
+
+
+def test_a_refused_connection_is_one_line(
+    fig7_plan: MissionPlan, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plan_json = tmp_path / "fig7.json"
+    plan_json.write_text(fig7_plan.to_document().model_dump_json())
+    with socket.socket() as sock:  # a port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    assert main(["upload", str(plan_json), "--connection", f"tcp:127.0.0.1:{port}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"lowobs upload: cannot open 'tcp:127.0.0.1:{port}'"), err
+    assert not any("Traceback" in line for line in err)

@@ -32,6 +32,18 @@ TERRAIN_FRAMES: frozenset[int] = frozenset(
     value for value, entry in mavlink.enums["MAV_FRAME"].items() if "TERRAIN" in entry.name
 )
 
+#: The profile of each autopilot a HEARTBEAT may name (others: unknown, nothing to check).
+_AUTOPILOT_PROFILES: dict[int, Profile] = {
+    mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot",
+    mavlink.MAV_AUTOPILOT_PX4: "px4",
+}
+
+
+def profile_of_autopilot(autopilot: int) -> Profile | None:
+    """Return the profile of a HEARTBEAT's ``autopilot`` (MAV_AUTOPILOT), or None if unknown."""
+    return _AUTOPILOT_PROFILES.get(int(autopilot))
+
+
 #: Each ``*_INT`` frame and the frame it is (MISSION_ITEM_INT sends degE7 whichever is named).
 BASE_FRAMES: dict[int, int] = {
     value: getattr(mavlink, entry.name.removesuffix("_INT"))

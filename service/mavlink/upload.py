@@ -8,9 +8,20 @@ from typing import Any
 
 from planner.document import PlanDocument
 from service.mavlink.conversion import ConversionOptions, MissionConversion, convert_plan
-from service.mavlink.items import Profile
-from service.mavlink.link import MavlinkLink
+from service.mavlink.items import Profile, profile_of_autopilot
+from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, ProtocolTimeouts, TransferProgress, verify
+
+
+class ProfileMismatchError(MavlinkError):
+    """The vehicle's HEARTBEAT names another autopilot than the profile the mission was made for."""
+
+    def __init__(self, profile: Profile, detected: Profile, autopilot: int) -> None:
+        super().__init__(
+            f"profile: got {profile!r}, but the vehicle's HEARTBEAT says autopilot {autopilot} "
+            f"({detected!r}); expected profile {detected!r} for this vehicle"
+        )
+        self.profile, self.detected = profile, detected
 
 
 @dataclass(frozen=True)
@@ -82,7 +93,9 @@ def upload_plan(
     Raises
     ------
     service.mavlink.link.MavlinkError
-        Typed: timeouts, rejections (the vehicle keeps its previous mission), verification.
+        Typed: timeouts, rejections (the vehicle keeps its previous mission), verification,
+        and :class:`ProfileMismatchError` before anything is sent to a vehicle whose HEARTBEAT
+        names another autopilot.
     service.mavlink.conversion.ConversionError
         For a plan that must not be flown.
     """
@@ -91,7 +104,10 @@ def upload_plan(
         ConversionOptions(profile=request.profile, tolerance_m=request.tolerance_m),
     )
     with MavlinkLink(request.connection, key=request.key) as link:
-        link.wait_heartbeat(request.heartbeat_timeout_s)
+        heartbeat = link.wait_heartbeat(request.heartbeat_timeout_s)
+        detected = profile_of_autopilot(heartbeat.autopilot)
+        if detected is not None and detected != request.profile:
+            raise ProfileMismatchError(request.profile, detected, int(heartbeat.autopilot))
         client = MissionClient(link, request.timeouts)
         t0 = time.monotonic()
         report = client.upload(conversion.items, progress)

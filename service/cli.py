@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from planner.document import PlanDocument
+    from planner.evaluation import FlightMetrics
 
 
 def _guidance_report(args: argparse.Namespace) -> int:
@@ -100,12 +101,7 @@ def _plan(args: argparse.Namespace) -> int:
             f"{leg.solve_time_s:.2f} s) T={leg.final_time_s:.0f} s, P(detect)="
             f"{m.detection_probability:.3g}, expected detections {m.expected_detections:.3g}"
         )
-    m, s = mission.metrics, mission.straight_line_metrics
-    print(
-        f"mission: {m.mission_time_s:.0f} s, {m.path_length_km:.1f} km, P(detect) "
-        f"{m.detection_probability:.3g} (straight route {s.detection_probability:.3g}), "
-        f"expected detections {m.expected_detections:.3g} (straight {s.expected_detections:.3g})"
-    )
+    print(_summary(mission.metrics, mission.straight_line_metrics))
     if args.json:
         Path(args.json).write_text(mission.to_document().model_dump_json() + "\n", encoding="utf-8")
     if args.plot:
@@ -113,6 +109,18 @@ def _plan(args: argparse.Namespace) -> int:
 
         plot_mission(mission, Path(args.plot))
     return 0 if mission.succeeded else 1
+
+
+def _summary(m: FlightMetrics, s: FlightMetrics) -> str:
+    """Return the mission's line: the gain first, then P(detect) and whether it saturates."""
+    saturated = m.detection_probability > 0.999 and s.detection_probability > 0.999
+    note = " (both saturate at 1: compare the expected scans)" if saturated else ""
+    return (
+        f"mission: expected detecting scans {m.expected_detections:.3g} against "
+        f"{s.expected_detections:.3g} flying the straight route; {m.mission_time_s:.0f} s, "
+        f"{m.path_length_km:.1f} km, {m.time_in_zones_s:.0f} s in zones; P(detect) "
+        f"{m.detection_probability:.3g} (straight {s.detection_probability:.3g}){note}"
+    )
 
 
 def _read_plan(path: str) -> PlanDocument:
@@ -182,6 +190,14 @@ def _export(args: argparse.Namespace) -> int:
     except (ConversionError, ValueError) as exc:
         print(f"lowobs mission export: {exc}", file=sys.stderr)
         return 2
+    if args.format == "png":
+        from planner.plots import plot_flight
+
+        if not args.output:
+            print("lowobs mission export: --format png needs -o FILE.png", file=sys.stderr)
+            return 2
+        plot_flight(plan.scenario, plan.track(), Path(args.output))
+        return 0
     text = export_text(plan, conversion, args.format)
     if args.output:
         Path(args.output).write_text(text, encoding="utf-8")
@@ -296,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission_commands = mission.add_subparsers(dest="mission_command", required=True)
     export = mission_commands.add_parser("export", help="export a plan as a mission file")
     export.add_argument("plan_json", metavar="PLAN_JSON")
-    export.add_argument("--format", choices=["wpl", "plan", "geojson"], required=True)
+    export.add_argument("--format", choices=["wpl", "plan", "geojson", "png"], required=True)
     export.add_argument("-o", "--output", metavar="FILE", help="default: standard output")
     export.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
     export.add_argument("--tolerance-m", type=float, default=100.0)

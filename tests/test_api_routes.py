@@ -95,6 +95,9 @@ def test_missions_and_exports_of_a_succeeded_plan(
     for fmt, media in (("wpl", "text/plain"), ("geojson", "application/geo+json")):
         exported = api.request("GET", f"/v1/plans/{fig8_job['id']}/export?format={fmt}")
         assert exported.status_code == 200 and exported.headers["content-type"].startswith(media)
+        assert exported.headers["content-disposition"].startswith(
+            f'attachment; filename="lowobs-{fig8_job["id"]}.'
+        )
     assert api.request("GET", f"/v1/plans/{fig8_job['id']}/export?format=kml").status_code == 422
 
 

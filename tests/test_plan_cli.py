@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.cli import main
+from planner.mission import MissionPlan
+from service.cli import _summary, main
 
 
 def test_plan_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -33,3 +34,23 @@ def test_plan_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixtu
 def test_plan_rejects_a_missing_scenario(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", "no-such-scenario.json"]) == 2
     assert "expected a built-in name" in capsys.readouterr().err
+
+
+def test_the_summary_leads_with_the_gain_and_names_a_saturated_p_detect(
+    fig9_plan: MissionPlan,
+) -> None:
+    line = _summary(fig9_plan.metrics, fig9_plan.straight_line_metrics)
+    expected = f"mission: expected detecting scans {fig9_plan.metrics.expected_detections:.3g}"
+    assert line.startswith(expected), line
+    assert "against 355" in line and "both saturate at 1" in line
+
+
+def test_a_plan_exports_as_a_picture(
+    fig8_plan: MissionPlan, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plan_json, png = tmp_path / "fig8.json", tmp_path / "fig8.png"
+    plan_json.write_text(fig8_plan.to_document().model_dump_json())
+    assert main(["mission", "export", str(plan_json), "--format", "png", "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["mission", "export", str(plan_json), "--format", "png"]) == 2
+    assert "needs -o" in capsys.readouterr().err

@@ -18,6 +18,8 @@ router = APIRouter(prefix="/v1/plans/{plan_id}", tags=["missions"])
 _MEDIA = {
     "wpl": "text/plain", "plan": "application/json", "geojson": "application/geo+json",
 }  # fmt: skip
+#: What QGroundControl, MAVProxy and GIS tools expect the files to be called.
+_EXTENSIONS = {"wpl": "waypoints", "plan": "plan", "geojson": "geojson"}
 
 
 @router.get("/mission", response_model=MissionView)
@@ -33,6 +35,7 @@ def get_mission(
 @router.get("/export", response_class=Response)
 def export_plan(
     plan: PlanDep,
+    plan_id: str,
     format: Literal["wpl", "plan", "geojson", "png"] = "wpl",
     profile: Profile = "ardupilot",
 ) -> Response:
@@ -42,7 +45,18 @@ def export_plan(
 
         with TemporaryDirectory() as tmp:
             path = plot_flight(plan.scenario, plan.track(), Path(tmp) / "plan.png")
-            return Response(path.read_bytes(), media_type="image/png")
+            return Response(
+                path.read_bytes(), media_type="image/png", headers=_saved_as(plan_id, "png")
+            )
     assert format in EXPORT_FORMATS
     conversion = convert_plan(plan, ConversionOptions(profile))
-    return Response(export_text(plan, conversion, format), media_type=_MEDIA[format])
+    return Response(
+        export_text(plan, conversion, format),
+        media_type=_MEDIA[format],
+        headers=_saved_as(plan_id, _EXTENSIONS[format]),
+    )
+
+
+def _saved_as(plan_id: str, extension: str) -> dict[str, str]:
+    """Content-Disposition, so that a browser saves the file under a name of its own."""
+    return {"Content-Disposition": f'attachment; filename="lowobs-{plan_id}.{extension}"'}

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from planner.document import PlanDocument
     from planner.evaluation import FlightMetrics
+    from service.settings import Settings
 
 
 def _guidance_report(args: argparse.Namespace) -> int:
@@ -243,25 +244,62 @@ def _serve(args: argparse.Namespace) -> int:
 
     settings = Settings()
     port = args.port or settings.port
+    vehicle = None
+    if args.demo_vehicle:
+        # A mock vehicle beside the service, on its allowlist: plan and upload out of the box.
+        from sitl_mock.vehicle import MockVehicle, VehicleConfig
+
+        vehicle = MockVehicle(
+            f"udpin:127.0.0.1:{args.demo_vehicle}", VehicleConfig(time_scale=20.0)
+        ).start()
+        demo = f"udpout:127.0.0.1:{args.demo_vehicle}"
+        settings = settings.model_copy(
+            update={"upload_allowlist": [*settings.upload_allowlist, demo]}
+        )
     app = create_app(settings)
-    base = f"http://{args.host}:{port}"
-    token_note = (
-        "with the token in LOWOBS_API_TOKEN"
-        if settings.api_token
-        else "set LOWOBS_API_TOKEN first: without it every POST answers 401"
-    )
-    print(
-        f"lowobs serving on {base} (data in {settings.data_dir}); built-in scenarios: "
-        f"curl {base}/v1/scenarios\n"
-        f"  plan one ({token_note}):\n"
-        f"  curl {base}/v1/scenarios/fig7 | curl -X POST"
-        " -H \"Authorization: Bearer $LOWOBS_API_TOKEN\" -H 'Content-Type: application/json'"
-        f" --data-binary @- {base}/v1/plans\n"
-        f"  API docs: {base}/docs",
-        flush=True,
-    )
-    uvicorn.run(app, host=args.host, port=port, log_level="warning")
+    print(_serve_banner(f"http://{args.host}:{port}", settings, args.demo_vehicle), flush=True)
+    try:
+        uvicorn.run(app, host=args.host, port=port, log_level="warning")
+    finally:
+        if vehicle is not None:
+            vehicle.stop()
     return 0
+
+
+def _serve_banner(base: str, settings: Settings, demo_port: int | None) -> str:
+    """Return what ``lowobs serve`` prints: where it is, and the exact next commands."""
+    auth = '-H "Authorization: Bearer $LOWOBS_API_TOKEN"'
+    lines = [
+        f"lowobs serving on {base} (data in {settings.data_dir}); API docs: {base}/docs",
+        f"  built-in scenarios: curl {base}/v1/scenarios",
+    ]
+    if not settings.api_token:
+        lines.append(
+            "  LOWOBS_API_TOKEN is not set: every POST will answer 401; set it and restart"
+        )
+    lines += [
+        "  plan fig7:",
+        f"    ID=$(curl -s {base}/v1/scenarios/fig7 | curl -s -X POST {auth}"
+        f" -H 'Content-Type: application/json' --data-binary @- {base}/v1/plans"
+        " | python3 -c 'import json, sys; print(json.load(sys.stdin)[\"id\"])')",
+        f"    curl -s {base}/v1/plans/$ID?include_result=false",
+    ]
+    if demo_port is not None:
+        lines += [
+            f"  upload it to the demo vehicle (mock ArduPilot on udpin:127.0.0.1:{demo_port},"
+            " on the allowlist), verify and start:",
+            f"    curl -s -X POST {auth} -H 'Content-Type: application/json' --data"
+            f' \'{{"connection": "udpout:127.0.0.1:{demo_port}", "start": true}}\''
+            f" {base}/v1/plans/$ID/uploads",
+        ]
+    elif not settings.upload_allowlist:
+        lines.append(
+            "  uploads: LOWOBS_UPLOAD_ALLOWLIST is empty, so every upload answers 403"
+            " (or run with --demo-vehicle)"
+        )
+    else:
+        lines.append(f"  uploads may go to: {', '.join(settings.upload_allowlist)}")
+    return "\n".join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -334,6 +372,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument(
         "--port", type=int, default=None,
         help="default: $LOWOBS_PORT or 8080",
+    )  # fmt: skip
+    serve.add_argument(
+        "--demo-vehicle", type=int, nargs="?", const=14550, default=None, metavar="UDP_PORT",
+        help="start a mock ArduPilot vehicle on 127.0.0.1:UDP_PORT (14550) beside the service "
+        "and put it on the upload allowlist",
     )  # fmt: skip
     serve.set_defaults(handler=_serve)
     return parser

@@ -33,7 +33,9 @@ def _free_tcp_port() -> int:
 
 
 @contextmanager
-def served(data_dir: Path, allowlist: str = "", **env: str) -> Iterator[httpx.Client]:
+def served(
+    data_dir: Path, allowlist: str = "", args: tuple[str, ...] = (), **env: str
+) -> Iterator[httpx.Client]:
     """Run ``lowobs serve`` in a subprocess until the block ends (SIGTERM, then wait)."""
     port = _free_tcp_port()
     environment = {
@@ -43,7 +45,7 @@ def served(data_dir: Path, allowlist: str = "", **env: str) -> Iterator[httpx.Cl
     # The log goes to a file: a pipe nobody reads fills up and blocks the server (seen).
     log = (data_dir / f"serve-{port}.log").open("w")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--port", str(port)],
+        [sys.executable, "-m", "service.cli", "serve", "--port", str(port), *args],
         env=environment, stdout=log, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
@@ -231,3 +233,28 @@ def test_schemathesis_finds_no_server_error(tmp_path: Path) -> None:
             capture_output=True, text=True, timeout=600, cwd=tmp_path,
         )  # fmt: skip
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+
+
+def test_the_demo_vehicle_lets_a_new_user_plan_and_upload_at_once(tmp_path: Path) -> None:
+    """README command (a): `lowobs serve --demo-vehicle`, then the banner's commands work."""
+    demo_port = free_udp_port()
+    with served(tmp_path, args=("--demo-vehicle", str(demo_port))) as client:
+        banner = next(tmp_path.glob("serve-*.log")).read_text()
+        connection = f"udpout:127.0.0.1:{demo_port}"
+        assert f'\\"connection\\": \\"{connection}\\"' not in banner  # shell-ready quoting
+        assert f'"connection": "{connection}"' in banner and "/uploads" in banner
+        job = client.post("/v1/plans", json=load_scenario("fig8").model_dump(), headers=AUTH)
+        assert job.status_code == 202
+        done = _poll(client, job.headers["location"], {"succeeded", "failed"}, 120)
+        assert done["status"] == "succeeded"
+        upload = client.post(
+            f"{job.headers['location']}/uploads", json={"connection": connection, "start": True},
+            headers=AUTH,
+        )  # fmt: skip
+        assert upload.status_code == 202, upload.text
+        result = _poll(
+            client, f"{job.headers['location']}/uploads/{upload.json()['id']}",
+            {"succeeded", "failed"}, 60,
+        )  # fmt: skip
+        assert result["status"] == "succeeded", result
+        assert result["outcome"]["verified"] and result["outcome"]["started"]

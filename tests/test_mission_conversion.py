@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+import shapely
 from pymavlink import mavwp
 
 from planner.mission import MissionPlan
@@ -154,3 +155,18 @@ def test_qgc_plan_and_geojson(fig7_plan: MissionPlan) -> None:
     track = next(f for f in geojson["features"] if f["properties"]["kind"] == "planned_track")
     assert len(track["geometry"]["coordinates"]) == fig7_plan.samples.t_s.size
     assert all(math.isfinite(c) for c in track["geometry"]["coordinates"][5])
+    # RFC 7946: exterior rings counter-clockwise (checked by GEOS), heights above the ellipsoid.
+    for feature in geojson["features"]:
+        if feature["geometry"]["type"] == "Polygon":
+            exterior = shapely.LinearRing(feature["geometry"]["coordinates"][0])
+            assert shapely.is_ccw(exterior), feature["properties"]
+    raised = fig7_plan.to_document()
+    raised = raised.model_copy(
+        update={"scenario": raised.scenario.model_copy(
+            update={"origin": raised.scenario.origin.model_copy(update={"alt_m": 700.0})}
+        )}
+    )  # fmt: skip
+    lifted = to_geojson(raised, convert_plan(raised))
+    for kind in ("planned_track", "waypoint_route"):
+        line = next(f for f in lifted["features"] if f["properties"]["kind"] == kind)
+        assert {c[2] for c in line["geometry"]["coordinates"]} == {700.0 + 12_000.0}, kind

@@ -90,11 +90,13 @@ def to_qgc_plan(conversion: MissionConversion) -> dict[str, Any]:
 def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, Any]:
     """GeoJSON FeatureCollection: planned track, waypoint route, radars and engagement circles.
 
-    Coordinates are [lon, lat, alt_m] (RFC 7946 order).
+    Coordinates are [lon, lat, alt_m] in RFC 7946's order and meaning: the altitude is the height
+    above the WGS84 ellipsoid (the origin's height plus the flight's above it), and polygon rings
+    run counter-clockwise (RFC 7946 3.1.6).
     """
     scenario = plan.scenario
     origin = scenario.origin
-    altitude_m = scenario.vehicle.altitude_km * 1000.0
+    altitude_m = origin.alt_m + scenario.vehicle.altitude_km * 1000.0
     samples = plan.track()
     track = local_to_geodetic(origin, samples.north_km, samples.east_km, 0.0)
     features: list[dict[str, Any]] = [
@@ -120,7 +122,7 @@ def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, A
             "geometry": {
                 "type": "LineString",
                 "coordinates": [
-                    [it.y / 1e7, it.x / 1e7, it.z]
+                    [it.y / 1e7, it.x / 1e7, origin.alt_m + it.z]  # items are above home
                     for it in conversion.items
                     if it.command == MAV_CMD_NAV_WAYPOINT
                     and it.is_global
@@ -149,10 +151,11 @@ def _radar_features(origin: Origin, radar: Radar) -> list[dict[str, Any]]:
             },
         }
     )
+    # Counter-clockwise in (east, north), as RFC 7946 wants exterior rings: north = sin, east = cos.
     ring = local_to_geodetic(
         origin,
-        radar.north_km + radar.engagement_radius_km * np.cos(angles),
-        radar.east_km + radar.engagement_radius_km * np.sin(angles),
+        radar.north_km + radar.engagement_radius_km * np.sin(angles),
+        radar.east_km + radar.engagement_radius_km * np.cos(angles),
         0.0,
     )
     features.append(

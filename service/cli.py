@@ -159,6 +159,7 @@ def _upload(args: argparse.Namespace) -> int:
         request = UploadRequest(
             connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
             verify=args.verify, start=args.start, key=_signing_key(args.signing_passphrase),
+            check_envelope=args.envelope_check,
         )  # fmt: skip
         with tqdm(desc="uploading", unit="item") as bar:
 
@@ -341,6 +342,10 @@ def build_parser() -> argparse.ArgumentParser:
     upload.add_argument("--tolerance-m", type=float, default=100.0, help="decimation tolerance")
     upload.add_argument("--verify", action="store_true", help="read the mission back and compare")
     upload.add_argument("--start", action="store_true", help="start the mission after upload")
+    upload.add_argument(
+        "--no-envelope-check", dest="envelope_check", action="store_false",
+        help="upload even if the vehicle's airspeed or roll limits cannot fly the plan",
+    )  # fmt: skip
     upload.add_argument(
         "--signing-passphrase", help="MAVLink 2 signing (or env LOWOBS_SIGNING_PASSPHRASE)"
     )

@@ -36,7 +36,9 @@ _MISSION_MESSAGES = frozenset({
     "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
 })  # fmt: skip
 #: Every message the server handles.
-HANDLED = sorted(_MISSION_MESSAGES | {"MISSION_ACK", "MISSION_SET_CURRENT", "COMMAND_LONG"})
+HANDLED = sorted(
+    _MISSION_MESSAGES | {"MISSION_ACK", "MISSION_SET_CURRENT", "COMMAND_LONG", "PARAM_REQUEST_READ"}
+)
 
 
 @dataclass
@@ -97,9 +99,12 @@ class MissionServer:
         capacity: int,
         item_timeout_s: float,
         retries: int,
+        parameters: dict[str, float] | None = None,
     ) -> None:
         self.link, self.state, self.vehicle, self.autopilot = link, state, vehicle, autopilot
         self.capacity, self.item_timeout_s, self.retries = capacity, item_timeout_s, retries
+        #: What PARAM_REQUEST_READ by name answers (the envelope an upload checks).
+        self.parameters = dict(parameters or {})
         self._upload: _Upload | None = None
         self._completed_count: int | None = None
 
@@ -269,6 +274,17 @@ class MissionServer:
     def _on_mission_set_current(self, msg: Any) -> None:
         if self._set_current(int(msg.seq)):
             self.vehicle.send_mission_current()
+
+    # -- parameters --------------------------------------------------------------------------
+    def _on_param_request_read(self, msg: Any) -> None:
+        name = str(msg.param_id).rstrip("\x00")
+        if name not in self.parameters:
+            return  # an unknown name goes unanswered
+        index = sorted(self.parameters).index(name)
+        self.link.send(
+            "param_value", name.encode(), self.parameters[name],
+            mavlink.MAV_PARAM_TYPE_REAL32, len(self.parameters), index,
+        )  # fmt: skip
 
     # -- commands ----------------------------------------------------------------------------
     def _command_ack(self, msg: Any, command: int, result: int) -> None:

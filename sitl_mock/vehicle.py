@@ -23,6 +23,7 @@ import numpy as np
 from planner.arrays import FloatArray
 from planner.scenario import Origin
 from service.mavlink.dialect import mavlink
+from service.mavlink.envelope import ENVELOPE_PARAMETERS
 from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
 from service.mavlink.items import MissionItem
 from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
@@ -55,6 +56,8 @@ class VehicleConfig:
         Bank-angle limit, which sets the turn-rate limit.
     cruise_speed_m_s
         Speed before any DO_CHANGE_SPEED.
+    airspeed_min_m_s, airspeed_max_m_s
+        The limits its parameters report (with the bank limit: the envelope an upload checks).
     item_timeout_s, retries
         Re-request period during an upload, and how many re-requests before giving up.
     """
@@ -64,6 +67,8 @@ class VehicleConfig:
     time_scale: float = 1.0
     max_bank_deg: float = 60.0
     cruise_speed_m_s: float = 200.0
+    airspeed_min_m_s: float = 50.0
+    airspeed_max_m_s: float = 300.0
     max_accel_m_s2: float = 5.0
     item_timeout_s: float = 0.25
     retries: int = 5
@@ -105,9 +110,12 @@ class MockVehicle:
             heartbeat=self._heartbeat(auto=False),
         )
         self.state = MissionState()
+        names = ENVELOPE_PARAMETERS[cfg.autopilot]
         self.server = MissionServer(
             self.link, self.state, self, cfg.autopilot, cfg.capacity, cfg.item_timeout_s,
             cfg.retries,
+            {names.airspeed_min: cfg.airspeed_min_m_s, names.airspeed_max: cfg.airspeed_max_m_s,
+             names.roll_limit_deg: cfg.max_bank_deg},
         )  # fmt: skip
         self.model = FixedWingModel(
             AirframeLimits(cfg.max_bank_deg, cfg.max_accel_m_s2), cfg.cruise_speed_m_s

@@ -35,7 +35,13 @@ def test_fig7_uploads_and_verifies_on_arduplane(
 ) -> None:  # fmt: skip
     plan_json = tmp_path / "fig7.json"
     plan_json.write_text(fig7_plan.to_document().model_dump_json())
-    code = main(["upload", str(plan_json), "--connection", arduplane_sitl.connection, "--verify"])
+    upload = ["upload", str(plan_json), "--connection", arduplane_sitl.connection, "--verify"]
+    # The default: the envelope check reads AIRSPEED_MAX (30 m/s) and refuses the 250 m/s plan.
+    assert main(upload) == 1
+    refused = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "EnvelopeError" in refused and "AIRSPEED_MAX: the vehicle flies at most 30" in refused
+    # Turned off, the same plan uploads and verifies.
+    code = main([*upload, "--no-envelope-check"])
     out = capsys.readouterr()
     assert code == 0, out.err[-2000:]
     outcome = json.loads(out.out)

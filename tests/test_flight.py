@@ -6,6 +6,7 @@ import json
 import socket
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from planner.evaluation import score_track
 from planner.mission import MissionPlan
 from planner.track import TrackSamples
 from service.cli import main
+from service.mavlink.envelope import EnvelopeError
 from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.upload import ProfileMismatchError, UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
@@ -136,3 +138,26 @@ def test_a_refused_connection_is_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith(f"lowobs upload: cannot open 'tcp:127.0.0.1:{port}'"), err
     assert not any("Traceback" in line for line in err)
+
+
+def test_a_plan_outside_the_vehicles_envelope_is_refused_before_upload(
+    fig7_plan: MissionPlan,
+) -> None:
+    port = free_udp_port()
+    slow = VehicleConfig(airspeed_max_m_s=30.0, max_bank_deg=20.0)  # a small plane
+    with MockVehicle(f"udpin:127.0.0.1:{port}", slow) as vehicle:
+        request = UploadRequest(f"udpout:127.0.0.1:{port}", verify=True)
+        with pytest.raises(EnvelopeError) as refused:
+            upload_plan(fig7_plan.to_document(), request)
+        message = str(refused.value)
+        assert "AIRSPEED_MAX: the vehicle flies at most 30 m/s, the plan flies up to 250" in message
+        assert "ROLL_LIMIT_DEG: the vehicle banks at most 20 deg" in message
+        assert vehicle.mission == []
+        outcome = upload_plan(fig7_plan.to_document(), replace(request, check_envelope=False))
+        assert outcome.verified and len(vehicle.mission) == outcome.items
+
+
+def test_the_mock_and_the_mission_link_load_without_the_nlp_stack() -> None:
+    code = "import sys, sitl_mock.vehicle, service.mavlink.protocol; print('casadi' in sys.modules)"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "False"

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import cache
+from typing import TYPE_CHECKING
 
-from planner.guidance.base import GuidanceModel
+if TYPE_CHECKING:  # the model classes (and CasADi) load with the first model, not with the names
+    from planner.guidance.base import GuidanceModel
 
 GUIDANCE_NAMES: tuple[str, ...] = (
     "table",
@@ -58,4 +60,4 @@ def load_guidance(name: str) -> GuidanceModel:
     return factories[name]()
 
 
-__all__ = ["GUIDANCE_NAMES", "GuidanceModel", "load_guidance"]
+__all__ = ["GUIDANCE_NAMES", "load_guidance"]

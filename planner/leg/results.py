@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import ConfigDict
 from pydantic.dataclasses import dataclass as pydantic_dataclass
 
 from planner.evaluation import FlightMetrics
-from planner.leg.solver import LegSolution
 from planner.track import TrackSamples
 from planner.trajectory import LegTrajectory
+
+if TYPE_CHECKING:  # a plan document is read without CasADi
+    from planner.leg.solver import LegSolution
 
 LegStatus = Literal["succeeded", "straight_line", "failed"]
 

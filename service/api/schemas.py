@@ -54,6 +54,8 @@ class UploadIn(StrictModel):
     verify: bool = True
     start: bool = False
     tolerance_m: Annotated[float, Field(gt=0, le=10_000)] = 100.0
+    #: Refuse a plan outside the vehicle's airspeed and roll limits (read from it first).
+    check_envelope: bool = True
 
 
 class UploadView(StrictModel):

@@ -8,6 +8,7 @@ from typing import Any
 
 from planner.document import PlanDocument
 from service.mavlink.conversion import ConversionOptions, MissionConversion, convert_plan
+from service.mavlink.envelope import read_envelope
 from service.mavlink.items import Profile, profile_of_autopilot
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, ProtocolTimeouts, TransferProgress, verify
@@ -40,6 +41,9 @@ class UploadRequest:
         Set the first item current and send MAV_CMD_MISSION_START (only when asked).
     key
         MAVLink 2 signing key (32 bytes) or None.
+    check_envelope
+        Read the vehicle's airspeed and roll limits first and refuse a plan outside them
+        (:mod:`service.mavlink.envelope`).
     heartbeat_timeout_s
         How long to wait for the vehicle's heartbeat.
     """
@@ -51,6 +55,8 @@ class UploadRequest:
     start: bool = False
     key: bytes | None = None
     heartbeat_timeout_s: float = 10.0
+    #: Read the vehicle's limits and refuse a plan outside them before anything is uploaded.
+    check_envelope: bool = True
     timeouts: ProtocolTimeouts = field(default_factory=ProtocolTimeouts)
 
 
@@ -94,8 +100,9 @@ def upload_plan(
     ------
     service.mavlink.link.MavlinkError
         Typed: timeouts, rejections (the vehicle keeps its previous mission), verification,
-        and :class:`ProfileMismatchError` before anything is sent to a vehicle whose HEARTBEAT
-        names another autopilot.
+        and before anything is sent: :class:`ProfileMismatchError` for a vehicle whose HEARTBEAT
+        names another autopilot, :class:`service.mavlink.envelope.EnvelopeError` for a plan
+        outside its limits.
     service.mavlink.conversion.ConversionError
         For a plan that must not be flown.
     """
@@ -108,6 +115,8 @@ def upload_plan(
         detected = profile_of_autopilot(heartbeat.autopilot)
         if detected is not None and detected != request.profile:
             raise ProfileMismatchError(request.profile, detected, int(heartbeat.autopilot))
+        if request.check_envelope:
+            read_envelope(link, request.profile).check(plan)
         client = MissionClient(link, request.timeouts)
         t0 = time.monotonic()
         report = client.upload(conversion.items, progress)

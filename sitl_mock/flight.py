@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.arrays import FloatArray
-
-GRAVITY_M_S2 = 9.80665
+from service.mavlink.envelope import GRAVITY_M_S2
 
 
 @dataclass(frozen=True)

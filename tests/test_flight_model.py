@@ -26,7 +26,8 @@ def test_a_turn_is_flown_at_the_bank_limit_and_no_faster() -> None:
     # A waypoint behind and to the right: the aircraft must turn about 180 degrees.
     headings = _fly(model, np.array([-5000.0, 3000.0]), dt=0.2, steps=50)
     rates = np.abs(np.diff(headings)) / 0.2
-    expected = GRAVITY_M_S2 * math.tan(math.radians(45.0)) / 100.0  # g tan(phi) / v
+    assert GRAVITY_M_S2 == 9.80665
+    expected = 9.80665 * math.tan(math.radians(45.0)) / 100.0  # g tan(phi) / v
     assert rates.max() == pytest.approx(expected, rel=1e-9)
     assert math.degrees(model.bank_rad) == pytest.approx(45.0, abs=1e-6)
     assert model.heading_rad > 0  # turned right, toward the target

@@ -12,13 +12,15 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import scipy.constants
+
 from service.mavlink.items import Profile
 from service.mavlink.link import LinkTimeoutError, MavlinkError, MavlinkLink
 
 if TYPE_CHECKING:  # the mock reads ENVELOPE_PARAMETERS without the planner's NLP stack
     from planner.document import PlanDocument
 
-GRAVITY_M_S2 = 9.80665
+GRAVITY_M_S2: float = scipy.constants.g  # standard gravity, 9.80665
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sitl_mock.flight import GRAVITY_M_S2, AirframeLimits, FixedWingModel
+from service.mavlink.envelope import GRAVITY_M_S2
+from sitl_mock.flight import AirframeLimits, FixedWingModel
 
 
 def _fly(model: FixedWingModel, target: np.ndarray, dt: float, steps: int) -> list[float]:

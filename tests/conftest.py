@@ -9,6 +9,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -53,6 +54,18 @@ def fig9_plan() -> MissionPlan:
 
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def stop_process(proc: subprocess.Popen[Any], timeout_s: float) -> None:
+    """SIGTERM a process we started, then kill it if it has not ended in ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def arduplane_sitl_binary() -> Path | None:
@@ -123,10 +136,5 @@ def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPla
                 time.sleep(1.0)
         yield ArduPlaneSitl(connection, home)
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc, timeout_s=10)
         log.close()

@@ -19,7 +19,7 @@ import pytest
 
 from planner.scenario import load_scenario
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import free_udp_port
+from tests.conftest import free_udp_port, stop_process
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -65,13 +65,7 @@ def served(
         yield client
     finally:
         client.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_process(proc, timeout_s=20)
         log.close()
 
 

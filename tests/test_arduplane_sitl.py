@@ -15,13 +15,14 @@ import pytest
 from planner.mission import MissionPlan
 from service.cli import main
 from service.mavlink.conversion import convert_plan
+from service.mavlink.items import MissionItem
 from service.mavlink.link import MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import ArduPlaneSitl, free_udp_port
 
 
-def _upload_and_read_back(connection: str, items: list) -> list:  # type: ignore[type-arg]
+def _upload_and_read_back(connection: str, items: list[MissionItem]) -> list[MissionItem]:
     with MavlinkLink(connection) as link:
         link.wait_heartbeat(10.0)
         client = MissionClient(link)

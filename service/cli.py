@@ -182,6 +182,39 @@ def _upload(args: argparse.Namespace) -> int:
     return 0
 
 
+def _on_vehicle(args: argparse.Namespace) -> int:
+    """``lowobs mission download|clear|set-current``: one mission-protocol verb on a vehicle."""
+    from service.mavlink.files import to_wpl
+    from service.mavlink.link import ConnectionStringError, MavlinkError, MavlinkLink
+    from service.mavlink.protocol import MissionClient
+
+    what = f"lowobs mission {args.mission_command}"
+    try:
+        with MavlinkLink(args.connection, key=_signing_key(args.signing_passphrase)) as link:
+            link.wait_heartbeat(args.heartbeat_timeout_s)
+            client = MissionClient(link)
+            if args.mission_command == "download":
+                text = to_wpl(client.download())
+                if args.output:
+                    Path(args.output).write_text(text, encoding="utf-8")
+                else:
+                    sys.stdout.write(text)
+            elif args.mission_command == "clear":
+                client.clear()
+            else:
+                client.set_current(args.seq)
+    except (ConnectionStringError, ValueError) as exc:
+        print(f"{what}: {exc}", file=sys.stderr)
+        return 2
+    except MavlinkError as exc:
+        print(f"{what}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"{what}: cannot open {args.connection!r}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _export(args: argparse.Namespace) -> int:
     from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan
     from service.mavlink.files import export_text
@@ -360,6 +393,20 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
     export.add_argument("--tolerance-m", type=float, default=100.0)
     export.set_defaults(handler=_export)
+    for verb, text in (
+        ("download", "read a vehicle's mission back (QGC WPL 110)"),
+        ("clear", "delete a vehicle's mission"),
+        ("set-current", "make item SEQ the vehicle's current one"),
+    ):
+        command = mission_commands.add_parser(verb, help=text)
+        if verb == "set-current":
+            command.add_argument("seq", type=int, metavar="SEQ")
+        command.add_argument("--connection", required=True, help="pymavlink connection string")
+        command.add_argument("--signing-passphrase")
+        command.add_argument("--heartbeat-timeout-s", type=float, default=10.0)
+        if verb == "download":
+            command.add_argument("-o", "--output", metavar="FILE", help="default: standard output")
+        command.set_defaults(handler=_on_vehicle)
 
     mock = commands.add_parser("mock-vehicle", help="run the mock MAVLink vehicle")
     mock.add_argument("--connection", required=True, help="e.g. udpin:0.0.0.0:14550")

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+from pymavlink import mavwp
 
 from planner.evaluation import score_track
 from planner.mission import MissionPlan
@@ -161,3 +162,22 @@ def test_the_mock_and_the_mission_link_load_without_the_nlp_stack() -> None:
     code = "import sys, sitl_mock.vehicle, service.mavlink.protocol; print('casadi' in sys.modules)"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.strip() == "False"
+
+
+def test_a_vehicles_mission_is_downloaded_cleared_and_set_from_the_cli(
+    fig7_plan: MissionPlan, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    port = free_udp_port()
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig()) as vehicle:
+        connection = ["--connection", f"udpout:127.0.0.1:{port}"]
+        upload_plan(fig7_plan.to_document(), UploadRequest(connection[1], verify=False))
+        wpl = tmp_path / "held.waypoints"
+        assert main(["mission", "download", *connection, "-o", str(wpl)]) == 0
+        loader = mavwp.MAVWPLoader()
+        assert loader.load(str(wpl)) == len(vehicle.mission)
+        assert main(["mission", "set-current", "5", *connection]) == 0
+        assert vehicle.current == 5
+        assert main(["mission", "set-current", "999", *connection]) == 1
+        assert "CommandRejectedError" in capsys.readouterr().err
+        assert main(["mission", "clear", *connection]) == 0
+        assert vehicle.mission == []

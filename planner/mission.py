@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from planner.document import LegDocument, PlanDocument
+from planner.ends import flown_route
 from planner.evaluation import FlightMetrics, score_track
 from planner.leg.planning import plan_leg
 from planner.leg.problem import LegBoundary
 from planner.leg.results import LegResult
-from planner.scenario import Scenario
+from planner.scenario import RoutePoint, Scenario
 from planner.track import TrackSamples, resample_polyline
 
 
@@ -80,11 +81,20 @@ def _unit(dn: float, de: float) -> tuple[float, float]:
     return dn / length, de / length
 
 
-def leg_boundary(scenario: Scenario, index: int, previous: LegResult | None) -> LegBoundary:
-    """Endpoints and initial conditions of leg ``index`` (receding horizon, Sec. III.E)."""
-    route = scenario.route
+def leg_boundary(
+    scenario: Scenario, index: int, previous: LegResult | None,
+    route: Sequence[RoutePoint] | None = None,
+) -> LegBoundary:  # fmt: skip
+    """Endpoints and initial conditions of leg ``index`` (receding horizon, Sec. III.E).
+
+    ``route`` is the route flown (:func:`planner.ends.flown_route`, the default).
+    """
+    route = flown_route(scenario) if route is None else route
     end = (route[index + 1].north_km, route[index + 1].east_km)
-    if index + 2 < len(route):
+    # The scenario's own legs look ahead only within the scenario's route: its last point is
+    # reached as the paper reaches it (along the inbound leg), and the way to the final loiter
+    # or home is planned from there, not the other way round.
+    if index + 2 < len(route) and index + 2 != len(scenario.route):
         after = route[index + 2]
         next_dir = _unit(after.north_km - end[0], after.east_km - end[1])
     else:
@@ -128,20 +138,21 @@ def plan_mission(scenario: Scenario, progress: PlanProgressCallback | None = Non
     started = time.perf_counter()
     legs: list[LegResult] = []
     t0 = 0.0
-    n_legs = len(scenario.route) - 1
+    route = flown_route(scenario)
+    n_legs = len(route) - 1
     for index in range(n_legs):
 
         def starts_done(done: int, total: int, index: int = index) -> None:
             if progress:
                 progress(PlanProgress(index, n_legs, done, total))
 
-        boundary = leg_boundary(scenario, index, legs[-1] if legs else None)
+        boundary = leg_boundary(scenario, index, legs[-1] if legs else None, route)
         leg = plan_leg(scenario, index, boundary, t0, starts_done)
         legs.append(leg)
         t0 = float(leg.samples.t_s[-1])
     flight = TrackSamples.concatenate([leg.samples for leg in legs])
     straight = resample_polyline(
-        [(p.north_km, p.east_km) for p in scenario.route], scenario.vehicle.speed_max_km_s
+        [(p.north_km, p.east_km) for p in route], scenario.vehicle.speed_max_km_s
     )
     return MissionPlan(
         scenario,

@@ -16,7 +16,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from planner.detection import DEFAULT_ENGAGEMENT_RADIUS_KM
 from planner.guidance import GUIDANCE_NAMES
 
-BUILTIN_SCENARIOS = ("fig7", "fig8", "fig9")
+#: The paper's three experiments, and ``sitl``: a mission scaled to ArduPlane SITL's default plane
+#: (100 m, 16-25 m/s, a few km; it takes off and ends in a loiter) that the tests fly there.
+BUILTIN_SCENARIOS = ("fig7", "fig8", "fig9", "sitl")
 
 
 #: Local coordinates reach this far from the origin: the paper's flat model, and the azimuthal
@@ -82,6 +84,24 @@ class RoutePoint(StrictModel):
     name: Annotated[str, Field(max_length=100)] = ""
     north_km: LocalKm
     east_km: LocalKm
+
+
+class MissionEnds(StrictModel):
+    """How the flight starts and ends (what happens before the first leg and after the last).
+
+    ``takeoff``: the mission begins with a take-off from the vehicle's home and a climb to the
+    plan's altitude along the runway heading; the route's first point is where the climb-out
+    ends, so place it ahead of home. ``finish``: ``loiter`` (default) circles the last point, or
+    the nearest point whose loiter circle clears every engagement zone when the last point lies
+    in one (a leg to it is planned like any other); ``return`` plans one more leg back to the
+    route's first point and loiters there. Either way the mission never ends in the autopilot's
+    own return (ArduPlane's RTL flies straight home across whatever zones lie between).
+    """
+
+    takeoff: bool = False
+    finish: Literal["loiter", "return"] = "loiter"
+    #: Radius of the final loiter; None: twice the vehicle's minimum turn radius.
+    loiter_radius_km: Annotated[float, Field(gt=0, le=100)] | None = None
 
 
 class Objective(StrictModel):
@@ -161,6 +181,13 @@ class Scenario(StrictModel):
     temporal: Temporal = Field(default_factory=Temporal)
     solver: SolverOptions = Field(default_factory=SolverOptions)
     guidance: str = "ann_log"
+    ends: MissionEnds = Field(default_factory=MissionEnds)
+
+    @property
+    def loiter_radius_km(self) -> float:
+        """Radius of the final loiter (:class:`MissionEnds`)."""
+        radius = self.ends.loiter_radius_km
+        return radius if radius is not None else 2.0 * self.vehicle.min_turn_radius_km
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:

@@ -158,7 +158,8 @@ def _upload(args: argparse.Namespace) -> int:
         plan = _read_plan(args.plan_json)
         request = UploadRequest(
             connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
-            verify=args.verify, start=args.start, key=_signing_key(args.signing_passphrase),
+            verify=args.verify, start=args.start, arm=args.arm, geofence=args.geofence,
+            wind=args.wind, key=_signing_key(args.signing_passphrase),
             check_envelope=args.envelope_check,
         )  # fmt: skip
         with tqdm(desc="uploading", unit="item") as bar:
@@ -261,7 +262,7 @@ def _mock_vehicle(args: argparse.Namespace) -> int:
         )
         try:
             while not done.wait(0.5):
-                if args.exit_when_complete and vehicle.complete:
+                if args.exit_when_complete and vehicle.finished:
                     break
         except KeyboardInterrupt:
             pass
@@ -375,6 +376,18 @@ def build_parser() -> argparse.ArgumentParser:
     upload.add_argument("--tolerance-m", type=float, default=100.0, help="decimation tolerance")
     upload.add_argument("--verify", action="store_true", help="read the mission back and compare")
     upload.add_argument("--start", action="store_true", help="start the mission after upload")
+    upload.add_argument(
+        "--arm", action="store_true",
+        help="arm the vehicle after the start (a mission that takes off needs it)",
+    )  # fmt: skip
+    upload.add_argument(
+        "--no-geofence", dest="geofence", action="store_false",
+        help="do not upload the exclusion circles (FENCE) and rally point (RALLY)",
+    )  # fmt: skip
+    upload.add_argument(
+        "--no-wind", dest="wind", action="store_false",
+        help="command airspeeds for still air, not for the wind the vehicle reports",
+    )  # fmt: skip
     upload.add_argument(
         "--no-envelope-check", dest="envelope_check", action="store_false",
         help="upload even if the vehicle's airspeed or roll limits cannot fly the plan",

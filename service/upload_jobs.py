@@ -41,6 +41,7 @@ class UploadQueue:
                 "connection": request.connection, "profile": request.profile,
                 "verify": request.verify, "start": request.start,
                 "tolerance_m": request.tolerance_m, "check_envelope": request.check_envelope,
+                "arm": request.arm, "geofence": request.geofence, "wind": request.wind,
             },
         )  # fmt: skip
         self._executor.submit(self._run, upload.id, plan, request)

@@ -1,9 +1,11 @@
 """The mock's flight model: point-mass fixed-wing kinematics, pure (no sockets, no threads).
 
-Commanded ground speed with an acceleration limit, a turn-rate limit from the bank-angle limit
-(omega = g tan(phi) / v), L1-style tracking of the straight segment between waypoints, and a
-waypoint counted reached inside its acceptance radius or once the segment's end is passed.
-Positions are metres north/east of the flight's start.
+Commanded airspeed with an acceleration limit, a turn-rate limit from the bank-angle limit
+(omega = g tan(phi) / v), a steady wind the aircraft crabs into, L1-style tracking of the straight
+segment between waypoints, and a waypoint counted reached inside its acceptance radius or once
+the segment's end is passed (as ArduPlane does). A take-off runs along the heading and climbs at
+the climb-rate limit; a loiter circles its centre clockwise. Positions are metres north/east of
+the flight's start.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ class AirframeLimits:
 
     max_bank_deg: float = 60.0
     max_accel_m_s2: float = 5.0
+    climb_rate_m_s: float = 5.0
 
     def max_turn_rate_rad_s(self, speed_m_s: float) -> float:
         """Coordinated-turn rate at the bank limit: g tan(phi) / v."""
@@ -37,16 +40,21 @@ class FixedWingModel:
     limits
         Bank and acceleration limits.
     speed_m_s
-        Initial (and commanded) ground speed.
+        Initial (and commanded) airspeed.
+    wind_m_s
+        Wind velocity (north, east) the air moves with.
     """
 
-    def __init__(self, limits: AirframeLimits, speed_m_s: float) -> None:
+    def __init__(
+        self, limits: AirframeLimits, speed_m_s: float, wind_m_s: tuple[float, float] = (0.0, 0.0)
+    ) -> None:
         self.limits = limits
         self.position_m: FloatArray = np.zeros(2)
         self.alt_m = 0.0
         self.heading_rad = 0.0
         self.speed_m_s = speed_m_s
         self.commanded_speed_m_s = speed_m_s
+        self.wind_m_s: FloatArray = np.asarray(wind_m_s, dtype=float)
         self.bank_rad = 0.0
         self.sim_time_s = 0.0
         #: Start of the segment being tracked (None: the position when the next step starts).
@@ -60,19 +68,78 @@ class FixedWingModel:
 
     @property
     def velocity_m_s(self) -> tuple[float, float]:
-        """(north, east) velocity."""
+        """(north, east) ground velocity: the air's velocity plus the wind."""
         return (
-            self.speed_m_s * math.cos(self.heading_rad),
-            self.speed_m_s * math.sin(self.heading_rad),
+            self.speed_m_s * math.cos(self.heading_rad) + float(self.wind_m_s[0]),
+            self.speed_m_s * math.sin(self.heading_rad) + float(self.wind_m_s[1]),
         )
+
+    @property
+    def ground_speed_m_s(self) -> float:
+        """Speed over the ground."""
+        return math.hypot(*self.velocity_m_s)
+
+    def _heading_for_track(self, track_rad: float) -> float:
+        """Return the heading whose air velocity plus the wind lies along ``track_rad`` (crab)."""
+        right = np.array([-math.sin(track_rad), math.cos(track_rad)])
+        cross = float(np.dot(self.wind_m_s, right)) / max(self.speed_m_s, 1.0)
+        return track_rad - math.asin(max(-1.0, min(1.0, cross)))
+
+    def _turn_toward(self, dt_s: float, track_rad: float) -> None:
+        desired = self._heading_for_track(track_rad)
+        error = math.atan2(
+            math.sin(desired - self.heading_rad), math.cos(desired - self.heading_rad)
+        )
+        max_rate = self.limits.max_turn_rate_rad_s(self.speed_m_s)
+        rate = max(-max_rate, min(max_rate, error / max(dt_s, 1e-3) * 0.5))
+        self.bank_rad = math.atan(rate * self.speed_m_s / GRAVITY_M_S2)
+        self.heading_rad += rate * dt_s
+
+    def _move(self, dt_s: float, alt_m: float) -> None:
+        dv = self.commanded_speed_m_s - self.speed_m_s
+        limit = self.limits.max_accel_m_s2 * dt_s
+        self.speed_m_s += max(-limit, min(limit, dv))
+        self.position_m = self.position_m + dt_s * np.array(self.velocity_m_s)
+        climb = self.limits.climb_rate_m_s * dt_s
+        self.alt_m += max(-climb, min(climb, alt_m - self.alt_m))
+        self.sim_time_s += dt_s
+
+    def takeoff_step(self, dt_s: float, alt_m: float, rotate_m_s: float) -> bool:
+        """Roll and climb along the heading; return True once within 1 m of ``alt_m``.
+
+        The aircraft accelerates on the ground until ``rotate_m_s`` and climbs after that.
+        """
+        self.bank_rad = 0.0
+        self._move(dt_s, alt_m if self.speed_m_s >= rotate_m_s else self.alt_m)
+        if abs(self.alt_m - alt_m) <= 1.0:
+            self.segment_start_m = self.position_m.copy()
+            return True
+        return False
+
+    def loiter_step(self, dt_s: float, centre_m: FloatArray, radius_m: float, alt_m: float) -> bool:
+        """Fly ``dt_s`` on the clockwise circle about ``centre_m``; True once on the circle."""
+        offset = self.position_m - centre_m
+        distance = float(np.hypot(*offset))
+        if distance < 1e-6:
+            offset, distance = np.array([1.0, 0.0]), 1.0
+        bearing = math.atan2(offset[1], offset[0])  # clockwise = increasing bearing (N to E)
+        # Aim a little ahead on the circle: far out this points at the circle, on it along it.
+        lead = min(1.0, max(0.15, 2.0 * self.speed_m_s / max(radius_m, 1.0)))
+        aim = centre_m + radius_m * np.array([math.cos(bearing + lead), math.sin(bearing + lead)])
+        self._turn_toward(
+            dt_s, math.atan2(aim[1] - self.position_m[1], aim[0] - self.position_m[0])
+        )
+        self._move(dt_s, alt_m)
+        return abs(distance - radius_m) <= max(0.1 * radius_m, 20.0)
 
     def step(self, dt_s: float, target_m: FloatArray, alt_m: float, acceptance_m: float) -> bool:
         """Fly ``dt_s`` toward ``target_m``; return True when the waypoint is reached."""
         if self.segment_start_m is None:
             self.segment_start_m = self.position_m.copy()
         start = self.segment_start_m
-        # L1-style guidance: aim at a point a lookahead distance ahead along the segment.
-        lookahead = max(4.0 * self.speed_m_s, 300.0)
+        # L1-style guidance: aim a lookahead ahead along the segment (ArduPlane's L1 distance,
+        # period 17 s x damping 0.75 / pi, is about 4 v).
+        lookahead = max(4.0 * self.ground_speed_m_s, 50.0)
         segment = target_m - start
         segment_m = float(np.hypot(*segment))
         distance_m = float(np.hypot(*(target_m - self.position_m)))
@@ -84,24 +151,12 @@ class FixedWingModel:
                 aim = target_m
         else:
             along, aim = 0.0, target_m
-        desired = math.atan2(aim[1] - self.position_m[1], aim[0] - self.position_m[0])
-        error = math.atan2(
-            math.sin(desired - self.heading_rad), math.cos(desired - self.heading_rad)
+        self._turn_toward(
+            dt_s, math.atan2(aim[1] - self.position_m[1], aim[0] - self.position_m[0])
         )
-        max_rate = self.limits.max_turn_rate_rad_s(self.speed_m_s)
-        rate = max(-max_rate, min(max_rate, error / max(dt_s, 1e-3) * 0.5))
-        self.bank_rad = math.atan(rate * self.speed_m_s / GRAVITY_M_S2)
-        self.heading_rad += rate * dt_s
-        dv = self.commanded_speed_m_s - self.speed_m_s
-        limit = self.limits.max_accel_m_s2 * dt_s
-        self.speed_m_s += max(-limit, min(limit, dv))
-        self.position_m = self.position_m + self.speed_m_s * dt_s * np.array(
-            [math.cos(self.heading_rad), math.sin(self.heading_rad)]
-        )
-        self.alt_m = alt_m
-        self.sim_time_s += dt_s
+        self._move(dt_s, alt_m)
         passed = segment_m > 1e-6 and along >= segment_m
-        if distance_m <= max(acceptance_m, self.speed_m_s * dt_s) or passed:
+        if distance_m <= max(acceptance_m, self.ground_speed_m_s * dt_s) or passed:
             self.segment_start_m = target_m
             return True
         return False

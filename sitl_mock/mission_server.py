@@ -22,13 +22,29 @@ Autopilot = Profile
 #: ArduPlane's AUTO custom mode and PX4's AUTO.MISSION (main mode in bits 16-23, sub mode in
 #: bits 24-31), from pymavlink's mode tables.
 ARDUPLANE_AUTO: int = mavutil.mode_mapping_byname(mavlink.MAV_TYPE_FIXED_WING)["AUTO"]
+ARDUPLANE_RTL: int = mavutil.mode_mapping_byname(mavlink.MAV_TYPE_FIXED_WING)["RTL"]
 PX4_AUTO_MISSION: int = (mavutil.PX4_CUSTOM_MAIN_MODE_AUTO << 16) | (
     mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION << 24
 )
+PX4_AUTO_LOITER: int = (mavutil.PX4_CUSTOM_MAIN_MODE_AUTO << 16) | (
+    mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER << 24
+)
 # What the mock flies; anything else is refused (UNSUPPORTED) rather than accepted and then
 # mis-flown (an RTL or LAND item carries no position, so it would be flown to lat/lon 0).
-NAV_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT})
+NAV_COMMANDS = frozenset({
+    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+})  # fmt: skip
 DO_COMMANDS = frozenset({mavlink.MAV_CMD_DO_CHANGE_SPEED})
+#: What each mission type may hold (the geofence and rally plans of the mission protocol).
+ACCEPTED_COMMANDS: dict[int, frozenset[int]] = {
+    mavlink.MAV_MISSION_TYPE_MISSION: NAV_COMMANDS | DO_COMMANDS,
+    mavlink.MAV_MISSION_TYPE_FENCE: frozenset({
+        mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+        mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+        mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    }),
+    mavlink.MAV_MISSION_TYPE_RALLY: frozenset({mavlink.MAV_CMD_NAV_RALLY_POINT}),
+}  # fmt: skip
 #: Global frames the mock can fly (it has no terrain data).
 FLOWN_FRAMES = GLOBAL_FRAMES - TERRAIN_FRAMES
 _MISSION_MESSAGES = frozenset({
@@ -46,10 +62,16 @@ class MissionState:
     """The mission the vehicle holds and where it is in it (shared with the flight thread)."""
 
     mission: list[MissionItem] = field(default_factory=list)
+    #: The FENCE and RALLY missions (by MAV_MISSION_TYPE).
+    others: dict[int, list[MissionItem]] = field(default_factory=dict)
     current: int = 0
     flying: bool = False
     complete: bool = False
+    #: In the mission's final NAV_LOITER_UNLIM.
+    loitering: bool = False
     reached: list[int] = field(default_factory=list)
+    #: Sim time (s from the flight's start) at which each of :attr:`reached` was reached.
+    reached_at_s: list[float] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     #: (lat deg, lon deg, alt m) of the vehicle's home once it has one (set at the flight's start).
     home: tuple[float, float, float] | None = None
@@ -73,6 +95,9 @@ class VehicleCommands(Protocol):
     def begin_flight(self) -> bool:
         """Start flying the mission from its first navigation item (False: nothing to fly)."""
 
+    def arm(self, armed: bool) -> bool:
+        """Arm or disarm (False: refused)."""
+
     def send_mission_current(self) -> None:
         """Report MISSION_CURRENT now."""
 
@@ -80,6 +105,7 @@ class VehicleCommands(Protocol):
 @dataclass
 class _Upload:
     count: int
+    mission_type: int = 0
     items: list[MissionItem] = field(default_factory=list)
     last_request: float = 0.0
     tries: int = 0
@@ -115,10 +141,10 @@ class MissionServer:
         self._send_to(msg, "mission_ack", result, mission_type)
 
     def handle(self, msg: Any) -> None:
-        """Answer one message (fence and rally missions are refused: the mock has none)."""
+        """Answer one message (missions of every type in ACCEPTED_COMMANDS)."""
         kind = msg.get_type()
         mission_type = int(getattr(msg, "mission_type", 0))
-        if kind in _MISSION_MESSAGES and mission_type:
+        if kind in _MISSION_MESSAGES and mission_type not in ACCEPTED_COMMANDS:
             self._ack(msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
             return
         handler = getattr(self, f"_on_{kind.lower()}", None)
@@ -126,29 +152,48 @@ class MissionServer:
             handler(msg)
 
     # -- upload ------------------------------------------------------------------------------
+    def _stored(self, mission_type: int) -> list[MissionItem]:
+        if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
+            return self.state.mission
+        return self.state.others.get(mission_type, [])
+
+    def _store(self, mission_type: int, items: list[MissionItem]) -> None:
+        state = self.state
+        if mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
+            state.others[mission_type] = items
+            return
+        state.mission = items
+        state.current = 1 if self.autopilot == "ardupilot" and len(items) > 1 else 0
+
     def _request(self, msg: Any, seq: int) -> None:
-        self._send_to(msg, "mission_request_int", seq, 0)
         assert self._upload is not None
+        self._send_to(msg, "mission_request_int", seq, self._upload.mission_type)
         self._upload.last_request = time.monotonic()
         self._upload.peer = msg
 
     def _on_mission_count(self, msg: Any) -> None:
         count = int(msg.count)
+        mission_type = int(getattr(msg, "mission_type", 0))
         state = self.state
         with state.lock:
             if count > self.capacity:
                 self._upload = None
                 state.events.append(f"NO_SPACE for {count} > {self.capacity}")
-                self._ack(msg, mavlink.MAV_MISSION_NO_SPACE)
+                self._ack(msg, mavlink.MAV_MISSION_NO_SPACE, mission_type)
                 return
             if count == 0:
-                state.mission, state.current, self._upload = [], 0, None
-                self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
+                self._store(mission_type, [])
+                self._upload = None
+                self._ack(msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
                 return
-            if self._upload is not None and self._upload.count == count and not self._upload.items:
+            upload = self._upload
+            if (
+                upload is not None and upload.count == count and not upload.items
+                and upload.mission_type == mission_type
+            ):  # fmt: skip
                 self._request(msg, 0)  # a re-sent count: our first request was lost
                 return
-            self._upload = _Upload(count)
+            self._upload = _Upload(count, mission_type)
             self._completed_count = None
             self._request(msg, 0)
 
@@ -174,10 +219,12 @@ class MissionServer:
             item = replace(item, x=round(msg.x * 1e7), y=round(msg.y * 1e7))
         return item
 
-    def _rejection(self, item: MissionItem) -> int | None:
+    def _rejection(self, item: MissionItem, mission_type: int) -> int | None:
         """MAV_MISSION_RESULT for an item this autopilot would refuse, or None."""
-        if item.command not in NAV_COMMANDS | DO_COMMANDS:
+        if item.command not in ACCEPTED_COMMANDS[mission_type]:
             return int(mavlink.MAV_MISSION_UNSUPPORTED)
+        if mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
+            return None if item.is_global else int(mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
         if item.command in NAV_COMMANDS and item.frame not in FLOWN_FRAMES:
             return int(mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
         if (
@@ -190,57 +237,62 @@ class MissionServer:
 
     def _on_mission_item_int(self, msg: Any) -> None:
         state = self.state
+        mission_type = int(getattr(msg, "mission_type", 0))
         with state.lock:
             upload = self._upload
             seq = int(msg.seq)
             if upload is None:
                 if self._completed_count is not None and seq == self._completed_count - 1:
-                    self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)  # our ACK was lost
+                    self._ack(msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)  # our ACK was lost
                 return
             expected = len(upload.items)
-            if seq != expected:
+            if seq != expected or mission_type != upload.mission_type:
                 if self.autopilot == "ardupilot":
-                    self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)  # and carry on
-                self._request(msg, expected)
+                    self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)
+                self._request(msg, expected)  # and carry on
                 return
             item = self._item_from(msg)
-            problem = self._rejection(item)
+            problem = self._rejection(item, mission_type)
             if problem is not None:
                 self._upload = None
                 state.events.append(f"item {seq} rejected ({problem}); mission kept")
-                self._ack(msg, problem)
+                self._ack(msg, problem, mission_type)
                 return
             upload.items.append(item)
             upload.tries = 0
             if len(upload.items) < upload.count:
                 self._request(msg, len(upload.items))
                 return
-            state.mission = upload.items
-            state.current = 1 if self.autopilot == "ardupilot" and len(state.mission) > 1 else 0
+            self._store(mission_type, upload.items)
             self._upload = None
-            self._completed_count = len(state.mission)
-            state.events.append(f"mission of {len(state.mission)} items accepted")
-            self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
+            self._completed_count = len(upload.items)
+            state.events.append(
+                f"mission (type {mission_type}) of {len(upload.items)} items accepted"
+            )
+            self._ack(msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
 
     _on_mission_item = _on_mission_item_int
 
     # -- download, clear, current ------------------------------------------------------------
     def _on_mission_request_list(self, msg: Any) -> None:
+        mission_type = int(getattr(msg, "mission_type", 0))
         with self.state.lock:
-            self._send_to(msg, "mission_count", len(self.state.mission), 0)
+            self._send_to(msg, "mission_count", len(self._stored(mission_type)), mission_type)
 
     def _on_mission_request_int(self, msg: Any) -> None:
         state = self.state
+        mission_type = int(getattr(msg, "mission_type", 0))
         with state.lock:
             seq = int(msg.seq)
-            if not 0 <= seq < len(state.mission):
-                self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            stored = self._stored(mission_type)
+            if not 0 <= seq < len(stored):
+                self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)
                 return
-            it = self._read_back(state.mission[seq])
+            it = self._read_back(stored[seq])
+            current = int(seq == state.current and mission_type == 0)
             self._send_to(
-                msg, "mission_item_int", it.seq, it.frame, it.command,
-                1 if seq == state.current else 0, it.autocontinue, it.param1, it.param2,
-                it.param3, it.param4, it.x, it.y, it.z, 0,
+                msg, "mission_item_int", it.seq, it.frame, it.command, current, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mission_type,
             )  # fmt: skip
 
     _on_mission_request = _on_mission_request_int
@@ -248,7 +300,12 @@ class MissionServer:
     def _read_back(self, item: MissionItem) -> MissionItem:
         """Return the item as this autopilot reports it (ArduPilot: its own home at seq 0)."""
         home = self.state.home
-        if self.autopilot == "ardupilot" and item.seq == 0 and home is not None:
+        if (
+            self.autopilot == "ardupilot"
+            and item.seq == 0
+            and home is not None
+            and (item.mission_type == mavlink.MAV_MISSION_TYPE_MISSION)
+        ):
             lat, lon, alt = home
             item = replace(
                 item, frame=mavlink.MAV_FRAME_GLOBAL, x=round(lat * 1e7), y=round(lon * 1e7), z=alt
@@ -257,10 +314,13 @@ class MissionServer:
 
     def _on_mission_clear_all(self, msg: Any) -> None:
         state = self.state
+        mission_type = int(getattr(msg, "mission_type", 0))
         with state.lock:
-            state.mission, state.current, self._upload = [], 0, None
-            state.flying = False
-            self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)
+            self._store(mission_type, [])
+            self._upload = None
+            if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
+                state.current, state.flying = 0, False
+            self._ack(msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
 
     def _set_current(self, seq: int) -> bool:
         state = self.state
@@ -300,6 +360,9 @@ class MissionServer:
             self._command_ack(msg, command, accepted if ok else denied)
             if ok:
                 self.vehicle.send_mission_current()
+        elif command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            ok = self.vehicle.arm(bool(round(msg.param1)))
+            self._command_ack(msg, command, accepted if ok else denied)
         elif command == mavlink.MAV_CMD_MISSION_START:
             self._command_ack(msg, command, accepted if self.vehicle.begin_flight() else denied)
         elif command == mavlink.MAV_CMD_DO_SET_MODE:

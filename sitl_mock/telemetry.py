@@ -1,7 +1,8 @@
 """What the mock tells the ground station while it lives: the messages and rates an autopilot uses.
 
 ATTITUDE 10 Hz, GLOBAL_POSITION_INT 5 Hz, VFR_HUD 2 Hz and MISSION_CURRENT 1 Hz once it flies;
-before that MISSION_CURRENT 1 Hz while it holds a mission. (HEARTBEAT at 1 Hz is the link's.)
+before that MISSION_CURRENT 1 Hz while it holds a mission; the wind estimate at 1 Hz throughout
+(ArduPilot's WIND, PX4's WIND_COV). (HEARTBEAT at 1 Hz is the link's.)
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Callable
 
 from service.mavlink.link import MavlinkLink
 from sitl_mock.flight import FixedWingModel
-from sitl_mock.mission_server import MissionState
+from sitl_mock.mission_server import Autopilot, MissionState
 
 #: The fastest message's period; the others go every few ticks.
 TICK_S = 0.1
@@ -38,8 +39,20 @@ class Telemetry:
         model: FixedWingModel,
         state: MissionState,
         geodetic: Callable[[], tuple[float, float, float] | None],
+        autopilot: Autopilot = "ardupilot",
     ) -> None:
         self.link, self.model, self.state, self.geodetic = link, model, state, geodetic
+        self.autopilot = autopilot
+
+    def send_wind(self) -> None:
+        """Send the wind estimate as the autopilot does: WIND (blowing from) or WIND_COV."""
+        north, east = (float(v) for v in self.model.wind_m_s)
+        if self.autopilot == "ardupilot":
+            from_deg = math.degrees(math.atan2(-east, -north)) % 360.0
+            self.link.send("wind", from_deg, math.hypot(north, east), 0.0)
+        else:
+            nan = float("nan")
+            self.link.send("wind_cov", 0, north, east, 0.0, 0.0, 0.0, 0.0, nan, nan)
 
     def send_mission_current(self) -> None:
         """MISSION_CURRENT: the current item, the mission's size and state."""
@@ -59,6 +72,8 @@ class Telemetry:
 
     def publish(self, tick: int, ms: int) -> None:
         """Send what is due at ``tick`` (``ms``: time since boot)."""
+        if tick % 10 == 0:
+            self.send_wind()
         position = self.geodetic()
         if position is None:
             if tick % 10 == 0 and self.state.mission:
@@ -77,7 +92,8 @@ class Telemetry:
             )  # fmt: skip
         if tick % 5 == 0:
             self.link.send(
-                "vfr_hud", model.speed_m_s, model.speed_m_s, int(math.degrees(heading)) % 360, 50,
+                "vfr_hud", model.speed_m_s, model.ground_speed_m_s,
+                int(math.degrees(heading)) % 360, 50,
                 model.alt_m, 0.0,
             )  # fmt: skip
         if tick % 10 == 0:

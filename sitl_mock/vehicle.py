@@ -6,6 +6,13 @@ model (:mod:`sitl_mock.flight`, pure kinematics) and telemetry (:mod:`sitl_mock.
 MAV_CMD_MISSION_START (or a mode change to AUTO) it flies the mission item by item, runs its
 DO_CHANGE_SPEED items on the way, reports MISSION_ITEM_REACHED, and records the flown track
 (every simulated second).
+
+Where the real autopilot of its profile differs from the spec, the mock does what the real one
+does (checked against ArduPlane SITL, README there): a mission that starts with NAV_TAKEOFF
+waits for arming and climbs along the home heading; DO_CHANGE_SPEED type 0 sets the target
+airspeed (within AIRSPEED_MIN..MAX) and type 1 only a ground-speed floor on ArduPilot (ignored
+on PX4); NAV_LOITER_UNLIM circles for ever; and after the last item ArduPilot switches to RTL and
+flies straight home to loiter there (PX4 loiters where it is).
 """
 
 from __future__ import annotations
@@ -30,7 +37,10 @@ from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
 from sitl_mock.flight import AirframeLimits, FixedWingModel
 from sitl_mock.mission_server import (
     ARDUPLANE_AUTO,
+    ARDUPLANE_RTL,
     HANDLED,
+    NAV_COMMANDS,
+    PX4_AUTO_LOITER,
     PX4_AUTO_MISSION,
     Autopilot,
     MissionServer,
@@ -55,9 +65,16 @@ class VehicleConfig:
     max_bank_deg
         Bank-angle limit, which sets the turn-rate limit.
     cruise_speed_m_s
-        Speed before any DO_CHANGE_SPEED.
+        Airspeed before any DO_CHANGE_SPEED (ArduPlane's AIRSPEED_CRUISE).
     airspeed_min_m_s, airspeed_max_m_s
-        The limits its parameters report (with the bank limit: the envelope an upload checks).
+        The limits its parameters report (with the bank limit: the envelope an upload checks);
+        a commanded airspeed is clamped to them.
+    wind_north_m_s, wind_east_m_s
+        A steady wind, flown in and reported (WIND on ArduPilot, WIND_COV on PX4).
+    home_heading_deg
+        Which way it points on the ground (a take-off climbs out along it).
+    loiter_radius_m
+        Where no item says: the radius it loiters at (ArduPlane's WP_LOITER_RAD).
     item_timeout_s, retries
         Re-request period during an upload, and how many re-requests before giving up.
     """
@@ -70,6 +87,11 @@ class VehicleConfig:
     airspeed_min_m_s: float = 50.0
     airspeed_max_m_s: float = 300.0
     max_accel_m_s2: float = 5.0
+    climb_rate_m_s: float = 5.0
+    wind_north_m_s: float = 0.0
+    wind_east_m_s: float = 0.0
+    home_heading_deg: float = 0.0
+    loiter_radius_m: float = 80.0
     item_timeout_s: float = 0.25
     retries: int = 5
     sim_step_s: float = 0.2
@@ -118,9 +140,21 @@ class MockVehicle:
              names.roll_limit_deg: cfg.max_bank_deg},
         )  # fmt: skip
         self.model = FixedWingModel(
-            AirframeLimits(cfg.max_bank_deg, cfg.max_accel_m_s2), cfg.cruise_speed_m_s
+            AirframeLimits(cfg.max_bank_deg, cfg.max_accel_m_s2, cfg.climb_rate_m_s),
+            cfg.cruise_speed_m_s,
+            (cfg.wind_north_m_s, cfg.wind_east_m_s),
         )
-        self.telemetry = Telemetry(self.link, self.model, self.state, self._geodetic)
+        self.telemetry = Telemetry(self.link, self.model, self.state, self._geodetic, cfg.autopilot)
+        #: The airspeed commanded (DO_CHANGE_SPEED type 0) and the ground-speed floor (type 1).
+        self._target_airspeed_m_s = cfg.cruise_speed_m_s
+        self._min_groundspeed_m_s = 0.0
+        self.armed = False
+        #: AUTO was asked for while disarmed: the take-off starts at arming.
+        self._auto_pending = False
+        #: Sim time at which the mission finished (completed or joined its final loiter).
+        self.finished_at_s: float | None = None
+        #: What it flies after the mission: None, or ("rtl" | "loiter", centre in metres).
+        self._after_mission: tuple[str, FloatArray] | None = None
         self.track: list[FlownSample] = []
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -154,15 +188,17 @@ class MockVehicle:
         return self.state.events
 
     # -- lifecycle -------------------------------------------------------------------------------
-    def _heartbeat(self, auto: bool) -> Heartbeat:
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-            mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED if auto else 0
-        )
-        custom = (
-            (ARDUPLANE_AUTO if self.config.autopilot == "ardupilot" else PX4_AUTO_MISSION)
-            if auto
-            else 0
-        )
+    def _heartbeat(self, auto: bool, armed: bool | None = None, rtl: bool = False) -> Heartbeat:
+        armed = auto if armed is None else armed
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED if auto else 0
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        ardupilot = self.config.autopilot == "ardupilot"
+        custom = 0
+        if rtl:
+            custom = ARDUPLANE_RTL if ardupilot else PX4_AUTO_LOITER
+        elif auto:
+            custom = ARDUPLANE_AUTO if ardupilot else PX4_AUTO_MISSION
         return Heartbeat(
             mavlink.MAV_TYPE_FIXED_WING, self._autopilot_id, base, custom, mavlink.MAV_STATE_ACTIVE
         )
@@ -192,15 +228,6 @@ class MockVehicle:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def wait_complete(self, timeout_s: float) -> bool:
-        """Wait until the last item is reached (True) or ``timeout_s`` passes (False)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.complete:
-                return True
-            time.sleep(0.05)
-        return self.complete
-
     def _serve(self) -> None:
         while not self._stop.is_set():
             try:
@@ -221,35 +248,82 @@ class MockVehicle:
         """Report MISSION_CURRENT now."""
         self.telemetry.send_mission_current()
 
+    def arm(self, armed: bool) -> bool:
+        """Arm (a pending AUTO with a take-off then starts) or disarm (refused in flight)."""
+        with self.state.lock:
+            if not armed:
+                if self.state.flying:
+                    return False
+                self.armed = False
+                return True
+            self.armed = True
+            self.state.events.append("armed")
+            if self._auto_pending:
+                self._auto_pending = False
+                return self._start_flight()
+            self.link.set_heartbeat(self._heartbeat(auto=False, armed=True))
+            return True
+
     def begin_flight(self) -> bool:
-        """Start flying from the first navigation item (after home on ArduPilot)."""
-        state = self.state
-        with state.lock:
-            navs = [
-                i for i, it in enumerate(state.mission)
-                if it.command == mavlink.MAV_CMD_NAV_WAYPOINT
-                and not (self.config.autopilot == "ardupilot" and i == 0)
-            ]  # fmt: skip
+        """Start the mission (MISSION_START, mode AUTO); a take-off waits for arming."""
+        with self.state.lock:
+            navs = self._nav_indices()
             if not navs:
                 return False
+            first = self.state.mission[navs[0]]
+            if first.command == mavlink.MAV_CMD_NAV_TAKEOFF and not self.armed:
+                self._auto_pending = True
+                self.state.events.append("AUTO: the take-off waits for arming")
+                return True
+            return self._start_flight()
+
+    def _nav_indices(self) -> list[int]:
+        return [
+            i for i, it in enumerate(self.state.mission)
+            if it.command in NAV_COMMANDS and not (self.config.autopilot == "ardupilot" and i == 0)
+        ]  # fmt: skip
+
+    def _start_flight(self) -> bool:
+        """Fly from the first navigation item.
+
+        A take-off starts from home on the ground, anything else in the air at the first item;
+        that point is the local frame's origin either way.
+        """
+        state = self.state
+        with state.lock:
+            navs = self._nav_indices()
             first = state.mission[navs[0]]
-            self._home = Origin(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_m=0.0)
-            state.home = (first.lat_deg, first.lon_deg, 0.0)  # as ArduPilot sets home at arming
-            heading = self.model.heading_rad
-            following = [i for i in navs if i > navs[0]]
-            if following:
-                target, _ = self._nav_position(state.mission[following[0]])
-                heading = math.atan2(target[1], target[0])
-            self.model.reset(heading, first.z)
+            takeoff = first.command == mavlink.MAV_CMD_NAV_TAKEOFF
+            if takeoff and self.config.autopilot == "ardupilot":
+                at = state.mission[0]  # the home slot: where the mock stands
+            else:
+                at = first
+            self._home = Origin(lat_deg=at.lat_deg, lon_deg=at.lon_deg, alt_m=0.0)
+            state.home = (at.lat_deg, at.lon_deg, 0.0)  # as ArduPilot sets home at arming
+            if takeoff:
+                heading = math.radians(self.config.home_heading_deg)
+                self.model.reset(heading, 0.0)
+                self.model.speed_m_s = 0.0
+            else:
+                heading = self.model.heading_rad
+                following = [i for i in navs if i > navs[0]]
+                if following:
+                    target, _ = self._nav_position(state.mission[following[0]])
+                    heading = math.atan2(target[1], target[0])
+                self.model.reset(heading, first.z)
             for it in state.mission[: navs[0]]:
-                if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-                    self.model.commanded_speed_m_s = self.model.speed_m_s = it.param2
+                self._run_do(it)
+            if not takeoff:
+                self.model.speed_m_s = self.model.commanded_speed_m_s
             state.current = navs[0]
             self.track = []
-            state.reached = []
+            state.reached, state.reached_at_s = [], []
             state.complete = False
+            state.loitering = False
+            self._after_mission = None
+            self.finished_at_s = None
             state.flying = True
-            self.link.set_heartbeat(self._heartbeat(auto=True))
+            self.link.set_heartbeat(self._heartbeat(auto=True, armed=True))
             state.events.append(f"flight started at item {state.current}")
             return True
 
@@ -262,49 +336,125 @@ class MockVehicle:
             self._nav_cache = (key, np.array([float(n), float(e)]) * 1000.0)
         return self._nav_cache[1], float(item.z)
 
+    def _run_do(self, item: MissionItem) -> None:
+        """Run a DO item as the autopilot of the profile does (DO_CHANGE_SPEED only)."""
+        if item.command != mavlink.MAV_CMD_DO_CHANGE_SPEED or item.param2 <= 0:
+            return
+        cfg = self.config
+        if int(item.param1) == mavlink.SPEED_TYPE_AIRSPEED:
+            self._target_airspeed_m_s = min(max(item.param2, cfg.airspeed_min_m_s),
+                                            cfg.airspeed_max_m_s)  # fmt: skip
+        elif int(item.param1) == mavlink.SPEED_TYPE_GROUNDSPEED and cfg.autopilot == "ardupilot":
+            self._min_groundspeed_m_s = item.param2  # ArduPlane: only a floor (MIN_GROUNDSPEED)
+        else:
+            self.state.events.append(f"item {item.seq}: speed type {item.param1:g} ignored")
+        self._update_speed_command()
+
+    def _update_speed_command(self) -> None:
+        """Set the airspeed flown: the target, raised where the ground speed is below the floor."""
+        cfg = self.config
+        wanted = self._target_airspeed_m_s
+        shortfall = self._min_groundspeed_m_s - self.model.ground_speed_m_s
+        if self._min_groundspeed_m_s > 0 and shortfall > 0:
+            wanted = max(wanted, self.model.speed_m_s + shortfall)
+        self.model.commanded_speed_m_s = min(max(wanted, cfg.airspeed_min_m_s),
+                                             cfg.airspeed_max_m_s)  # fmt: skip
+
     def _advance(self) -> None:
         """Move past the current item (report it reached); run DO items on the way."""
         state = self.state
         with state.lock:
             reached = state.current
             state.reached.append(reached)
-            self.link.send("mission_item_reached", reached)
+            state.reached_at_s.append(self.model.sim_time_s)
+            # ArduPilot sends one MISSION_ITEM_REACHED per step with the index of the last item
+            # completed in it, so a DO item right after the waypoint reports its own seq
+            # (GCS_Frontend::send_mission_item_reached_message; seen on SITL). PX4: the waypoint.
+            completed = reached
             while True:
                 state.current += 1
                 if state.current >= len(state.mission):
                     state.current = len(state.mission) - 1
                     state.complete = True
-                    state.events.append("mission complete")
-                    return
+                    self.finished_at_s = self.model.sim_time_s
+                    self._mission_complete()
+                    break
                 item = state.mission[state.current]
-                if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
-                    if item.param2 > 0:
-                        self.model.commanded_speed_m_s = item.param2
-                    continue
-                return
+                if item.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+                    # The planned flight is over: what follows circles for ever.
+                    state.loitering = True
+                    self.finished_at_s = self.model.sim_time_s
+                    state.events.append(f"loitering at item {item.seq}")
+                if item.command in NAV_COMMANDS:
+                    break
+                self._run_do(item)
+                completed = item.seq
+            ardupilot = self.config.autopilot == "ardupilot"
+            self.link.send("mission_item_reached", completed if ardupilot else reached)
+
+    def _mission_complete(self) -> None:
+        """ArduPilot: "Mission complete, changing mode to RTL"; PX4: loiter where it is."""
+        state = self.state
+        if self.config.autopilot == "ardupilot":
+            self._after_mission = ("rtl", np.zeros(2))
+            state.events.append("mission complete, changing mode to RTL")
+        else:
+            self._after_mission = ("loiter", self.model.position_m.copy())
+            state.events.append("mission complete, loitering")
+        self.link.set_heartbeat(self._heartbeat(auto=False, armed=True, rtl=True))
 
     def _step(self, dt_s: float) -> None:
+        self._update_speed_command()
+        model, radius = self.model, self.config.loiter_radius_m
+        if self._after_mission is not None:
+            _, centre = self._after_mission
+            model.loiter_step(dt_s, centre, radius, model.alt_m)
+            return
         with self.state.lock:
             item = self.state.mission[self.state.current]
             target, alt = self._nav_position(item)
-        if self.model.step(dt_s, target, alt, item.param2):
+        if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            if model.takeoff_step(dt_s, alt, 1.1 * self.config.airspeed_min_m_s):
+                self._advance()
+        elif item.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+            model.loiter_step(dt_s, target, abs(item.param3) or radius, alt)
+        elif model.step(dt_s, target, alt, item.param2):
             self._advance()
+
+    @property
+    def mission_track(self) -> list[FlownSample]:
+        """The recorded track up to the mission's end (without the final loiter or RTL)."""
+        end = self.finished_at_s
+        return [s for s in self.track if end is None or s.t_s <= end + 1e-9]
+
+    @property
+    def finished(self) -> bool:
+        """Whether the mission has done what it will: completed, or in its final loiter."""
+        return self.state.complete or self.state.loitering
+
+    def wait_finished(self, timeout_s: float) -> bool:
+        """Wait until :attr:`finished` (True) or ``timeout_s`` passes (False)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.finished:
+                return True
+            time.sleep(0.05)
+        return self.finished
 
     def _fly(self) -> None:
         cfg = self.config
         next_record = 0.0
         wall_step = cfg.sim_step_s / cfg.time_scale
         while not self._stop.is_set():
-            if not self.state.flying or self.complete:
+            if not self.state.flying:
                 self._stop.wait(0.02)
+                next_record = 0.0
                 continue
             started = time.monotonic()
             self._step(cfg.sim_step_s)
             if self.model.sim_time_s + 1e-9 >= next_record:
                 self._record()
                 next_record += 1.0
-            if self.complete:
-                self._record()
             spare = wall_step - (time.monotonic() - started)
             if spare > 0:
                 self._stop.wait(spare)
@@ -328,6 +478,8 @@ class MockVehicle:
             "time_scale": self.config.time_scale,
             "reached": list(self.reached),
             "complete": self.complete,
+            "finished": self.finished,
+            "finished_at_s": self.finished_at_s,
             "samples": [sample.__dict__ for sample in self.track],
         }
 

@@ -48,6 +48,12 @@ def fig8_plan() -> MissionPlan:
 
 
 @pytest.fixture(scope="session")
+def sitl_plan() -> MissionPlan:
+    """The ``sitl`` mission (scaled to ArduPlane SITL's plane), planned once per test session."""
+    return plan_mission(load_scenario("sitl"))
+
+
+@pytest.fixture(scope="session")
 def fig9_plan() -> MissionPlan:
     """The fig9 mission, planned once per test session."""
     return plan_mission(load_scenario("fig9"))
@@ -86,6 +92,8 @@ class ArduPlaneSitl:
 
     connection: str
     home: tuple[float, float, float]
+    #: Another of its serial ports (SERIAL1): a second ground station, e.g. a listener.
+    second_connection: str = ""
 
 
 def _free_sitl_instance() -> int:
@@ -134,7 +142,7 @@ def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPla
                 if time.monotonic() > deadline:
                     raise AssertionError(f"ArduPlane SITL not ready in 60 s: {exc}") from exc
                 time.sleep(1.0)
-        yield ArduPlaneSitl(connection, home)
+        yield ArduPlaneSitl(connection, home, f"tcp:127.0.0.1:{5762 + 10 * instance}")
     finally:
         stop_process(proc, timeout_s=10)
         log.close()

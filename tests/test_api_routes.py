@@ -78,7 +78,8 @@ def fig8_job(api: InProcessClient) -> dict[str, Any]:
 
 def test_a_plan_is_queued_planned_and_read_back(fig8_job: dict[str, Any]) -> None:
     assert fig8_job["status"] == "succeeded", fig8_job["error"]
-    assert fig8_job["progress"]["legs_done"] == fig8_job["progress"]["legs"] == 1
+    # fig8's leg, and the way from its target to a loiter clear of the zones.
+    assert fig8_job["progress"]["legs_done"] == fig8_job["progress"]["legs"] == 2
     result = fig8_job["result"]
     assert result["succeeded"] and result["legs"][0]["trajectory"]["order"] == 5
     assert result["metrics"]["detection_probability"] < 1e-3
@@ -92,6 +93,7 @@ def test_missions_and_exports_of_a_succeeded_plan(
     body = mission.json()
     assert body["profile"] == "px4" and body["max_deviation_m"] <= 100.0 + 1e-6
     assert body["items"][0]["command"] == 178  # DO_CHANGE_SPEED before the first waypoint
+    assert body["items"][-1]["command"] == 17  # and the mission ends in NAV_LOITER_UNLIM
     for fmt, media in (("wpl", "text/plain"), ("geojson", "application/geo+json")):
         exported = api.request("GET", f"/v1/plans/{fig8_job['id']}/export?format={fmt}")
         assert exported.status_code == 200 and exported.headers["content-type"].startswith(media)

@@ -6,18 +6,29 @@ reads missions back (its README: ../shared/ardupilot-sitl).
 
 from __future__ import annotations
 
+import itertools
 import json
-from dataclasses import replace
+import threading
+import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import pytest
+import shapely
 
+from planner.ends import flown_route
+from planner.evaluation import score_track
 from planner.mission import MissionPlan
+from planner.track import TrackSamples
 from service.cli import main
-from service.mavlink.conversion import convert_plan
+from service.mavlink.conversion import MissionConversion, convert_plan
+from service.mavlink.dialect import mavlink
+from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.items import MissionItem
-from service.mavlink.link import MavlinkLink
+from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
+from service.mavlink.upload import UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import ArduPlaneSitl, free_udp_port
 
@@ -83,3 +94,152 @@ def test_the_mock_reads_missions_back_as_arduplane_does(
     assert [replace(it, current=0) for it in mock[1:]] == [
         replace(it, current=0) for it in real[1:]
     ]
+
+
+@dataclass
+class FlightLog:
+    """What a listener heard of a flight: positions and items reached, on the vehicle's clock."""
+
+    samples: list[tuple[float, float, float, float]] = field(default_factory=list)
+    reached: dict[int, float] = field(default_factory=dict)
+    current: int = -1
+    texts: list[str] = field(default_factory=list)
+
+
+def _listen(connection: str, log: FlightLog, stop: threading.Event) -> None:
+    """Record GLOBAL_POSITION_INT, MISSION_ITEM_REACHED and MISSION_CURRENT until ``stop``."""
+    with MavlinkLink(connection) as link:
+        link.wait_heartbeat(10.0)
+        link.send("request_data_stream", link.target_system, link.target_component,
+                  mavlink.MAV_DATA_STREAM_ALL, 10, 1)  # fmt: skip
+        boot_s = 0.0
+        while not stop.is_set():
+            try:
+                msg = link.recv(["GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED",
+                                 "MISSION_CURRENT", "STATUSTEXT"], 1.0)  # fmt: skip
+            except LinkTimeoutError:
+                continue
+            kind = msg.get_type()
+            if kind == "GLOBAL_POSITION_INT":
+                boot_s = msg.time_boot_ms / 1000.0
+                log.samples.append((boot_s, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1e3))
+            elif kind == "MISSION_ITEM_REACHED":
+                log.reached.setdefault(int(msg.seq), boot_s)
+            elif kind == "MISSION_CURRENT":
+                log.current = int(msg.seq)
+            else:
+                log.texts.append(str(msg.text))
+
+
+def _leg_times(
+    conversion: MissionConversion, reached_s: dict[int, float], route: list[str]
+) -> list[float]:
+    """Time between reaching each route point and the next one."""
+    seqs = conversion.route_point_items()
+    return [reached_s[seqs[b]] - reached_s[seqs[a]] for a, b in itertools.pairwise(route)]
+
+
+#: The mock configured as ArduPlane SITL's default plane (plane.parm: AIRSPEED_CRUISE 22,
+#: AIRSPEED_MIN 10, AIRSPEED_MAX 30, ROLL_LIMIT_DEG 65; --home ...,225).
+SITL_LIKE = VehicleConfig(
+    cruise_speed_m_s=22.0, airspeed_min_m_s=10.0, airspeed_max_m_s=30.0, max_bank_deg=65.0,
+    max_accel_m_s2=2.0, climb_rate_m_s=7.0, home_heading_deg=225.0, loiter_radius_m=80.0,
+    time_scale=50.0,
+)  # fmt: skip
+
+
+def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
+    arduplane_sitl: ArduPlaneSitl, sitl_plan: MissionPlan
+) -> None:
+    plan = sitl_plan.to_document()
+    scenario = plan.scenario
+    log, stop = FlightLog(), threading.Event()
+    listener = threading.Thread(target=_listen, args=(arduplane_sitl.second_connection, log, stop))
+    listener.start()
+    try:
+        time.sleep(2.0)  # the listener connected and asked for the streams
+        outcome = upload_plan(
+            plan, UploadRequest(arduplane_sitl.connection, verify=True, start=True, arm=True)
+        )
+        conversion = outcome.conversion
+        loiter_seq = len(conversion.items) - 1
+        deadline = time.monotonic() + 240.0  # about 10 min of flight at speedup 10, and margin
+        while time.monotonic() < deadline and not (
+            log.current == loiter_seq and log.samples
+            and log.samples[-1][0] > max(log.reached.values(), default=1e9) + 60.0
+        ):  # fmt: skip
+            time.sleep(0.5)
+        # The fence and the rally point are on the vehicle, as sent.
+        with MavlinkLink(arduplane_sitl.connection) as link:
+            link.wait_heartbeat(10.0)
+            assert conversion.geofence is not None
+            for mission_type, sent in ((1, conversion.geofence.fence_items),
+                                       (2, conversion.geofence.rally_items)):  # fmt: skip
+                back = MissionClient(link, mission_type=mission_type).download()
+                assert compare_missions(sent, back, "ardupilot") == [] and len(back) == len(sent)
+    finally:
+        stop.set()
+        listener.join(timeout=10)
+    assert outcome.verified and outcome.armed and outcome.fence_items == 2
+    assert outcome.rally_items == 1
+    assert log.current == loiter_seq, (log.current, log.texts[-10:])
+    # Every waypoint reached (the take-off too), and no "Mission complete" (so no RTL). ArduPilot
+    # reports only the last item completed in one step: a waypoint and the DO_CHANGE_SPEED after
+    # it come as the DO's seq (GCS_Frontend::send_mission_item_reached_message).
+    navs = [it.seq for it in conversion.items[1:] if it.command in (16, 22)]
+    reached = {max(n for n in navs if n <= seq): at for seq, at in log.reached.items()}
+    assert set(navs) <= set(reached), (sorted(set(navs) - set(reached)), log.reached)
+    assert not any("Mission complete" in text for text in log.texts), log.texts
+    t = np.array([s[0] for s in log.samples])
+    north, east, _ = geodetic_to_local(
+        scenario.origin, [s[1] for s in log.samples], [s[2] for s in log.samples]
+    )
+    seqs = conversion.route_point_items()
+    route = [p.name for p in flown_route(scenario)]
+    start_s, end_s = reached[seqs[route[0]]], reached[seqs[route[-1]]]
+    planned = sitl_plan.samples
+    line = shapely.LineString(np.column_stack([planned.north_km, planned.east_km]) * 1000.0)
+    on_plan = (t >= start_s) & (t <= end_s)
+    deviation = shapely.distance(line, shapely.points(north[on_plan] * 1000, east[on_plan] * 1000))
+    assert deviation.max() <= 100.0, deviation.max()
+    # Each leg takes the planned time to within 5 %.
+    flown_legs = _leg_times(conversion, reached, route)
+    planned_legs = [leg.final_time_s for leg in sitl_plan.legs]
+    for flown, wanted in zip(flown_legs, planned_legs, strict=True):
+        assert abs(flown - wanted) <= 0.05 * wanted, (flown_legs, planned_legs)
+    # The end: circling the last point at the loiter radius (ArduPlane flies it a little wide).
+    loiter = conversion.loiter
+    assert loiter is not None
+    circling = t > end_s + 30.0
+    radius = np.hypot(north[circling] - loiter.north_km, east[circling] - loiter.east_km)
+    assert circling.sum() > 50 and np.all(np.abs(radius - loiter.radius_km) < 0.1), radius
+    # Not a second in any zone, from the take-off to the loiter (the reference evaluator).
+    flown_track = TrackSamples(t, north, east, np.gradient(north, t), np.gradient(east, t))
+    assert score_track(flown_track, scenario).time_in_zones_s == 0.0
+    SITL_FLIGHT["legs_s"] = flown_legs
+    print(
+        f"SITL legs flown {flown_legs} planned {planned_legs}; max deviation {deviation.max():.1f} m"
+        f" mean {deviation.mean():.1f} m; loiter radius {radius.min():.3f}-{radius.max():.3f} km"
+    )
+
+
+#: The SITL flight's leg times, for the mock's flight to be held against.
+SITL_FLIGHT: dict[str, list[float]] = {}
+
+
+def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: MissionPlan) -> None:
+    if "legs_s" not in SITL_FLIGHT:
+        pytest.skip("needs the ArduPlane SITL flight of this session (the test above)")
+    port = free_udp_port()
+    with MockVehicle(f"udpin:127.0.0.1:{port}", SITL_LIKE) as vehicle:
+        outcome = upload_plan(
+            sitl_plan.to_document(),
+            UploadRequest(f"udpout:127.0.0.1:{port}", verify=True, start=True, arm=True),
+        )
+        assert vehicle.wait_finished(60.0)
+    reached = dict(zip(vehicle.state.reached, vehicle.state.reached_at_s, strict=True))
+    route = [p.name for p in flown_route(sitl_plan.scenario)]
+    mock_legs = _leg_times(outcome.conversion, reached, route)
+    print(f"mock legs {mock_legs} SITL legs {SITL_FLIGHT['legs_s']}")
+    for mock, real in zip(mock_legs, SITL_FLIGHT["legs_s"], strict=True):
+        assert abs(mock - real) <= 0.05 * real, (mock_legs, SITL_FLIGHT["legs_s"])

@@ -28,7 +28,7 @@ TOLERANCE_M = 100.0
 
 
 def _flown_samples(plan: MissionPlan, vehicle: MockVehicle) -> TrackSamples:
-    track = vehicle.track
+    track = vehicle.mission_track
     n, e, _ = geodetic_to_local(
         plan.scenario.origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
     )
@@ -47,10 +47,12 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
             fig9_plan.to_document(),
             UploadRequest(f"udpout:127.0.0.1:{port}", verify=True, start=True),
         )
-        assert vehicle.wait_complete(60.0)
+        assert vehicle.wait_finished(60.0)
     assert outcome.verified and outcome.started
+    # Every waypoint reached, then the final NAV_LOITER_UNLIM flown (never "mission complete").
     last = len(vehicle.mission) - 1
-    assert vehicle.reached[-1] == last and vehicle.current == last
+    assert vehicle.reached[-1] == last - 1 and vehicle.current == last
+    assert vehicle.state.loitering and not vehicle.complete
     flown = _flown_samples(fig9_plan, vehicle)
     planned = fig9_plan.samples
     line = shapely.LineString(np.column_stack([planned.north_km, planned.east_km]) * 1000.0)
@@ -109,7 +111,7 @@ def test_cli_export_upload_and_mock_vehicle(fig7_plan: MissionPlan, tmp_path: Pa
         if mock.poll() is None:
             mock.kill()
     flown = json.loads(record.read_text())
-    assert flown["complete"] and len(flown["samples"]) > 1000
+    assert flown["finished"] and not flown["complete"] and len(flown["samples"]) > 1000
     # A bad connection string is a usage error naming the field.
     assert main(["upload", str(plan_json), "--connection", "http://example.com"]) == 2
 

@@ -17,7 +17,12 @@ from planner.scenario import Origin
 from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan, read_plan
 from service.mavlink.files import to_geojson, to_qgc_plan, to_wpl
 from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
-from service.mavlink.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT
+from service.mavlink.items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+)
 
 ORIGIN = Origin(lat_deg=35.0, lon_deg=-117.0, alt_m=700.0)
 
@@ -73,6 +78,7 @@ def test_conversion_follows_the_track_and_the_profile(fig7_plan: MissionPlan, pr
     assert [it.seq for it in items] == list(range(len(items)))
     assert items[0].current == 1 and all(it.current == 0 for it in items[1:])
     nav = [it for it in items if it.command == MAV_CMD_NAV_WAYPOINT]
+    assert not any(it.command == MAV_CMD_NAV_TAKEOFF for it in items)  # fig7 starts airborne
     speed = [it for it in items if it.command == MAV_CMD_DO_CHANGE_SPEED]
     if profile == "ardupilot":
         assert items[0].frame == 0 and items[0].command == MAV_CMD_NAV_WAYPOINT  # home slot
@@ -80,7 +86,12 @@ def test_conversion_follows_the_track_and_the_profile(fig7_plan: MissionPlan, pr
         assert all(it.param2 <= 255.0 for it in nav)
     assert len(nav) == len(conversion.waypoints)
     assert all(it.frame == 6 and it.z == 12_000.0 for it in nav)
-    assert speed and all(it.frame == 2 and it.param1 == 1.0 for it in speed)
+    # Airspeed (type 0), what both autopilots fly; in still air it is the planned ground speed.
+    assert speed and all(it.frame == 2 and it.param1 == 0.0 for it in speed)
+    # The mission ends circling the last planned point (fig7's target is clear of the zones).
+    loiter = items[-1]
+    assert loiter.command == MAV_CMD_NAV_LOITER_UNLIM and loiter.frame == 6
+    assert (loiter.x, loiter.y) == (nav[-1].x, nav[-1].y) and loiter.param3 == 10_000.0
     # Commanded speeds are the plan's segment speeds (length / time), within the threshold.
     segment = [w.speed_m_s for w in conversion.waypoints[1:]]
     assert all(min(abs(it.param2 - s) for s in segment if s) < 1e-2 for it in speed)

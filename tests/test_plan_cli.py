@@ -18,6 +18,7 @@ def test_plan_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "mission:" in capsys.readouterr().out
     plan = json.loads(out.read_text())
     assert set(plan) >= {"legs", "metrics", "straight_line_metrics", "scenario"}
+    previous_end_s = 0.0
     for leg in plan["legs"]:
         assert set(leg) >= {
             "status", "ipopt_status", "iterations", "solve_time_s", "final_time_s", "samples",
@@ -26,8 +27,11 @@ def test_plan_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixtu
         samples = leg["samples"]
         assert set(samples) == {"t_s", "north_km", "east_km", "speed_km_s", "heading_rad"}
         t = np.array(samples["t_s"])
-        assert t[0] == 0.0 and np.all(np.diff(t) > 0) and np.max(np.diff(t)) <= 1.0
-        assert t[-1] == pytest.approx(leg["final_time_s"])
+        # Each leg starts when the one before ended (fig8: its leg, then the way to the loiter).
+        assert t[0] == pytest.approx(previous_end_s) and np.all(np.diff(t) > 0)
+        assert np.max(np.diff(t)) <= 1.0 + 1e-9
+        assert t[-1] - t[0] == pytest.approx(leg["final_time_s"])
+        previous_end_s = t[-1]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -42,7 +46,9 @@ def test_the_summary_leads_with_the_gain_and_names_a_saturated_p_detect(
     line = _summary(fig9_plan.metrics, fig9_plan.straight_line_metrics)
     expected = f"mission: expected detecting scans {fig9_plan.metrics.expected_detections:.3g}"
     assert line.startswith(expected), line
-    assert "against 355" in line and "both saturate at 1" in line
+    straight = fig9_plan.straight_line_metrics.expected_detections
+    assert f"against {straight:.3g}" in line and "both saturate at 1" in line
+    assert fig9_plan.metrics.expected_detections < 0.5 * straight
 
 
 def test_a_plan_exports_as_a_picture(

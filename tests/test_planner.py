@@ -122,7 +122,8 @@ def test_fig9_enters_zones_nose_in_and_leaves_tail_in(fig9_plan: MissionPlan) ->
                 assert abs(np.degrees(geo.azimuth_rad[i + 1])) <= 30.0
             else:
                 assert abs(np.degrees(geo.azimuth_rad[i])) >= 150.0
-    assert crossings == 5  # in and out of R1 and R2, into R3 (the mission ends at T3)
+    # In and out of R1 and R2, into R3 to T3, and out of it to the final loiter clear of zones.
+    assert crossings == 6
     # Detection: fewer expected detecting scans and less time in zones than the straight route.
     assert plan.metrics.expected_detections < 0.5 * plan.straight_line_metrics.expected_detections
     assert plan.metrics.time_in_zones_s < 0.5 * plan.straight_line_metrics.time_in_zones_s
@@ -199,7 +200,8 @@ def test_temporal_events_hold_the_signature_down_in_high_pnd_periods() -> None:
     document["temporal"] = {"enabled": True}
     scenario = Scenario.model_validate(document)
     plan = plan_mission(scenario)
-    assert [leg.ipopt_status for leg in plan.legs] == ["Solve_Succeeded"] * 6
+    # The paper's six legs and the seventh, from T3 (inside R3) to the loiter clear of it.
+    assert [leg.ipopt_status for leg in plan.legs] == ["Solve_Succeeded"] * 7
     limit = scenario.temporal.high_pnd_signature_max
     for leg in plan.legs:
         assert leg.status == "succeeded" and leg.solution is not None

@@ -27,7 +27,8 @@ def test_the_readme_example_plans_fig9_in_three_lines() -> None:
     exec(compile(code, "README.md", "exec"), namespace)
     mission = namespace["mission"]
     assert isinstance(mission, MissionPlan) and mission.scenario.name.startswith("fig9")
-    assert mission.succeeded and len(mission.legs) == 6
+    # The paper's six legs, then the way from T3 (inside a zone) to a loiter clear of it.
+    assert mission.succeeded and len(mission.legs) == 7
 
 
 def test_the_public_names_are_the_documented_ones() -> None:

@@ -90,7 +90,7 @@ def test_plan_upload_fly_and_history_survive_a_restart(tmp_path: Path) -> None:
             assert created.headers["Location"] == f"/v1/plans/{job_id}"
             job = _poll(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
             assert job["status"] == "succeeded", job
-            assert job["progress"]["legs_done"] == job["progress"]["legs"] == 6
+            assert job["progress"]["legs_done"] == job["progress"]["legs"] == 7  # 6 + to loiter
             metrics = job["result"]["metrics"]
             assert (
                 metrics["expected_detections"]
@@ -114,7 +114,7 @@ def test_plan_upload_fly_and_history_survive_a_restart(tmp_path: Path) -> None:
             )
             assert upload["status"] == "succeeded", upload
             assert upload["outcome"]["verified"] and upload["outcome"]["started"]
-            assert vehicle.wait_complete(60.0)
+            assert vehicle.wait_finished(60.0)
         # A new process on the same data directory reads the history back from SQLite.
         with served(tmp_path, allowlist=connection) as client:
             job = client.get(f"/v1/plans/{job_id}").json()
@@ -176,7 +176,7 @@ def test_auth_allowlist_and_bad_input(tmp_path: Path) -> None:
             listener.recv(100)
         listener.close()
         assert client.get(f"/v1/plans/{job_id}/uploads").json() == []
-        assert client.get("/v1/scenarios").json() == ["fig7", "fig8", "fig9"]
+        assert client.get("/v1/scenarios").json() == ["fig7", "fig8", "fig9", "sitl"]
         assert client.get("/v1/scenarios/nope").status_code == 404
         assert "lowobs_http_requests_total" in client.get("/metrics").text
         traced = client.get("/v1/scenarios", headers={"X-Request-ID": "trace-me-42"})

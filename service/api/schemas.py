@@ -56,6 +56,12 @@ class UploadIn(StrictModel):
     tolerance_m: Annotated[float, Field(gt=0, le=10_000)] = 100.0
     #: Refuse a plan outside the vehicle's airspeed and roll limits (read from it first).
     check_envelope: bool = True
+    #: Arm the vehicle after the start (a mission that takes off needs it; never by default).
+    arm: bool = False
+    #: Upload the exclusion circles (FENCE) and rally point (RALLY) with the mission.
+    geofence: bool = True
+    #: Command airspeeds for the wind the vehicle reports (else for still air).
+    wind: bool = True
 
 
 class UploadView(StrictModel):

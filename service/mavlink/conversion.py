@@ -3,9 +3,11 @@
 The planned legs are dense (1 s) samples of smooth curves; an autopilot flies straight segments
 between waypoints. Waypoints are chosen by Douglas-Peucker decimation (shapely/GEOS) of each leg,
 so every planned sample lies within ``tolerance_m`` of the segment that replaces it, and the leg
-ends (the route's waypoints and targets) are always kept. Where the planned speed over the next
-segment differs from the commanded one by more than ``speed_change_threshold_m_s``, a
-DO_CHANGE_SPEED precedes the waypoint.
+ends (the route's waypoints and targets) are always kept. Where the airspeed that flies the next
+segment's planned ground speed (:mod:`service.mavlink.speeds`) differs from the commanded one by
+more than the threshold, a DO_CHANGE_SPEED (airspeed) precedes the waypoint. The mission starts
+with a take-off when the scenario asks for one and always ends in the planned loiter
+(:mod:`planner.ends`), so the autopilot never reaches "mission complete" and its own return.
 """
 
 from __future__ import annotations
@@ -20,14 +22,17 @@ import shapely
 from pydantic import ValidationError
 
 from planner.document import PlanDocument
+from planner.ends import Loiter, flown_route
 from planner.evaluation import FlightMetrics, score_track
 from planner.scenario import Scenario
 from planner.track import TrackSamples
-from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import local_to_geodetic
+from service.mavlink.geofence import Geofence, geofence
 from service.mavlink.items import (
     ARDUPILOT_MAX_ACCEPTANCE_M,
     MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -36,13 +41,24 @@ from service.mavlink.items import (
     MissionItem,
     Profile,
 )
+from service.mavlink.speeds import (
+    SPEED_TYPE_AIRSPEED,
+    STILL_AIR,
+    WHY_AIRSPEED,
+    SpeedCommand,
+    Wind,
+    airspeed_for,
+)
 
 if TYPE_CHECKING:
     from planner.mission import MissionPlan
 
 MIN_ACCEPTANCE_M = 30.0
-#: DO_CHANGE_SPEED param1: the plan is ground-referenced (no wind).
-SPEED_TYPE_GROUNDSPEED = float(mavlink.SPEED_TYPE_GROUNDSPEED)
+#: NAV_TAKEOFF param1 on a plane: the minimum pitch of the climb (deg).
+TAKEOFF_PITCH_DEG = 15.0
+#: Default speed-change threshold: this fraction of the plan's top speed, at least the floor.
+SPEED_CHANGE_FRACTION = 0.02
+SPEED_CHANGE_FLOOR_M_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -57,19 +73,23 @@ class ConversionOptions:
     tolerance_m
         Largest distance of a planned sample from the waypoint polyline.
     speed_change_threshold_m_s
-        Smallest change of segment speed that gets a DO_CHANGE_SPEED.
+        Smallest change of commanded airspeed that gets a DO_CHANGE_SPEED; None: 2 % of the
+        plan's top speed, at least 0.5 m/s.
+    wind
+        The wind the airspeeds are computed for (the vehicle's estimate at upload).
     """
 
     profile: Profile = "ardupilot"
     tolerance_m: float = 100.0
-    speed_change_threshold_m_s: float = 5.0
+    speed_change_threshold_m_s: float | None = None
+    wind: Wind = STILL_AIR
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
             raise ValueError(f"profile: got {self.profile!r}, expected one of {list(PROFILES)}")
         if not self.tolerance_m > 0:
             raise ValueError(f"tolerance_m: got {self.tolerance_m!r}, expected a positive distance")
-        if not self.speed_change_threshold_m_s > 0:
+        if self.speed_change_threshold_m_s is not None and not self.speed_change_threshold_m_s > 0:
             raise ValueError(
                 f"speed_change_threshold_m_s: got {self.speed_change_threshold_m_s!r}, "
                 "expected a positive speed"
@@ -109,6 +129,8 @@ class Waypoint:
     #: Planned mean speed over the segment that ends here (None for the first waypoint).
     speed_m_s: float | None
     acceptance_m: float
+    #: The route point this waypoint is (base, waypoint, target, loiter), or None between them.
+    route_point: str | None = None
 
 
 @dataclass
@@ -125,6 +147,27 @@ class MissionConversion:
     #: Largest distance (m) of any planned sample from the waypoint polyline.
     max_deviation_m: float
     home: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
+    #: Every DO_CHANGE_SPEED: the airspeed commanded and the ground speed it is meant to give.
+    speed_commands: list[SpeedCommand] = field(default_factory=list)
+    #: The loiter the mission ends in.
+    loiter: Loiter | None = None
+    #: Exclusion circles and rally point for the vehicle's FENCE and RALLY missions.
+    geofence: Geofence | None = None
+
+    def route_point_items(self) -> dict[str, int]:
+        """Return the NAV_WAYPOINT seq of each route point, by name (a leg runs between two)."""
+        home_slot = self.options.profile == "ardupilot"
+        navs = [
+            it.seq for it in self.items
+            if it.command == MAV_CMD_NAV_WAYPOINT and not (home_slot and it.seq == 0)
+        ]  # fmt: skip
+        return {w.route_point: seq for w, seq in zip(self.waypoints, navs, strict=True)
+                if w.route_point is not None}  # fmt: skip
+
+    def speed_notes(self) -> list[str]:
+        """Return what was commanded and why (one line each, the reason first)."""
+        reason = WHY_AIRSPEED[self.options.profile]
+        return [reason] + [c.describe(self.options.wind) for c in self.speed_commands]
 
 
 def decimate_leg(samples: TrackSamples, tolerance_m: float) -> list[int]:
@@ -172,13 +215,17 @@ def _turn_angles(points: np.ndarray) -> np.ndarray:
 def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypoint]:
     """Decimate every leg of ``plan`` and attach segment speeds and acceptance radii."""
     chosen: list[tuple[float, float, float]] = []
-    for samples in plan.leg_tracks():
+    route = flown_route(plan.scenario)
+    names: dict[int, str] = {0: route[0].name}
+    for leg, samples in enumerate(plan.leg_tracks()):
         for k, i in enumerate(decimate_leg(samples, options.tolerance_m)):
             if chosen and k == 0:
                 continue  # a leg starts where the previous one ended
             chosen.append(
                 (float(samples.north_km[i]), float(samples.east_km[i]), float(samples.t_s[i]))
             )
+        if leg + 1 < len(route):
+            names[len(chosen) - 1] = route[leg + 1].name
     points = np.array([(n, e) for n, e, _ in chosen])
     turns = _turn_angles(points)
     radius_km = plan.scenario.vehicle.min_turn_radius_km
@@ -188,9 +235,8 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
         if i:
             length_m = 1000.0 * math.dist(points[i - 1], points[i])
             speed = length_m / max(t - chosen[i - 1][2], 1e-9)
-        waypoints.append(
-            Waypoint(n, e, t, speed, acceptance_radius_m(turns[i], radius_km, options.profile))
-        )
+        acceptance = acceptance_radius_m(turns[i], radius_km, options.profile)
+        waypoints.append(Waypoint(n, e, t, speed, acceptance, names.get(i)))
     return waypoints
 
 
@@ -234,10 +280,30 @@ def _item(
     return MissionItem(seq, frame, command, 0, 1, *params, x, y, z)
 
 
+def plan_loiter(waypoints: list[Waypoint], scenario: Scenario) -> Loiter:
+    """Return the final loiter: the plan's last point at the scenario's loiter radius.
+
+    :func:`planner.ends.flown_route` put that point clear of the zones.
+    """
+    return Loiter(waypoints[-1].north_km, waypoints[-1].east_km, scenario.loiter_radius_km)
+
+
+def _speed_threshold_m_s(waypoints: list[Waypoint], options: ConversionOptions) -> float:
+    if options.speed_change_threshold_m_s is not None:
+        return options.speed_change_threshold_m_s
+    fastest = max((w.speed_m_s or 0.0) for w in waypoints)
+    return max(SPEED_CHANGE_FLOOR_M_S, SPEED_CHANGE_FRACTION * fastest)
+
+
 def mission_items(
     waypoints: list[Waypoint], scenario: Scenario, options: ConversionOptions
-) -> list[MissionItem]:
-    """Return a waypoint route as items: home slot (ArduPilot), DO_CHANGE_SPEED, NAV_WAYPOINT."""
+) -> tuple[list[MissionItem], list[SpeedCommand]]:
+    """Return a waypoint route as items, and the speed commands among them.
+
+    Home slot (ArduPilot), NAV_TAKEOFF (if the scenario takes off), then per segment a
+    DO_CHANGE_SPEED (airspeed) where the commanded airspeed changes and the NAV_WAYPOINT, and
+    last NAV_LOITER_UNLIM at the final loiter.
+    """
     origin = scenario.origin
     geo = local_to_geodetic(
         origin, [w.north_km for w in waypoints], [w.east_km for w in waypoints], 0.0
@@ -245,53 +311,56 @@ def mission_items(
     lat_e7 = np.rint(geo.lat_deg * 1e7).astype(np.int64)
     lon_e7 = np.rint(geo.lon_deg * 1e7).astype(np.int64)
     altitude_m = scenario.vehicle.altitude_km * 1000.0  # above home (the paper's flat model)
+    home = local_to_geodetic(origin, 0.0, 0.0, 0.0)
+    home_e7 = round(float(home.lat_deg) * 1e7), round(float(home.lon_deg) * 1e7)
     items: list[MissionItem] = []
+    nav = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     if options.profile == "ardupilot":
         # Seq 0 is home on ArduPilot; the vehicle overwrites it, but the slot must be filled.
-        home = local_to_geodetic(origin, 0.0, 0.0, 0.0)
-        items.append(
-            _item(
-                0,
-                MAV_FRAME_GLOBAL,
-                MAV_CMD_NAV_WAYPOINT,
-                (0.0, 0.0, 0.0, 0.0),
-                round(float(home.lat_deg) * 1e7),
-                round(float(home.lon_deg) * 1e7),
-                origin.alt_m,
-            )
-        )
-    commanded: float | None = None
-    # Take off is the operator's business: the mission starts at the first planned point.
+        items.append(_item(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0),
+                           *home_e7, origin.alt_m))  # fmt: skip
+    if scenario.ends.takeoff:
+        # ArduPlane climbs along its heading and ignores the position; PX4 climbs toward it.
+        at = home_e7 if options.profile == "ardupilot" else (int(lat_e7[0]), int(lon_e7[0]))
+        items.append(_item(len(items), nav, MAV_CMD_NAV_TAKEOFF,
+                           (TAKEOFF_PITCH_DEG, 0.0, 0.0, 0.0), *at, altitude_m))  # fmt: skip
+    threshold = _speed_threshold_m_s(waypoints, options)
+    commands: list[SpeedCommand] = []
     for i, w in enumerate(waypoints):
-        speed = waypoints[i + 1].speed_m_s if i + 1 < len(waypoints) else None
-        if speed is not None and (
-            commanded is None or abs(speed - commanded) > options.speed_change_threshold_m_s
-        ):
-            items.append(
-                _item(
-                    len(items),
-                    MAV_FRAME_MISSION,
-                    MAV_CMD_DO_CHANGE_SPEED,
-                    (SPEED_TYPE_GROUNDSPEED, round(speed, 2), -1.0, 0.0),
-                    0,
-                    0,
-                    0.0,
+        ground = waypoints[i + 1].speed_m_s if i + 1 < len(waypoints) else None
+        if ground is not None:
+            after = waypoints[i + 1]
+            track = math.atan2(after.east_km - w.east_km, after.north_km - w.north_km)
+            airspeed = round(airspeed_for(ground, track, options.wind), 2)
+            if not commands or abs(airspeed - commands[-1].airspeed_m_s) > threshold:
+                commands.append(
+                    SpeedCommand(len(items), airspeed, ground, math.degrees(track) % 360.0)
                 )
-            )
-            commanded = speed
-        items.append(
-            _item(
-                len(items),
-                MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                MAV_CMD_NAV_WAYPOINT,
-                (0.0, round(w.acceptance_m, 1), 0.0, 0.0),
-                int(lat_e7[i]),
-                int(lon_e7[i]),
-                altitude_m,
-            )
-        )
+                change = (SPEED_TYPE_AIRSPEED, airspeed, -1.0, 0.0)
+                items.append(_item(len(items), MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED,
+                                   change, 0, 0, 0.0))  # fmt: skip
+        items.append(_item(len(items), nav, MAV_CMD_NAV_WAYPOINT,
+                           (0.0, round(w.acceptance_m, 1), 0.0, 0.0), int(lat_e7[i]),
+                           int(lon_e7[i]), altitude_m))  # fmt: skip
+    loiter = plan_loiter(waypoints, scenario)
+    centre = local_to_geodetic(origin, loiter.north_km, loiter.east_km, 0.0)
+    # param3 > 0: clockwise. The last waypoint is the loiter's centre (planned to be clear).
+    items.append(_item(len(items), nav, MAV_CMD_NAV_LOITER_UNLIM,
+                       (0.0, 0.0, round(1000.0 * loiter.radius_km, 1), 0.0),
+                       round(float(centre.lat_deg) * 1e7), round(float(centre.lon_deg) * 1e7),
+                       altitude_m))  # fmt: skip
     items[0] = replace(items[0], current=1)
-    return items
+    return items, commands
+
+
+def require_flyable(plan: PlanDocument) -> None:
+    """Raise :class:`ConversionError` for a plan with a failed leg (its samples must not fly)."""
+    failed = [i for i, s in enumerate(plan.statuses) if s == "failed"]
+    if failed:
+        raise ConversionError(
+            f"legs{failed}.status: got 'failed', expected converged legs (a failed leg's samples "
+            "must not be flown; re-plan first)"
+        )
 
 
 def convert_plan(
@@ -316,20 +385,18 @@ def convert_plan(
     options = options or ConversionOptions()
     if not isinstance(plan, PlanDocument):
         plan = plan.to_document()
-    failed = [i for i, s in enumerate(plan.statuses) if s == "failed"]
-    if failed:
-        raise ConversionError(
-            f"legs{failed}.status: got 'failed', expected converged legs (a failed leg's samples "
-            "must not be flown; re-plan first)"
-        )
+    require_flyable(plan)
     scenario: Scenario = plan.scenario
     waypoints = plan_waypoints(plan, options)
     origin = scenario.origin
-    items = mission_items(waypoints, scenario, options)
+    items, speed_commands = mission_items(waypoints, scenario, options)
     flown = fly_waypoints(waypoints, waypoints[0].t_s)
     samples = plan.track()
     return MissionConversion(
         items=items,
+        speed_commands=speed_commands,
+        loiter=plan_loiter(waypoints, scenario),
+        geofence=geofence(plan, plan_loiter(waypoints, scenario)),
         waypoints=waypoints,
         options=options,
         waypoint_metrics=score_track(flown, scenario),

@@ -2,13 +2,14 @@
 
 An autopilot accepts any mission (ArduPlane took 12 km and 250 m/s items from a plane that flies
 30 m/s), so lowobs checks: the plan's flown speeds against the airspeed limits and the bank its
-tightest turn needs at its top speed against the roll limit. The planned speeds are ground speeds
-of a windless plan, compared with airspeed limits as they are.
+tightest turn needs at its top speed against the roll limit. The planned speeds are ground speeds;
+with the airspeeds the mission commands for the reported wind beside them, both must fit.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -52,11 +53,17 @@ class Envelope:
     airspeed_max_m_s: float
     roll_limit_deg: float
 
-    def problems(self, plan: PlanDocument) -> list[str]:
-        """Return what in ``plan`` this vehicle cannot fly, each naming the parameter."""
+    def problems(self, plan: PlanDocument, airspeeds_m_s: Sequence[float] = ()) -> list[str]:
+        """Return what in ``plan`` this vehicle cannot fly, each naming the parameter.
+
+        ``airspeeds_m_s``: the airspeeds the mission commands (for the wind at upload); the
+        plan's ground speeds stand for them when none are given (still air).
+        """
         names = ENVELOPE_PARAMETERS[self.profile]
         flown = plan.metrics
         fastest, slowest = 1000.0 * flown.speed_max_km_s, 1000.0 * flown.speed_min_km_s
+        if airspeeds_m_s:
+            fastest, slowest = max(fastest, *airspeeds_m_s), min(slowest, *airspeeds_m_s)
         radius_m = 1000.0 * plan.scenario.vehicle.min_turn_radius_km
         bank_deg = math.degrees(math.atan(fastest**2 / (GRAVITY_M_S2 * radius_m)))
         problems = []
@@ -77,9 +84,9 @@ class Envelope:
             )
         return problems
 
-    def check(self, plan: PlanDocument) -> None:
+    def check(self, plan: PlanDocument, airspeeds_m_s: Sequence[float] = ()) -> None:
         """Raise :class:`EnvelopeError` if the vehicle cannot fly ``plan``."""
-        problems = self.problems(plan)
+        problems = self.problems(plan, airspeeds_m_s)
         if problems:
             raise EnvelopeError(
                 "plan outside the vehicle's envelope: "

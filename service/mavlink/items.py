@@ -17,7 +17,10 @@ PROFILES: tuple[Profile, ...] = ("ardupilot", "px4")
 
 MAV_CMD_NAV_WAYPOINT: int = mavlink.MAV_CMD_NAV_WAYPOINT
 MAV_CMD_DO_CHANGE_SPEED: int = mavlink.MAV_CMD_DO_CHANGE_SPEED
+MAV_CMD_NAV_TAKEOFF: int = mavlink.MAV_CMD_NAV_TAKEOFF
+MAV_CMD_NAV_LOITER_UNLIM: int = mavlink.MAV_CMD_NAV_LOITER_UNLIM
 MAV_FRAME_GLOBAL: int = mavlink.MAV_FRAME_GLOBAL
+MAV_FRAME_GLOBAL_RELATIVE_ALT: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
 MAV_FRAME_MISSION: int = mavlink.MAV_FRAME_MISSION
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 MAV_MISSION_TYPE_MISSION: int = mavlink.MAV_MISSION_TYPE_MISSION
@@ -112,8 +115,9 @@ def read_back(profile: Profile | None, item: MissionItem) -> MissionItem:
     ArduPilot (seen on ArduPlane SITL, README: From plan to autopilot) stores no frame of its own:
     a position item comes back in the non-INT form of its frame (6 -> 3), a command without a
     position in GLOBAL (2 -> 0), and NAV_WAYPOINT's acceptance radius truncated to whole metres
-    (at most 255); its seq 0 is the vehicle's own home, which no upload sets. Other profiles (and
-    None) read back what was sent.
+    (at most 255); its seq 0 is the vehicle's own home, which no upload sets. Fence and rally
+    items come back with autocontinue 0, a fence item in GLOBAL whatever it was sent in. Other
+    profiles (and None) read back what was sent.
     """
     if profile != "ardupilot":
         return item
@@ -121,7 +125,12 @@ def read_back(profile: Profile | None, item: MissionItem) -> MissionItem:
     param2 = item.param2
     if item.command == MAV_CMD_NAV_WAYPOINT:
         param2 = float(min(int(param2), int(ARDUPILOT_MAX_ACCEPTANCE_M)))
-    return replace(item, frame=frame, param2=param2)
+    autocontinue = item.autocontinue
+    if item.mission_type != MAV_MISSION_TYPE_MISSION:
+        autocontinue = 0
+        if item.mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            frame = MAV_FRAME_GLOBAL
+    return replace(item, frame=frame, param2=param2, autocontinue=autocontinue)
 
 
 def straight_line_items(count: int) -> list[MissionItem]:

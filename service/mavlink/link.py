@@ -120,7 +120,7 @@ class MavlinkLink:
             connection,
             source_system=source_system,
             source_component=source_component,
-            dialect="common",
+            dialect="ardupilotmega",
             autoreconnect=True,
         )
         if key is not None:
@@ -155,9 +155,9 @@ class MavlinkLink:
             self._conn.mav.send(message)
 
     def _beat(self) -> None:
-        hb = self._heartbeat
-        assert hb is not None
         while not self._closed.is_set():
+            hb = self._heartbeat  # read each beat: set_heartbeat changes what is announced
+            assert hb is not None
             try:
                 self.send(
                     "heartbeat", hb.mav_type, hb.autopilot, hb.base_mode, hb.custom_mode,

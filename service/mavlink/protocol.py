@@ -391,6 +391,22 @@ class MissionClient:
                 raise CommandRejectedError(command, int(msg.result))
             return
 
+    def arm(self, timeout_s: float = 30.0) -> None:
+        """Arm the vehicle (MAV_CMD_COMPONENT_ARM_DISARM), retrying while pre-arm checks refuse.
+
+        An autopilot refuses to arm until its checks pass (GPS, EKF): seconds after boot. The
+        last refusal is raised once ``timeout_s`` has passed.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                return
+            except CommandRejectedError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(1.0)
+
     def set_current(self, seq: int) -> None:
         """Make item ``seq`` the current one (MAV_CMD_DO_SET_MISSION_CURRENT)."""
         self.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq)
@@ -415,8 +431,8 @@ def compare_missions(
         return [f"count: sent {len(sent)}, vehicle holds {len(received)}"]
     problems: list[str] = []
     for original, b in zip(sent, received, strict=True):
-        if profile == "ardupilot" and original.seq == 0:
-            continue
+        if profile == "ardupilot" and original.seq == 0 and original.mission_type == 0:
+            continue  # the vehicle's own home
         a = read_back(profile, original)
         for name in ("seq", "command", "autocontinue", "mission_type"):
             if getattr(a, name) != getattr(b, name):

@@ -7,11 +7,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from planner.document import PlanDocument
-from service.mavlink.conversion import ConversionOptions, MissionConversion, convert_plan
+from service.mavlink.conversion import (
+    ConversionOptions,
+    MissionConversion,
+    convert_plan,
+    require_flyable,
+)
 from service.mavlink.envelope import read_envelope
-from service.mavlink.items import Profile, profile_of_autopilot
+from service.mavlink.geofence import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY
+from service.mavlink.items import MissionItem, Profile, profile_of_autopilot
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, ProtocolTimeouts, TransferProgress, verify
+from service.mavlink.speeds import STILL_AIR, read_wind
 
 
 class ProfileMismatchError(MavlinkError):
@@ -39,6 +46,14 @@ class UploadRequest:
         Read the mission back and compare.
     start
         Set the first item current and send MAV_CMD_MISSION_START (only when asked).
+    arm
+        After the start, arm the vehicle (retrying while its pre-arm checks refuse): what a
+        mission that takes off needs. Never done unless asked.
+    geofence
+        Upload the exclusion circles (FENCE) and the rally point (RALLY) too
+        (:mod:`service.mavlink.geofence`), verified like the mission when ``verify`` is set.
+    wind
+        Command airspeeds for the wind the vehicle reports (else for still air).
     key
         MAVLink 2 signing key (32 bytes) or None.
     check_envelope
@@ -53,6 +68,9 @@ class UploadRequest:
     tolerance_m: float = 100.0
     verify: bool = True
     start: bool = False
+    arm: bool = False
+    geofence: bool = True
+    wind: bool = True
     key: bytes | None = None
     heartbeat_timeout_s: float = 10.0
     #: Read the vehicle's limits and refuse a plan outside them before anything is uploaded.
@@ -72,6 +90,9 @@ class UploadOutcome:
     verified: bool
     started: bool
     conversion: MissionConversion
+    armed: bool = False
+    fence_items: int = 0
+    rally_items: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """Return a JSON-able summary."""
@@ -83,6 +104,10 @@ class UploadOutcome:
             "resends": self.resends,
             "verified": self.verified,
             "started": self.started,
+            "armed": self.armed,
+            "fence_items": self.fence_items,
+            "rally_items": self.rally_items,
+            "speed_commands": self.conversion.speed_notes(),
             "max_deviation_m": self.conversion.max_deviation_m,
             "waypoint_detection_probability": wp.detection_probability,
             "waypoint_expected_detections": wp.expected_detections,
@@ -106,27 +131,42 @@ def upload_plan(
     service.mavlink.conversion.ConversionError
         For a plan that must not be flown.
     """
-    conversion = convert_plan(
-        plan,
-        ConversionOptions(profile=request.profile, tolerance_m=request.tolerance_m),
-    )
+    require_flyable(plan)
     with MavlinkLink(request.connection, key=request.key) as link:
         heartbeat = link.wait_heartbeat(request.heartbeat_timeout_s)
         detected = profile_of_autopilot(heartbeat.autopilot)
         if detected is not None and detected != request.profile:
             raise ProfileMismatchError(request.profile, detected, int(heartbeat.autopilot))
+        wind = read_wind(link, request.profile) if request.wind else STILL_AIR
+        conversion = convert_plan(
+            plan,
+            ConversionOptions(profile=request.profile, tolerance_m=request.tolerance_m, wind=wind),
+        )
         if request.check_envelope:
-            read_envelope(link, request.profile).check(plan)
+            airspeeds = [c.airspeed_m_s for c in conversion.speed_commands]
+            read_envelope(link, request.profile).check(plan, airspeeds)
         client = MissionClient(link, request.timeouts)
         t0 = time.monotonic()
         report = client.upload(conversion.items, progress)
         upload_s = time.monotonic() - t0
         if request.verify:
             verify(client, conversion.items, request.profile)
+        fence: list[MissionItem] = []
+        rally: list[MissionItem] = []
+        if request.geofence and conversion.geofence is not None:
+            fence, rally = conversion.geofence.fence_items, conversion.geofence.rally_items
+            for mission_type, items in ((MAV_MISSION_TYPE_FENCE, fence),
+                                        (MAV_MISSION_TYPE_RALLY, rally)):  # fmt: skip
+                other = MissionClient(link, request.timeouts, mission_type=mission_type)
+                other.upload(items)
+                if request.verify:
+                    verify(other, items, request.profile)
         if request.start:
             first = 1 if request.profile == "ardupilot" else 0
             client.set_current(first)
             client.start()
+        if request.arm:
+            client.arm()
         return UploadOutcome(
             items=len(conversion.items),
             vehicle_system=link.target_system,
@@ -136,4 +176,7 @@ def upload_plan(
             verified=request.verify,
             started=request.start,
             conversion=conversion,
+            armed=request.arm,
+            fence_items=len(fence),
+            rally_items=len(rally),
         )

@@ -39,7 +39,7 @@ def create_upload(
     request = UploadRequest(
         body.connection, body.profile, body.tolerance_m, body.verify, body.start,
         heartbeat_timeout_s=settings.upload_heartbeat_timeout_s,
-        check_envelope=body.check_envelope,
+        check_envelope=body.check_envelope, arm=body.arm, geofence=body.geofence, wind=body.wind,
     )  # fmt: skip
     upload = uploads.submit(plan_id, plan, request)
     response.headers["Location"] = f"/v1/plans/{plan_id}/uploads/{upload.id}"

@@ -139,6 +139,8 @@ def _leg_times(
     return [reached_s[seqs[b]] - reached_s[seqs[a]] for a, b in itertools.pairwise(route)]
 
 
+#: Waypoints within 30 m of the planned track: a fifth of the 150 m turn radius this plane flies.
+SITL_TOLERANCE_M = 30.0
 #: The mock configured as ArduPlane SITL's default plane (plane.parm: AIRSPEED_CRUISE 22,
 #: AIRSPEED_MIN 10, AIRSPEED_MAX 30, ROLL_LIMIT_DEG 65; --home ...,225).
 SITL_LIKE = VehicleConfig(
@@ -159,8 +161,9 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     try:
         time.sleep(2.0)  # the listener connected and asked for the streams
         outcome = upload_plan(
-            plan, UploadRequest(arduplane_sitl.connection, verify=True, start=True, arm=True)
-        )
+            plan, UploadRequest(arduplane_sitl.connection, tolerance_m=SITL_TOLERANCE_M,
+                                verify=True, start=True, arm=True),
+        )  # fmt: skip
         conversion = outcome.conversion
         loiter_seq = len(conversion.items) - 1
         deadline = time.monotonic() + 240.0  # about 10 min of flight at speedup 10, and margin
@@ -234,7 +237,13 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
     with MockVehicle(f"udpin:127.0.0.1:{port}", SITL_LIKE) as vehicle:
         outcome = upload_plan(
             sitl_plan.to_document(),
-            UploadRequest(f"udpout:127.0.0.1:{port}", verify=True, start=True, arm=True),
+            UploadRequest(
+                f"udpout:127.0.0.1:{port}",
+                tolerance_m=SITL_TOLERANCE_M,
+                verify=True,
+                start=True,
+                arm=True,
+            ),  # fmt: skip
         )
         assert vehicle.wait_finished(60.0)
     reached = dict(zip(vehicle.state.reached, vehicle.state.reached_at_s, strict=True))

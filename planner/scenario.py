@@ -41,11 +41,23 @@ class StrictModel(BaseModel):
 
 
 class Origin(StrictModel):
-    """Geodetic anchor of the local north/east frame (WGS84)."""
+    """Geodetic anchor of the local north/east frame (WGS84), and the vehicle's home.
+
+    ``alt_m`` is the height above mean sea level (AMSL), as autopilots and QGroundControl give a
+    home; ``geoid_height_m`` is the geoid's height above the WGS84 ellipsoid there (EGM96 N, about
+    -33 m at 35 N 117 W; 0 unless known), so the ellipsoid height that GeoJSON means is
+    ``alt_m + geoid_height_m``.
+    """
 
     lat_deg: Annotated[float, Field(ge=-90, le=90)]
     lon_deg: Annotated[float, Field(ge=-180, le=180)]
     alt_m: Annotated[float, Field(ge=-500, le=10_000)] = 0.0
+    geoid_height_m: Annotated[float, Field(ge=-120, le=100)] = 0.0
+
+    @property
+    def ellipsoid_height_m(self) -> float:
+        """Height of the origin above the WGS84 ellipsoid."""
+        return self.alt_m + self.geoid_height_m
 
 
 class Vehicle(StrictModel):

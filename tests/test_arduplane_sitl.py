@@ -221,8 +221,9 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     assert score_track(flown_track, scenario).time_in_zones_s == 0.0
     SITL_FLIGHT["legs_s"] = flown_legs
     print(
-        f"SITL legs flown {flown_legs} planned {planned_legs}; max deviation {deviation.max():.1f} m"
-        f" mean {deviation.mean():.1f} m; loiter radius {radius.min():.3f}-{radius.max():.3f} km"
+        f"SITL legs flown {flown_legs} planned {planned_legs}; "
+        f"max deviation {deviation.max():.1f} m, mean {deviation.mean():.1f} m; "
+        f"loiter radius {radius.min():.3f}-{radius.max():.3f} km"
     )
 
 
@@ -243,7 +244,7 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
                 verify=True,
                 start=True,
                 arm=True,
-            ),  # fmt: skip
+            ),
         )
         assert vehicle.wait_finished(60.0)
     reached = dict(zip(vehicle.state.reached, vehicle.state.reached_at_s, strict=True))

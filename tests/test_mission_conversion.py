@@ -15,7 +15,7 @@ from pymavlink import mavwp
 from planner.mission import MissionPlan
 from planner.scenario import Origin
 from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan, read_plan
-from service.mavlink.files import to_geojson, to_qgc_plan, to_wpl
+from service.mavlink.files import export_text, to_geojson, to_qgc_plan, to_wpl
 from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
 from service.mavlink.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -148,13 +148,53 @@ def test_wpl_export_loads_in_pymavlink(fig7_plan: MissionPlan, tmp_path: Path) -
         assert w.param2 == pytest.approx(item.param2, rel=1e-7)
 
 
+def test_every_wpl_starts_with_a_home_row(fig7_plan: MissionPlan, tmp_path: Path) -> None:
+    """QGC's loader takes row 0 as home: a PX4 mission (no home slot) gets one before it."""
+    conversion = convert_plan(fig7_plan, ConversionOptions(profile="px4"))
+    path = tmp_path / "fig7-px4.waypoints"
+    path.write_text(export_text(fig7_plan.to_document(), conversion, "wpl"))
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(path)) == len(conversion.items) + 1
+    home = loader.wp(0)
+    origin = fig7_plan.scenario.origin
+    assert (home.command, home.frame) == (MAV_CMD_NAV_WAYPOINT, 0)
+    assert (home.x, home.y, home.z) == pytest.approx((origin.lat_deg, origin.lon_deg, origin.alt_m))
+    assert [loader.wp(i + 1).command for i in range(len(conversion.items))] == [
+        it.command for it in conversion.items
+    ]
+
+
 def test_qgc_plan_and_geojson(fig7_plan: MissionPlan) -> None:
     conversion = convert_plan(fig7_plan)
     plan = to_qgc_plan(conversion)
-    assert plan["fileType"] == "Plan" and plan["mission"]["firmwareType"] == 3
-    assert len(plan["mission"]["items"]) == len(conversion.items) - 1  # home kept apart
-    first = plan["mission"]["items"][0]
-    assert len(first["params"]) == 7
+    # QGC's plan format, field for field (docs: File Formats / Plan).
+    assert set(plan) == {"fileType", "geoFence", "groundStation", "mission", "rallyPoints",
+                         "version"} and plan["version"] == 1  # fmt: skip
+    mission = plan["mission"]
+    assert set(mission) == {"cruiseSpeed", "firmwareType", "globalPlanAltitudeMode", "hoverSpeed",
+                            "items", "plannedHomePosition", "vehicleType", "version"}  # fmt: skip
+    assert plan["fileType"] == "Plan" and mission["firmwareType"] == 3 and mission["version"] == 2
+    assert mission["globalPlanAltitudeMode"] == 1 and mission["vehicleType"] == 1
+    assert mission["hoverSpeed"] == mission["cruiseSpeed"] > 200.0
+    origin = fig7_plan.scenario.origin
+    assert mission["plannedHomePosition"] == [origin.lat_deg, origin.lon_deg, origin.alt_m]
+    assert len(mission["items"]) == len(conversion.items) - 1  # home kept apart
+    for jump_id, item in enumerate(mission["items"], start=1):
+        assert item["type"] == "SimpleItem" and item["doJumpId"] == jump_id
+        assert len(item["params"]) == 7 and item["autoContinue"] is True
+        if item["command"] == MAV_CMD_DO_CHANGE_SPEED:  # no position: no altitude fields
+            assert item["frame"] == 2 and "Altitude" not in item and item["params"][4:] == [0] * 3
+        else:  # QGC writes and tests frame 3 for relative altitude
+            assert item["frame"] == 3 and item["AltitudeMode"] == 1
+            assert item["AMSLAltAboveTerrain"] is None
+            assert item["Altitude"] == item["params"][6] == 12_000.0
+    # The zones the plan avoids as exclusion circles, and the rally point.
+    circles = plan["geoFence"]["circles"]
+    assert [c["inclusion"] for c in circles] == [False, False] and plan["geoFence"]["version"] == 2
+    assert all(set(c) == {"circle", "inclusion", "version"} for c in circles)
+    assert circles[0]["circle"]["radius"] == 40_000.0
+    assert circles[0]["circle"]["center"] == pytest.approx([35.0, -117.0])
+    assert len(plan["rallyPoints"]["points"]) == 1 and plan["rallyPoints"]["version"] == 2
     geojson = to_geojson(fig7_plan.to_document(), conversion)
     kinds = [f["properties"]["kind"] for f in geojson["features"]]
     assert kinds.count("radar") == kinds.count("engagement_zone") == 2

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -13,7 +14,7 @@ from planner.scenario import Origin, Radar
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import local_to_geodetic
-from service.mavlink.items import MAV_CMD_NAV_WAYPOINT, MissionItem
+from service.mavlink.items import BASE_FRAMES, MAV_CMD_NAV_WAYPOINT, MissionItem
 
 ExportFormat = Literal["wpl", "plan", "geojson"]
 EXPORT_FORMATS: tuple[ExportFormat, ...] = ("wpl", "plan", "geojson")
@@ -28,12 +29,19 @@ def _coordinates(item: MissionItem) -> tuple[float, float]:
     return float(item.x), float(item.y)
 
 
-def to_wpl(items: list[MissionItem]) -> str:
+def to_wpl(items: list[MissionItem], home: tuple[float, float, float] | None = None) -> str:
     """QGC WPL 110 text (what MAVProxy and pymavlink's ``MAVWPLoader`` read).
 
     Each line: seq, current, frame, command, param1-4, x, y, z, autocontinue (tab separated),
-    x/y in degrees for global frames.
+    x/y in degrees for global frames. The first row is home, as QGroundControl's loader takes
+    it: a mission without a home slot (PX4's) gets ``home`` (lat, lon, AMSL m) as row 0 and its
+    items renumbered after it.
     """
+    if home is not None and not (items and items[0].seq == 0 and _is_home_slot(items[0])):
+        lat, lon, alt = home
+        slot = MissionItem(0, mavlink.MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0,
+                           0.0, 0.0, round(lat * 1e7), round(lon * 1e7), alt)  # fmt: skip
+        items = [slot] + [replace(it, seq=it.seq + 1) for it in items]
     lines = ["QGC WPL 110"]
     for it in items:
         lat, lon = _coordinates(it)
@@ -46,44 +54,75 @@ def to_wpl(items: list[MissionItem]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _is_home_slot(item: MissionItem) -> bool:
+    return item.command == MAV_CMD_NAV_WAYPOINT and item.frame == mavlink.MAV_FRAME_GLOBAL
+
+
+#: What QGroundControl writes for every item that has a position (PlanManager's SimpleItem).
+_QGC_RELATIVE_ALTITUDE = 1  # AltitudeMode / globalPlanAltitudeMode: relative to home
+
+
+def _qgc_item(item: MissionItem, jump_id: int) -> dict[str, Any]:
+    """Return one ``SimpleItem`` as QGC saves it.
+
+    Coordinate items in the non-INT frame with their altitude fields; commands without a
+    position in MAV_FRAME_MISSION with no altitude fields.
+    """
+    if not item.is_global:
+        return {
+            "autoContinue": bool(item.autocontinue), "command": item.command,
+            "doJumpId": jump_id, "frame": mavlink.MAV_FRAME_MISSION,
+            "params": [item.param1, item.param2, item.param3, item.param4, 0, 0, 0],
+            "type": "SimpleItem",
+        }  # fmt: skip
+    lat, lon = _coordinates(item)
+    return {
+        "AMSLAltAboveTerrain": None, "Altitude": item.z, "AltitudeMode": _QGC_RELATIVE_ALTITUDE,
+        "autoContinue": bool(item.autocontinue), "command": item.command, "doJumpId": jump_id,
+        "frame": BASE_FRAMES.get(item.frame, item.frame),
+        "params": [item.param1, item.param2, item.param3, item.param4, lat, lon, item.z],
+        "type": "SimpleItem",
+    }  # fmt: skip
+
+
 def to_qgc_plan(conversion: MissionConversion) -> dict[str, Any]:
-    """QGroundControl ``.plan`` document (mission only; home goes to ``plannedHomePosition``)."""
+    """QGroundControl ``.plan`` document, field for field as QGC writes it.
+
+    The mission (home goes to ``plannedHomePosition`` as [lat, lon, AMSL m], not an item), the
+    avoided zones as exclusion circles in ``geoFence`` and the rally point in ``rallyPoints``
+    (QGC's plan format, https://docs.qgroundcontrol.com/master/en/qgc-dev-guide/file_formats/
+    plan.html). A fixed wing has no hover speed; QGC still writes one, so it is the cruise speed.
+    """
     items = conversion.items
     profile = conversion.options.profile
     if profile == "ardupilot":
         items = items[1:]  # seq 0 is ArduPilot's home slot; QGC keeps home separately
     speeds = [w.speed_m_s for w in conversion.waypoints if w.speed_m_s]
-    plan_items = []
-    for i, it in enumerate(items):
-        lat, lon = _coordinates(it)
-        plan_items.append(
-            {
-                "type": "SimpleItem",
-                "autoContinue": bool(it.autocontinue),
-                "command": it.command,
-                "doJumpId": i + 1,
-                "frame": it.frame,
-                "params": [it.param1, it.param2, it.param3, it.param4, lat, lon, it.z],
-                "AMSLAltAboveTerrain": None,
-                "Altitude": it.z,
-                "AltitudeMode": 1,
-            }
-        )
+    cruise = float(np.median(speeds)) if speeds else 0.0
+    lat, lon, alt_m = conversion.home
+    fence = conversion.geofence
+    circles = [
+        {"circle": {"center": [it.lat_deg, it.lon_deg], "radius": it.param1},
+         "inclusion": False, "version": 1}
+        for it in (fence.fence_items if fence else [])
+    ]  # fmt: skip
+    rally = [[it.lat_deg, it.lon_deg, it.z] for it in (fence.rally_items if fence else [])]
     return {
         "fileType": "Plan",
-        "version": 1,
+        "geoFence": {"circles": circles, "polygons": [], "version": 2},
         "groundStation": "lowobs",
         "mission": {
-            "version": 2,
+            "cruiseSpeed": cruise,
             "firmwareType": _QGC_FIRMWARE[profile],
+            "globalPlanAltitudeMode": _QGC_RELATIVE_ALTITUDE,
+            "hoverSpeed": cruise,
+            "items": [_qgc_item(it, i + 1) for i, it in enumerate(items)],
+            "plannedHomePosition": [lat, lon, alt_m],
             "vehicleType": mavlink.MAV_TYPE_FIXED_WING,
-            "cruiseSpeed": float(np.median(speeds)) if speeds else 0.0,
-            "hoverSpeed": 0.0,
-            "plannedHomePosition": list(conversion.home),
-            "items": plan_items,
+            "version": 2,
         },
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
-        "rallyPoints": {"points": [], "version": 2},
+        "rallyPoints": {"points": rally, "version": 2},
+        "version": 1,
     }
 
 
@@ -96,7 +135,7 @@ def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, A
     """
     scenario = plan.scenario
     origin = scenario.origin
-    altitude_m = origin.alt_m + scenario.vehicle.altitude_km * 1000.0
+    altitude_m = origin.ellipsoid_height_m + scenario.vehicle.altitude_km * 1000.0
     samples = plan.track()
     track = local_to_geodetic(origin, samples.north_km, samples.east_km, 0.0)
     features: list[dict[str, Any]] = [
@@ -122,7 +161,7 @@ def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, A
             "geometry": {
                 "type": "LineString",
                 "coordinates": [
-                    [it.y / 1e7, it.x / 1e7, origin.alt_m + it.z]  # items are above home
+                    [it.y / 1e7, it.x / 1e7, origin.ellipsoid_height_m + it.z]  # z: above home
                     for it in conversion.items
                     if it.command == MAV_CMD_NAV_WAYPOINT
                     and it.is_global
@@ -183,7 +222,7 @@ def _radar_features(origin: Origin, radar: Radar) -> list[dict[str, Any]]:
 def export_text(plan: PlanDocument, conversion: MissionConversion, fmt: ExportFormat) -> str:
     """Return the file contents of one export format."""
     if fmt == "wpl":
-        return to_wpl(conversion.items)
+        return to_wpl(conversion.items, conversion.home)
     if fmt == "plan":
         return json.dumps(to_qgc_plan(conversion), indent=2)
     if fmt == "geojson":

@@ -65,7 +65,7 @@ def local_to_geodetic(
     return GeodeticPoints(
         np.asarray(lat, dtype=float).reshape(n.shape),
         _wrap_lon(np.asarray(lon, dtype=float)).reshape(n.shape),
-        origin.alt_m + 1000.0 * u,
+        origin.ellipsoid_height_m + 1000.0 * u,
     )
 
 
@@ -82,5 +82,5 @@ def geodetic_to_local(
     return (
         distance_km * np.cos(bearing),
         distance_km * np.sin(bearing),
-        (alt - origin.alt_m) / 1000.0,
+        (alt - origin.ellipsoid_height_m) / 1000.0,
     )

@@ -401,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission_commands = mission.add_subparsers(dest="mission_command", required=True)
     export = mission_commands.add_parser("export", help="export a plan as a mission file")
     export.add_argument("plan_json", metavar="PLAN_JSON")
-    export.add_argument("--format", choices=["wpl", "plan", "geojson", "png"], required=True)
+    export.add_argument("--format", choices=["wpl", "plan", "geojson", "kml", "png"], required=True)
     export.add_argument("-o", "--output", metavar="FILE", help="default: standard output")
     export.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
     export.add_argument("--tolerance-m", type=float, default=100.0)

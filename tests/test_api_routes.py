@@ -94,13 +94,14 @@ def test_missions_and_exports_of_a_succeeded_plan(
     assert body["profile"] == "px4" and body["max_deviation_m"] <= 100.0 + 1e-6
     assert body["items"][0]["command"] == 178  # DO_CHANGE_SPEED before the first waypoint
     assert body["items"][-1]["command"] == 17  # and the mission ends in NAV_LOITER_UNLIM
-    for fmt, media in (("wpl", "text/plain"), ("geojson", "application/geo+json")):
+    for fmt, media in (("wpl", "text/plain"), ("geojson", "application/geo+json"),
+                       ("kml", "application/vnd.google-earth.kml+xml")):  # fmt: skip
         exported = api.request("GET", f"/v1/plans/{fig8_job['id']}/export?format={fmt}")
         assert exported.status_code == 200 and exported.headers["content-type"].startswith(media)
         assert exported.headers["content-disposition"].startswith(
             f'attachment; filename="lowobs-{fig8_job["id"]}.'
         )
-    assert api.request("GET", f"/v1/plans/{fig8_job['id']}/export?format=kml").status_code == 422
+    assert api.request("GET", f"/v1/plans/{fig8_job['id']}/export?format=gpx").status_code == 422
 
 
 def test_authentication_comes_before_the_body(api: InProcessClient) -> None:
@@ -141,7 +142,7 @@ def test_a_finished_plan_cannot_be_cancelled(
 
 
 def test_scenarios_operations_and_body_limit(api: InProcessClient) -> None:
-    assert api.request("GET", "/v1/scenarios").json() == ["fig7", "fig8", "fig9"]
+    assert api.request("GET", "/v1/scenarios").json() == ["fig7", "fig8", "fig9", "sitl"]
     fig9 = api.request("GET", "/v1/scenarios/fig9").json()
     assert fig9 == load_scenario("fig9").model_dump(mode="json")
     assert api.request("GET", "/v1/scenarios/fig10").status_code == 404

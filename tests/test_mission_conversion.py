@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pymap3d
@@ -221,3 +222,31 @@ def test_qgc_plan_and_geojson(fig7_plan: MissionPlan) -> None:
     for kind in ("planned_track", "waypoint_route"):
         line = next(f for f in lifted["features"] if f["properties"]["kind"] == kind)
         assert {c[2] for c in line["geometry"]["coordinates"]} == {700.0 + 12_000.0}, kind
+
+
+def test_kml_export_parses_as_kml_22(fig7_plan: MissionPlan) -> None:
+    """Read back by fastkml, an independent KML 2.2 parser: every part where it belongs."""
+    from fastkml import kml
+
+    document = fig7_plan.to_document()
+    conversion = convert_plan(fig7_plan)
+    text = export_text(document, conversion, "kml").encode()
+    parsed = kml.KML.from_string(text)  # type: ignore[arg-type]  # it takes bytes too
+    container: Any = parsed.features[0]
+    assert len(parsed.features) == 1 and type(container).__name__ == "Document"
+    placemarks: dict[str, Any] = {str(p.name): p for p in container.features}
+    track = placemarks["planned track"].geometry
+    assert len(track.coords) == fig7_plan.samples.t_s.size
+    lon, lat, alt = track.coords[0]
+    origin = fig7_plan.scenario.origin
+    n, e, _ = geodetic_to_local(origin, lat, lon)
+    assert math.hypot(float(n) + 50.0, float(e) + 50.0) < 1e-3  # the base, (-50, -50) km
+    assert alt == origin.alt_m + 12_000.0
+    route = next(p for name, p in placemarks.items() if name.startswith("waypoint route"))
+    assert len(route.geometry.coords) == len(conversion.waypoints)
+    assert {"B", "T", "R1", "R2"} <= set(placemarks)
+    zone = placemarks["R1 engagement zone (40 km)"].geometry
+    ring = np.array(zone.exterior.coords)
+    n, e, _ = geodetic_to_local(origin, ring[:, 1], ring[:, 0])
+    np.testing.assert_allclose(np.hypot(n, e), 40.0, atol=0.01)
+    assert shapely.is_ccw(shapely.LinearRing(ring[:, :2]))

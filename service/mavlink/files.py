@@ -1,4 +1,4 @@
-"""Mission files: QGC WPL 110 text, QGroundControl ``.plan`` JSON, GeoJSON of track and radars."""
+"""Mission files: QGC WPL 110 text, QGroundControl ``.plan`` JSON, GeoJSON and KML of the plan."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
+import simplekml
 
 from planner.document import PlanDocument
 from planner.scenario import Origin, Radar
@@ -16,8 +17,8 @@ from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import BASE_FRAMES, MAV_CMD_NAV_WAYPOINT, MissionItem
 
-ExportFormat = Literal["wpl", "plan", "geojson"]
-EXPORT_FORMATS: tuple[ExportFormat, ...] = ("wpl", "plan", "geojson")
+ExportFormat = Literal["wpl", "plan", "geojson", "kml"]
+EXPORT_FORMATS: tuple[ExportFormat, ...] = ("wpl", "plan", "geojson", "kml")
 #: QGroundControl's firmware codes are MAV_AUTOPILOT values.
 _QGC_FIRMWARE = {"ardupilot": mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": mavlink.MAV_AUTOPILOT_PX4}
 _CIRCLE_VERTICES = 72
@@ -178,7 +179,6 @@ def to_geojson(plan: PlanDocument, conversion: MissionConversion) -> dict[str, A
 def _radar_features(origin: Origin, radar: Radar) -> list[dict[str, Any]]:
     """Return a radar as GeoJSON: its position and its engagement zone's circle."""
     features: list[dict[str, Any]] = []
-    angles = np.linspace(0.0, 2 * math.pi, _CIRCLE_VERTICES + 1)
     centre = local_to_geodetic(origin, radar.north_km, radar.east_km, 0.0)
     features.append(
         {
@@ -190,13 +190,6 @@ def _radar_features(origin: Origin, radar: Radar) -> list[dict[str, Any]]:
             },
         }
     )
-    # Counter-clockwise in (east, north), as RFC 7946 wants exterior rings: north = sin, east = cos.
-    ring = local_to_geodetic(
-        origin,
-        radar.north_km + radar.engagement_radius_km * np.sin(angles),
-        radar.east_km + radar.engagement_radius_km * np.cos(angles),
-        0.0,
-    )
     features.append(
         {
             "type": "Feature",
@@ -207,16 +200,78 @@ def _radar_features(origin: Origin, radar: Radar) -> list[dict[str, Any]]:
             },
             "geometry": {
                 "type": "Polygon",
-                "coordinates": [
-                    [
-                        [round(float(lo), 7), round(float(la), 7)]
-                        for la, lo in zip(ring.lat_deg, ring.lon_deg, strict=True)
-                    ]
-                ],
+                # Counter-clockwise, as RFC 7946 wants exterior rings.
+                "coordinates": [[list(vertex) for vertex in _zone_ring(origin, radar)]],
             },
         }
     )
     return features
+
+
+def _zone_ring(origin: Origin, radar: Radar) -> list[tuple[float, float]]:
+    """Return the engagement zone's circle as (lon, lat), counter-clockwise (RFC 7946, KML)."""
+    angles = np.linspace(0.0, 2 * math.pi, _CIRCLE_VERTICES + 1)
+    ring = local_to_geodetic(
+        origin,
+        radar.north_km + radar.engagement_radius_km * np.sin(angles),
+        radar.east_km + radar.engagement_radius_km * np.cos(angles),
+        0.0,
+    )
+    return [
+        (round(float(lo), 7), round(float(la), 7))
+        for la, lo in zip(ring.lat_deg, ring.lon_deg, strict=True)
+    ]
+
+
+def to_kml(plan: PlanDocument, conversion: MissionConversion) -> str:
+    """Return KML 2.2 (Google Earth, ATAK) of the plan.
+
+    The planned track and the waypoint route at their altitude above sea level, the route's
+    points, the radars and their engagement zones on the ground.
+    """
+    scenario = plan.scenario
+    origin = scenario.origin
+    altitude_m = origin.alt_m + scenario.vehicle.altitude_km * 1000.0  # KML "absolute": AMSL
+    doc = simplekml.Kml(name=f"lowobs {scenario.name}")
+    samples = plan.track()
+    track = local_to_geodetic(origin, samples.north_km, samples.east_km, 0.0)
+    line = doc.newlinestring(
+        name="planned track",
+        coords=[
+            (round(float(lo), 7), round(float(la), 7), altitude_m)
+            for la, lo in zip(track.lat_deg, track.lon_deg, strict=True)
+        ],
+    )
+    line.altitudemode = simplekml.AltitudeMode.absolute
+    line.style.linestyle.color, line.style.linestyle.width = simplekml.Color.green, 3
+    navs = [
+        it for it in conversion.items
+        if it.command == MAV_CMD_NAV_WAYPOINT and it.is_global and not _is_home_slot(it)
+    ]  # fmt: skip
+    route = doc.newlinestring(
+        name=f"waypoint route ({conversion.options.profile}, {len(navs)} waypoints)",
+        coords=[(it.lon_deg, it.lat_deg, origin.alt_m + it.z) for it in navs],
+    )
+    route.altitudemode = simplekml.AltitudeMode.absolute
+    route.style.linestyle.color = simplekml.Color.white
+    for waypoint in conversion.waypoints:
+        if waypoint.route_point is None:
+            continue
+        at = local_to_geodetic(origin, waypoint.north_km, waypoint.east_km, 0.0)
+        where = [(float(at.lon_deg), float(at.lat_deg), altitude_m)]
+        point = doc.newpoint(name=waypoint.route_point, coords=where)
+        point.altitudemode = simplekml.AltitudeMode.absolute
+    for radar in scenario.radars:
+        centre = local_to_geodetic(origin, radar.north_km, radar.east_km, 0.0)
+        doc.newpoint(name=radar.name or "radar",
+                     coords=[(float(centre.lon_deg), float(centre.lat_deg))])  # fmt: skip
+        zone = doc.newpolygon(
+            name=f"{radar.name} engagement zone ({radar.engagement_radius_km:g} km)",
+            outerboundaryis=_zone_ring(origin, radar),
+        )
+        zone.style.polystyle.color = simplekml.Color.changealphaint(70, simplekml.Color.red)
+        zone.style.linestyle.color = simplekml.Color.red
+    return str(doc.kml())
 
 
 def export_text(plan: PlanDocument, conversion: MissionConversion, fmt: ExportFormat) -> str:
@@ -227,4 +282,6 @@ def export_text(plan: PlanDocument, conversion: MissionConversion, fmt: ExportFo
         return json.dumps(to_qgc_plan(conversion), indent=2)
     if fmt == "geojson":
         return json.dumps(to_geojson(plan, conversion))
+    if fmt == "kml":
+        return to_kml(plan, conversion)
     raise ValueError(f"format: got {fmt!r}, expected one of {list(EXPORT_FORMATS)}")

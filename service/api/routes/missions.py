@@ -17,9 +17,10 @@ from service.mavlink.items import Profile
 router = APIRouter(prefix="/v1/plans/{plan_id}", tags=["missions"])
 _MEDIA = {
     "wpl": "text/plain", "plan": "application/json", "geojson": "application/geo+json",
+    "kml": "application/vnd.google-earth.kml+xml",
 }  # fmt: skip
 #: What QGroundControl, MAVProxy and GIS tools expect the files to be called.
-_EXTENSIONS = {"wpl": "waypoints", "plan": "plan", "geojson": "geojson"}
+_EXTENSIONS = {"wpl": "waypoints", "plan": "plan", "geojson": "geojson", "kml": "kml"}
 
 
 @router.get("/mission", response_model=MissionView)
@@ -36,7 +37,7 @@ def get_mission(
 def export_plan(
     plan: PlanDep,
     plan_id: str,
-    format: Literal["wpl", "plan", "geojson", "png"] = "wpl",
+    format: Literal["wpl", "plan", "geojson", "kml", "png"] = "wpl",
     profile: Profile = "ardupilot",
 ) -> Response:
     """Export the plan as a QGC WPL file, a QGroundControl .plan, GeoJSON or a PNG."""

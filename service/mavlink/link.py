@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
+import stat
 import threading
 import time
 from collections.abc import Sequence
@@ -31,6 +33,8 @@ _CONNECTION = re.compile(
     r"|/dev/[A-Za-z0-9_./\-]+(?:,\d{3,7})?|COM\d{1,3}(?:,\d{3,7})?)$"
 )
 GCS_SYSTEM_ID = 255
+#: A telemetry radio's usual rate (SiK radios, ArduPilot's SERIAL1_BAUD default 57).
+DEFAULT_SERIAL_BAUD = 57600
 GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 
@@ -65,6 +69,18 @@ def check_connection_string(connection: str) -> str:
             "'udpin:0.0.0.0:14550', 'udpout:127.0.0.1:14550', 'tcp:127.0.0.1:5760', "
             "'tcpin:0.0.0.0:5760' or '/dev/ttyUSB0,57600'"
         )
+    if connection.startswith("/dev/"):
+        device = os.path.realpath(connection.split(",", 1)[0])
+        # pymavlink runs an existing regular file whose path has "/bin/" in it: only a character
+        # device (a serial port, a pty) under /dev is opened.
+        if not device.startswith("/dev/") or not (
+            os.path.exists(device) and stat.S_ISCHR(os.stat(device).st_mode)
+        ):
+            raise ConnectionStringError(
+                f"connection: got {connection!r}, which is not a serial device under /dev "
+                "(expected e.g. '/dev/ttyUSB0,57600' naming a character device that exists)"
+            )
+        return connection
     port = connection.rsplit(":", 1)[-1]
     if ":" in connection and not 0 < int(port) < 65536:
         raise ConnectionStringError(
@@ -116,8 +132,10 @@ class MavlinkLink:
         heartbeat: Heartbeat | None = Heartbeat(),
     ) -> None:
         self.connection = check_connection_string(connection)
+        device, _, baud = connection.partition(",")  # "/dev/ttyUSB0,57600": pyserial's baud
         self._conn: Any = mavutil.mavlink_connection(
-            connection,
+            device if baud else connection,
+            baud=int(baud) if baud else DEFAULT_SERIAL_BAUD,
             source_system=source_system,
             source_component=source_component,
             dialect="ardupilotmega",

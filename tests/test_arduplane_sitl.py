@@ -193,9 +193,11 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     reached = {max(n for n in navs if n <= seq): at for seq, at in log.reached.items()}
     assert set(navs) <= set(reached), (sorted(set(navs) - set(reached)), log.reached)
     assert not any("Mission complete" in text for text in log.texts), log.texts
-    t = np.array([s[0] for s in log.samples])
+    # One sample per vehicle time (a stream may repeat a GLOBAL_POSITION_INT's time).
+    samples = list({s[0]: s for s in log.samples}.values())
+    t = np.array([s[0] for s in samples])
     north, east, _ = geodetic_to_local(
-        scenario.origin, [s[1] for s in log.samples], [s[2] for s in log.samples]
+        scenario.origin, [s[1] for s in samples], [s[2] for s in samples]
     )
     seqs = conversion.route_point_items()
     route = [p.name for p in flown_route(scenario)]

@@ -69,20 +69,10 @@ def flown_route(scenario: Scenario) -> list[RoutePoint]:
     radius = scenario.loiter_radius_km
     if scenario.ends.finish == "return":
         home = route[0]
-        route.append(RoutePoint(name=f"return {home.name}".strip(), **_at(home)))
+        route.append(home.model_copy(update={"name": f"return {home.name}".strip()}))
     last = route[-1]
     north, east = clear_loiter_point(scenario, last, radius)
     if (north, east) != (last.north_km, last.east_km):
         route.append(RoutePoint(name=f"loiter clear of zones after {last.name}".strip(),
                                 north_km=north, east_km=east))  # fmt: skip
     return route
-
-
-def final_loiter(scenario: Scenario) -> Loiter:
-    """Return the loiter the mission ends in (at the last point of :func:`flown_route`)."""
-    last = flown_route(scenario)[-1]
-    return Loiter(last.north_km, last.east_km, scenario.loiter_radius_km)
-
-
-def _at(point: RoutePoint) -> dict[str, float]:
-    return {"north_km": point.north_km, "east_km": point.east_km}

@@ -25,7 +25,7 @@ from service.cli import main
 from service.mavlink.conversion import MissionConversion, convert_plan
 from service.mavlink.dialect import mavlink
 from service.mavlink.geodesy import geodetic_to_local
-from service.mavlink.items import MissionItem
+from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MissionItem
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
 from service.mavlink.upload import UploadRequest, upload_plan
@@ -189,7 +189,11 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     # Every waypoint reached (the take-off too), and no "Mission complete" (so no RTL). ArduPilot
     # reports only the last item completed in one step: a waypoint and the DO_CHANGE_SPEED after
     # it come as the DO's seq (GCS_Frontend::send_mission_item_reached_message).
-    navs = [it.seq for it in conversion.items[1:] if it.command in (16, 22)]
+    navs = [
+        it.seq
+        for it in conversion.items[1:]
+        if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF)
+    ]
     reached = {max(n for n in navs if n <= seq): at for seq, at in log.reached.items()}
     assert set(navs) <= set(reached), (sorted(set(navs) - set(reached)), log.reached)
     assert not any("Mission complete" in text for text in log.texts), log.texts

@@ -19,7 +19,11 @@ from service.mavlink.geofence import (
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_RALLY,
 )
-from service.mavlink.items import MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_TAKEOFF
+from service.mavlink.items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+)
 from service.mavlink.speeds import Wind, airspeed_for
 
 
@@ -66,7 +70,9 @@ def test_the_mission_commands_wind_corrected_airspeeds(fig7_plan: MissionPlan) -
         assert item.command == MAV_CMD_DO_CHANGE_SPEED and item.param1 == 0.0
         # The segment after the item: ground velocity minus wind, recomputed from the waypoints.
         nav_before = sum(
-            1 for it in conversion.items[: command.seq] if it.command == 16 and it.seq > 0
+            1
+            for it in conversion.items[: command.seq]
+            if it.command == MAV_CMD_NAV_WAYPOINT and it.seq > 0
         )
         a, b = waypoints[nav_before], waypoints[nav_before + 1]
         length_m = 1000 * math.dist((a.north_km, a.east_km), (b.north_km, b.east_km))

@@ -296,13 +296,13 @@ def _speed_threshold_m_s(waypoints: list[Waypoint], options: ConversionOptions) 
 
 
 def mission_items(
-    waypoints: list[Waypoint], scenario: Scenario, options: ConversionOptions
+    waypoints: list[Waypoint], scenario: Scenario, options: ConversionOptions, loiter: Loiter
 ) -> tuple[list[MissionItem], list[SpeedCommand]]:
     """Return a waypoint route as items, and the speed commands among them.
 
     Home slot (ArduPilot), NAV_TAKEOFF (if the scenario takes off), then per segment a
     DO_CHANGE_SPEED (airspeed) where the commanded airspeed changes and the NAV_WAYPOINT, and
-    last NAV_LOITER_UNLIM at the final loiter.
+    last NAV_LOITER_UNLIM at ``loiter``.
     """
     origin = scenario.origin
     geo = local_to_geodetic(
@@ -342,7 +342,6 @@ def mission_items(
         items.append(_item(len(items), nav, MAV_CMD_NAV_WAYPOINT,
                            (0.0, round(w.acceptance_m, 1), 0.0, 0.0), int(lat_e7[i]),
                            int(lon_e7[i]), altitude_m))  # fmt: skip
-    loiter = plan_loiter(waypoints, scenario)
     centre = local_to_geodetic(origin, loiter.north_km, loiter.east_km, 0.0)
     # param3 > 0: clockwise. The last waypoint is the loiter's centre (planned to be clear).
     items.append(_item(len(items), nav, MAV_CMD_NAV_LOITER_UNLIM,
@@ -389,14 +388,15 @@ def convert_plan(
     scenario: Scenario = plan.scenario
     waypoints = plan_waypoints(plan, options)
     origin = scenario.origin
-    items, speed_commands = mission_items(waypoints, scenario, options)
+    loiter = plan_loiter(waypoints, scenario)
+    items, speed_commands = mission_items(waypoints, scenario, options, loiter)
     flown = fly_waypoints(waypoints, waypoints[0].t_s)
     samples = plan.track()
     return MissionConversion(
         items=items,
         speed_commands=speed_commands,
-        loiter=plan_loiter(waypoints, scenario),
-        geofence=geofence(plan, plan_loiter(waypoints, scenario)),
+        loiter=loiter,
+        geofence=geofence(plan, loiter),
         waypoints=waypoints,
         options=options,
         waypoint_metrics=score_track(flown, scenario),

@@ -141,9 +141,7 @@ def _signing_key(passphrase: str | None) -> bytes | None:
     from service.mavlink.link import signing_key
     from service.settings import Settings
 
-    configured = Settings().signing_passphrase
-    passphrase = passphrase or (configured.get_secret_value() if configured else None)
-    return signing_key(passphrase) if passphrase else None
+    return signing_key(passphrase) if passphrase else Settings().signing_key()
 
 
 def _upload(args: argparse.Namespace) -> int:
@@ -184,26 +182,41 @@ def _upload(args: argparse.Namespace) -> int:
 
 
 def _on_vehicle(args: argparse.Namespace) -> int:
-    """``lowobs mission download|clear|set-current``: one mission-protocol verb on a vehicle."""
+    """``lowobs mission download|clear|set-current|watch``: one verb on a vehicle."""
     from service.mavlink.files import to_wpl
-    from service.mavlink.link import ConnectionStringError, MavlinkError, MavlinkLink
-    from service.mavlink.protocol import MissionClient
+    from service.mavlink.link import ConnectionStringError, MavlinkError
+    from service.mavlink.vehicle import (
+        MISSION_TYPES,
+        VehicleTarget,
+        clear_mission,
+        download_mission,
+        set_current_item,
+        watch_vehicle,
+    )
 
     what = f"lowobs mission {args.mission_command}"
+    target = VehicleTarget(
+        args.connection, _signing_key(args.signing_passphrase), args.heartbeat_timeout_s
+    )
     try:
-        with MavlinkLink(args.connection, key=_signing_key(args.signing_passphrase)) as link:
-            link.wait_heartbeat(args.heartbeat_timeout_s)
-            client = MissionClient(link)
-            if args.mission_command == "download":
-                text = to_wpl(client.download())
-                if args.output:
-                    Path(args.output).write_text(text, encoding="utf-8")
-                else:
-                    sys.stdout.write(text)
-            elif args.mission_command == "clear":
-                client.clear()
+        if args.mission_command == "download":
+            text = to_wpl(download_mission(target, MISSION_TYPES[args.mission_type]))
+            if args.output:
+                Path(args.output).write_text(text, encoding="utf-8")
             else:
-                client.set_current(args.seq)
+                sys.stdout.write(text)
+        elif args.mission_command == "clear":
+            clear_mission(target, MISSION_TYPES[args.mission_type])
+        elif args.mission_command == "set-current":
+            set_current_item(target, args.seq)
+        else:
+            with watch_vehicle(target) as watcher:
+                try:
+                    for state in watcher.states(args.period_s, args.count):
+                        line = json.dumps(state.to_json()) if args.json else state.line()
+                        print(line, flush=True)
+                except KeyboardInterrupt:
+                    pass
     except (ConnectionStringError, ValueError) as exc:
         print(f"{what}: {exc}", file=sys.stderr)
         return 2
@@ -410,15 +423,23 @@ def build_parser() -> argparse.ArgumentParser:
         ("download", "read a vehicle's mission back (QGC WPL 110)"),
         ("clear", "delete a vehicle's mission"),
         ("set-current", "make item SEQ the vehicle's current one"),
+        ("watch", "print mode, position, speeds and current item once a second"),
     ):
         command = mission_commands.add_parser(verb, help=text)
         if verb == "set-current":
             command.add_argument("seq", type=int, metavar="SEQ")
-        command.add_argument("--connection", required=True, help="pymavlink connection string")
+        command.add_argument("connection", metavar="CONNECTION", help="pymavlink connection string")
         command.add_argument("--signing-passphrase")
         command.add_argument("--heartbeat-timeout-s", type=float, default=10.0)
+        if verb in ("download", "clear"):
+            kinds = ["mission", "fence", "rally"]
+            command.add_argument("--mission-type", choices=kinds, default="mission")
         if verb == "download":
             command.add_argument("-o", "--output", metavar="FILE", help="default: standard output")
+        if verb == "watch":
+            command.add_argument("--period-s", type=float, default=1.0)
+            command.add_argument("--count", type=int, default=None, help="default: until Ctrl-C")
+            command.add_argument("--json", action="store_true", help="one JSON object per line")
         command.set_defaults(handler=_on_vehicle)
 
     mock = commands.add_parser("mock-vehicle", help="run the mock MAVLink vehicle")

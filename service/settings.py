@@ -9,7 +9,7 @@ from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import NoDecode, SettingsConfigDict
 
 from planner.settings import PlannerSettings
-from service.mavlink.link import check_connection_string
+from service.mavlink.link import check_connection_string, signing_key
 
 
 class Settings(PlannerSettings):
@@ -40,8 +40,9 @@ class Settings(PlannerSettings):
     port
         Port of ``lowobs serve`` (``LOWOBS_PORT``; the container's HEALTHCHECK reads it too).
     signing_passphrase
-        MAVLink 2 signing passphrase of ``lowobs upload`` and ``lowobs mock-vehicle``
-        (``LOWOBS_SIGNING_PASSPHRASE``; the command-line option wins).
+        MAVLink 2 signing passphrase of every link to a vehicle: the API's uploads and vehicle
+        verbs, ``lowobs upload``, ``lowobs mission ...`` and ``lowobs mock-vehicle``
+        (``LOWOBS_SIGNING_PASSPHRASE``; a command-line option wins).
     log_level
         Level of the JSON logs.
     """
@@ -60,6 +61,11 @@ class Settings(PlannerSettings):
     port: Annotated[int, Field(ge=1, le=65535)] = 8080
     signing_passphrase: SecretStr | None = None
     log_level: str = "INFO"
+
+    def signing_key(self) -> bytes | None:
+        """Return the MAVLink 2 signing key of :attr:`signing_passphrase` (None if unset)."""
+        passphrase = self.signing_passphrase
+        return signing_key(passphrase.get_secret_value()) if passphrase else None
 
     @field_validator("upload_allowlist", "cors_origins", mode="before")
     @classmethod

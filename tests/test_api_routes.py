@@ -10,15 +10,19 @@ import asyncio
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from tempfile import NamedTemporaryFile
 from typing import Any
 
 import httpx
 import pytest
 from pydantic import SecretStr
+from pymavlink import mavwp
 
 from planner.scenario import load_scenario
 from service.api.app import create_app
 from service.settings import Settings
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+from tests.conftest import free_udp_port
 
 TOKEN = "in-process-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -49,11 +53,26 @@ class InProcessClient:
 
 
 @pytest.fixture(scope="module")
-def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[InProcessClient]:
+def vehicle() -> Iterator[MockVehicle]:
+    """A mock ArduPilot vehicle on the API's allowlist (``vehicle.connection_string``)."""
+    port = free_udp_port()
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig(time_scale=20.0)) as mock:
+        yield mock
+
+
+def _connection(vehicle: MockVehicle) -> str:
+    return vehicle.link.connection.replace("udpin:", "udpout:")
+
+
+@pytest.fixture(scope="module")
+def api(
+    tmp_path_factory: pytest.TempPathFactory, vehicle: MockVehicle
+) -> Iterator[InProcessClient]:
     data = Path(tmp_path_factory.mktemp("api"))
     settings = Settings(
         api_token=SecretStr(TOKEN), data_dir=data, workers=1, queue_size=4,
-        upload_allowlist=["udpout:127.0.0.1:9"], max_request_bytes=200_000,
+        upload_allowlist=["udpout:127.0.0.1:9", _connection(vehicle)], max_request_bytes=200_000,
+        upload_heartbeat_timeout_s=1.0,
     )  # fmt: skip
     client = InProcessClient(create_app(settings))
     try:
@@ -161,3 +180,73 @@ def test_the_openapi_schema_describes_the_plan_document(api: InProcessClient) ->
     job = components["JobView"]["properties"]["result"]
     assert {"$ref": "#/components/schemas/PlanDocument"} in job["anyOf"]
     assert components["PlanDocument"]["additionalProperties"] is False
+
+
+def test_a_vehicles_mission_is_read_set_and_cleared_through_the_api(
+    api: InProcessClient, fig8_job: dict[str, Any], vehicle: MockVehicle
+) -> None:
+    connection = _connection(vehicle)
+    upload = api.request(
+        "POST", f"/v1/plans/{fig8_job['id']}/uploads", json={"connection": connection},
+        headers=AUTH,
+    )  # fmt: skip
+    assert upload.status_code == 202, upload.text
+    deadline = time.monotonic() + 60
+    while (done := api.request("GET", upload.headers["location"]).json())["status"] in (
+        "queued",
+        "running",
+    ) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert done["status"] == "succeeded", done["error"]
+    query = {"connection": connection}
+
+    held = api.request("GET", "/v1/vehicle/mission", params=query)
+    assert held.status_code == 200, held.text
+    items = held.json()["items"]
+    assert [i["command"] for i in items] == [i.command for i in vehicle.mission]
+    wpl = api.request("GET", "/v1/vehicle/mission", params={**query, "format": "wpl"})
+    with NamedTemporaryFile("w", suffix=".waypoints") as file:
+        file.write(wpl.text)
+        file.flush()
+        assert mavwp.MAVWPLoader().load(file.name) == len(items)
+    fence = api.request("GET", "/v1/vehicle/mission", params={**query, "mission_type": "fence"})
+    assert len(fence.json()["items"]) == done["outcome"]["fence_items"] > 0
+
+    state = api.request("GET", "/v1/vehicle/state", params=query).json()
+    assert state["mode"] == "MANUAL" and state["armed"] is False  # uploaded, not started
+    assert state["mission_count"] == len(items) and state["age_s"] < 1.5
+
+    body = {"connection": connection, "seq": 3}
+    assert api.request("PUT", "/v1/vehicle/mission/current", json=body).status_code == 401
+    current = api.request("PUT", "/v1/vehicle/mission/current", json=body, headers=AUTH)
+    assert current.json() == {**body, "mission_count": len(items)} and vehicle.current == 3
+    beyond = {"connection": connection, "seq": len(items)}
+    refused = api.request("PUT", "/v1/vehicle/mission/current", json=beyond, headers=AUTH)
+    assert refused.status_code == 422 and refused.json()["detail"].startswith(
+        f"seq: got {len(items)}, expected an item of the vehicle's mission, 0..{len(items) - 1}"
+    )
+    assert vehicle.current == 3
+
+    assert api.request("DELETE", "/v1/vehicle/mission", params=query).status_code == 401
+    cleared = api.request("DELETE", "/v1/vehicle/mission", params=query, headers=AUTH)
+    assert cleared.status_code == 204 and vehicle.mission == []
+
+
+def test_vehicles_off_the_allowlist_are_never_contacted_and_silent_ones_are_504(
+    api: InProcessClient,
+) -> None:
+    for method, path in (("GET", "/v1/vehicle/mission"), ("GET", "/v1/vehicle/state"),
+                         ("DELETE", "/v1/vehicle/mission")):  # fmt: skip
+        refused = api.request(
+            method, path, params={"connection": "udpout:10.0.0.1:14550"}, headers=AUTH
+        )
+        assert refused.status_code == 403, (path, refused.text)
+        assert "LOWOBS_UPLOAD_ALLOWLIST" in refused.json()["detail"]
+    put = api.request(
+        "PUT", "/v1/vehicle/mission/current",
+        json={"connection": "udpout:10.0.0.1:14550", "seq": 1}, headers=AUTH,
+    )  # fmt: skip
+    assert put.status_code == 403
+    silent = api.request("GET", "/v1/vehicle/state", params={"connection": "udpout:127.0.0.1:9"})
+    assert silent.status_code == 504
+    assert silent.json()["detail"] == "LinkTimeoutError: timeout: no HEARTBEAT within 1 s"

@@ -6,6 +6,7 @@ import json
 import socket
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from pymavlink import mavwp
 
 from planner.evaluation import score_track
 from planner.mission import MissionPlan
+from planner.scenario import Origin
 from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.envelope import EnvelopeError
@@ -171,15 +173,60 @@ def test_a_vehicles_mission_is_downloaded_cleared_and_set_from_the_cli(
 ) -> None:
     port = free_udp_port()
     with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig()) as vehicle:
-        connection = ["--connection", f"udpout:127.0.0.1:{port}"]
-        upload_plan(fig7_plan.to_document(), UploadRequest(connection[1], verify=False))
+        connection = f"udpout:127.0.0.1:{port}"
+        upload_plan(fig7_plan.to_document(), UploadRequest(connection, verify=False))
         wpl = tmp_path / "held.waypoints"
-        assert main(["mission", "download", *connection, "-o", str(wpl)]) == 0
+        assert main(["mission", "download", connection, "-o", str(wpl)]) == 0
         loader = mavwp.MAVWPLoader()
         assert loader.load(str(wpl)) == len(vehicle.mission)
-        assert main(["mission", "set-current", "5", *connection]) == 0
+        assert main(["mission", "set-current", "5", connection]) == 0
         assert vehicle.current == 5
-        assert main(["mission", "set-current", "999", *connection]) == 1
-        assert "CommandRejectedError" in capsys.readouterr().err
-        assert main(["mission", "clear", *connection]) == 0
+        held = len(vehicle.mission)
+        assert main(["mission", "set-current", str(held), connection]) == 1
+        assert f"seq: got {held}, expected an item of the vehicle's mission, 0..{held - 1}" in (
+            capsys.readouterr().err
+        )
+        assert vehicle.current == 5  # refused before any command was sent
+        assert main(["mission", "clear", connection]) == 0
         assert vehicle.mission == []
+
+
+def test_watch_prints_mode_position_speed_and_item_once_a_period(
+    fig7_plan: MissionPlan, capsys: pytest.CaptureFixture[str]
+) -> None:
+    port = free_udp_port()
+    config = VehicleConfig(time_scale=20.0)
+    with MockVehicle(f"udpin:127.0.0.1:{port}", config) as vehicle:
+        connection = f"udpout:127.0.0.1:{port}"
+        upload_plan(fig7_plan.to_document(), UploadRequest(connection, start=True))
+        started = time.monotonic()
+        assert main(["mission", "watch", connection, "--count", "3", "--period-s", "0.5"]) == 0
+        took_s = time.monotonic() - started
+        lines = capsys.readouterr().out.splitlines()
+        assert len(lines) == 3
+        assert all(line.startswith("AUTO") and " armed " in line for line in lines)
+        assert main(["mission", "watch", connection, "--count", "1", "--json"]) == 0
+        state = json.loads(capsys.readouterr().out)
+        position = vehicle._geodetic()
+        assert position is not None
+        lat, lon, _ = position
+    # The printed position is the mock's, lagging by at most one GLOBAL_POSITION_INT period (0.2 s)
+    # plus the reading here: under 0.5 s of flight at the printed groundspeed.
+    assert state["mode"] == "AUTO" and state["armed"] is True
+    north_km, east_km, _ = geodetic_to_local(
+        Origin(lat_deg=lat, lon_deg=lon), state["lat_deg"], state["lon_deg"]
+    )
+    lag_km = 0.5 * state["groundspeed_m_s"] * config.time_scale / 1000.0
+    assert float(np.hypot(north_km, east_km)) < lag_km
+    assert state["groundspeed_m_s"] > 0 and 1 <= state["current_seq"] < len(vehicle.mission)
+    assert 1.4 <= took_s < 4.0  # three half-second periods after the heartbeat
+
+
+def test_watching_a_silent_link_is_one_line_naming_what_was_awaited(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    connection = f"udpout:127.0.0.1:{free_udp_port()}"
+    args = ["mission", "watch", connection, "--heartbeat-timeout-s", "0.5", "--count", "1"]
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["lowobs mission watch: LinkTimeoutError: timeout: no HEARTBEAT within 0.5 s"]

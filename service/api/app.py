@@ -19,7 +19,7 @@ from fastapi.responses import JSONResponse
 
 from service.api.deps import ServiceState, token_ok
 from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
-from service.api.routes import missions, operations, plans, scenarios, uploads
+from service.api.routes import missions, operations, plans, scenarios, uploads, vehicle
 from service.jobs import PlanningPool, QueueFullError
 from service.mavlink.conversion import ConversionError
 from service.settings import Settings
@@ -77,7 +77,7 @@ def create_app(
     app.middleware("http")(
         request_context(metrics, lambda authorization: token_ok(settings, authorization))
     )
-    for module in (plans, missions, uploads, scenarios, operations):
+    for module in (plans, missions, uploads, vehicle, scenarios, operations):
         app.include_router(module.router)
 
     @app.exception_handler(ConversionError)

@@ -92,6 +92,25 @@ async def require_token(
 Authorized = [Depends(require_token)]
 
 
+def require_allowed(connection: str, settings: Settings) -> str:
+    """Return ``connection`` if it is on the operator's allowlist, else 403 (checked first).
+
+    Only the vehicles the operator listed are ever contacted: a request cannot make the service
+    send MAVLink to an address of its choosing.
+    """
+    if connection not in settings.upload_allowlist:
+        raise HTTPException(403, f"connection: {connection!r} is not on LOWOBS_UPLOAD_ALLOWLIST")
+    return connection
+
+
+async def _allowed_query(connection: str, settings: SettingsDep) -> str:
+    return require_allowed(connection, settings)
+
+
+#: A ``?connection=`` query parameter that is on the allowlist.
+AllowedConnection = Annotated[str, Depends(_allowed_query)]
+
+
 def job_or_404(plan_id: str, store: StoreDep) -> JobRecord:
     """Return the job ``plan_id``, or 404."""
     job = store.get_job(plan_id)

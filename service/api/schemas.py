@@ -103,3 +103,26 @@ class MissionView(StrictModel):
             waypoint_metrics=conversion.waypoint_metrics,
             track_metrics=conversion.track_metrics,
         )
+
+
+class VehicleMissionView(StrictModel):
+    """The items a vehicle holds, as it read them back."""
+
+    connection: str
+    mission_type: Literal["mission", "fence", "rally"]
+    items: list[dict[str, Any]]
+
+
+class CurrentItemIn(StrictModel):
+    """Which item to make current on which vehicle."""
+
+    connection: Annotated[str, Field(examples=["udpout:127.0.0.1:14550"])]
+    seq: Annotated[int, Field(ge=0, le=65535)]
+
+
+class CurrentItemView(StrictModel):
+    """The item made current, and how many the vehicle's mission holds."""
+
+    connection: str
+    seq: int
+    mission_count: int

@@ -15,7 +15,7 @@ import re
 import stat
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +96,19 @@ def signing_key(passphrase: str) -> bytes:
     return hashlib.sha256(passphrase.encode("utf-8")).digest()
 
 
+class _SnapshotSet(set[Any]):
+    """A set that iterates over a copy of itself.
+
+    A udpin connection's ``clients`` gains a peer in ``recv()`` (the reading thread) while
+    ``write()`` (a sending thread) loops over it: "Set changed size during iteration", seen with
+    the mock's telemetry when a second ground station connected. ``set.copy`` runs in C under the
+    GIL, so each write sees one consistent set of peers.
+    """
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self.copy())
+
+
 @dataclass(frozen=True)
 class Heartbeat:
     """What a link announces at 1 Hz."""
@@ -141,6 +154,9 @@ class MavlinkLink:
             dialect="ardupilotmega",
             autoreconnect=True,
         )
+        if isinstance(getattr(self._conn, "clients", None), set):
+            # udpin: pymavlink's write() iterates the peers the reading thread adds to.
+            self._conn.clients = _SnapshotSet(self._conn.clients)
         if key is not None:
             if len(key) != 32:
                 raise ValueError(f"key: got {len(key)} bytes, expected a 32-byte signing key")

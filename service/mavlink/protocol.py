@@ -310,8 +310,12 @@ class MissionClient:
             if progress:
                 progress(len(served), count)
 
-    def download(self, progress: TransferProgress | None = None) -> list[MissionItem]:
-        """Read the vehicle's mission back (MISSION_REQUEST_LIST, then each item by seq)."""
+    def count(self, operation: str = "count", close: bool = True) -> int:
+        """Return how many items the vehicle holds (MISSION_REQUEST_LIST -> MISSION_COUNT).
+
+        With ``close`` the read transfer this opens is ended at once with MISSION_ACK, as the
+        spec's download ends; :meth:`download` leaves it open and goes on to request each item.
+        """
         ts, tc = self._target
         report = TransferReport(0)
 
@@ -321,11 +325,19 @@ class MissionClient:
         request_list()
         while True:
             msg = self._exchange(
-                "download", request_list, ("MISSION_COUNT",), self.timeouts.reply_s, report
+                operation, request_list, ("MISSION_COUNT",), self.timeouts.reply_s, report
             )
             if getattr(msg, "mission_type", 0) == self.mission_type:
                 break
-        count = int(msg.count)
+        if close:
+            self.link.send("mission_ack", ts, tc, mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
+        return int(msg.count)
+
+    def download(self, progress: TransferProgress | None = None) -> list[MissionItem]:
+        """Read the vehicle's mission back (MISSION_REQUEST_LIST, then each item by seq)."""
+        ts, tc = self._target
+        report = TransferReport(0)
+        count = self.count("download", close=False)
         items: list[MissionItem] = []
         for seq in range(count):
 

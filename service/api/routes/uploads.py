@@ -6,7 +6,15 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Response
 
-from service.api.deps import Authorized, JobDep, PlanDep, SettingsDep, StoreDep, UploadsDep
+from service.api.deps import (
+    Authorized,
+    JobDep,
+    PlanDep,
+    SettingsDep,
+    StoreDep,
+    UploadsDep,
+    require_allowed,
+)
 from service.api.schemas import UploadIn, UploadView
 from service.mavlink.upload import UploadRequest
 
@@ -14,11 +22,8 @@ router = APIRouter(prefix="/v1/plans/{plan_id}/uploads", tags=["uploads"])
 
 
 def _allowed(body: UploadIn, settings: SettingsDep) -> UploadIn:
-    """Return the upload's connection, if it is on the allowlist (checked before anything else)."""
-    if body.connection not in settings.upload_allowlist:
-        raise HTTPException(
-            403, f"connection: {body.connection!r} is not on LOWOBS_UPLOAD_ALLOWLIST"
-        )
+    """Return the upload, if its connection is on the allowlist (checked before anything else)."""
+    require_allowed(body.connection, settings)
     return body
 
 
@@ -38,7 +43,7 @@ def create_upload(
     """Upload the plan's mission to a vehicle on the allowlist (a job; poll its status)."""
     request = UploadRequest(
         body.connection, body.profile, body.tolerance_m, body.verify, body.start,
-        heartbeat_timeout_s=settings.upload_heartbeat_timeout_s,
+        heartbeat_timeout_s=settings.upload_heartbeat_timeout_s, key=settings.signing_key(),
         check_envelope=body.check_envelope, arm=body.arm, geofence=body.geofence, wind=body.wind,
     )  # fmt: skip
     upload = uploads.submit(plan_id, plan, request)

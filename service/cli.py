@@ -255,6 +255,32 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _import(args: argparse.Namespace) -> int:
+    """``lowobs mission import FILE``: a .plan, WPL or KML route as a scenario over a base one."""
+    from pydantic import ValidationError
+
+    from planner.scenario import load_scenario
+    from service.mavlink.route_import import RouteImportError, format_of, import_scenario
+
+    try:
+        fmt = args.format or format_of(args.route_file)
+        text = Path(args.route_file).read_text(encoding="utf-8")
+        scenario, notes = import_scenario(
+            text, fmt, load_scenario(args.base), args.name, args.placemark
+        )
+    except (RouteImportError, ValidationError, OSError) as exc:
+        print(f"lowobs mission import: {exc}", file=sys.stderr)
+        return 2
+    for note in notes:
+        print(f"lowobs mission import: {note}", file=sys.stderr)
+    text = scenario.model_dump_json(indent=2, exclude_defaults=True) + "\n"
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def _mock_vehicle(args: argparse.Namespace) -> int:
     import signal
     import threading
@@ -419,6 +445,19 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
     export.add_argument("--tolerance-m", type=float, default=100.0)
     export.set_defaults(handler=_export)
+    imported = mission_commands.add_parser(
+        "import", help="a route from a .plan, WPL or KML file as a scenario (then: lowobs plan)"
+    )
+    imported.add_argument("route_file", metavar="FILE", help=".plan, .waypoints/.txt or .kml")
+    imported.add_argument("--format", choices=["plan", "wpl", "kml"], help="default: by suffix")
+    imported.add_argument(
+        "--base", default="sitl",
+        help="scenario (built-in name or JSON path) giving the radars, vehicle and solver",
+    )  # fmt: skip
+    imported.add_argument("--name", help="the new scenario's name")
+    imported.add_argument("--placemark", help="KML: the path to take when there are several")
+    imported.add_argument("-o", "--output", metavar="FILE.json", help="default: standard output")
+    imported.set_defaults(handler=_import)
     for verb, text in (
         ("download", "read a vehicle's mission back (QGC WPL 110)"),
         ("clear", "delete a vehicle's mission"),

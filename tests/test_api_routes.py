@@ -250,3 +250,31 @@ def test_vehicles_off_the_allowlist_are_never_contacted_and_silent_ones_are_504(
     silent = api.request("GET", "/v1/vehicle/state", params={"connection": "udpout:127.0.0.1:9"})
     assert silent.status_code == 504
     assert silent.json()["detail"] == "LinkTimeoutError: timeout: no HEARTBEAT within 1 s"
+
+
+def test_a_route_file_becomes_a_scenario_ready_to_plan(api: InProcessClient) -> None:
+    wpl = (
+        "QGC WPL 110\n"
+        "0\t1\t0\t16\t0\t0\t0\t0\t35.0\t-117.0\t700.0\t1\n"
+        "1\t0\t3\t22\t15\t0\t0\t0\t0\t0\t100\t1\n"
+        "2\t0\t3\t16\t0\t0\t0\t0\t34.975\t-117.02\t100\t1\n"
+        "3\t0\t3\t16\t0\t0\t0\t0\t34.966\t-117.068\t100\t1\n"
+    )
+    body = {"format": "wpl", "text": wpl, "base": "sitl", "name": "from MAVProxy"}
+    assert api.request("POST", "/v1/scenarios/import", json=body).status_code == 401
+    imported = api.request("POST", "/v1/scenarios/import", json=body, headers=AUTH)
+    assert imported.status_code == 200, imported.text
+    scenario = imported.json()["scenario"]
+    assert [p["name"] for p in scenario["route"]] == ["H", "W1", "W2"]
+    assert scenario["ends"]["takeoff"] is True and scenario["name"] == "from MAVProxy"
+    assert imported.json()["notes"][0] == "QGC WPL 110: 2 route points from 3 items"
+    created = api.request("POST", "/v1/plans", json=scenario, headers=AUTH)
+    assert created.status_code == 202, created.text
+    refused = api.request(
+        "POST", "/v1/scenarios/import", json={**body, "text": "QGC WPL 100\nbad"}, headers=AUTH
+    )
+    assert refused.status_code == 422 and refused.json()["detail"].startswith("file: ")
+    unknown = api.request("POST", "/v1/scenarios/import", json={**body, "base": "/etc/passwd"},
+                          headers=AUTH)  # fmt: skip
+    assert unknown.status_code == 422
+    assert unknown.json()["detail"].startswith("base: got '/etc/passwd', expected one of")

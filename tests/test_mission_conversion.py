@@ -51,6 +51,19 @@ def test_geodesy_agrees_with_the_tangent_plane_near_the_origin() -> None:
     assert np.max(np.hypot(n / 1000.0 - north, e / 1000.0 - east)) * 1000.0 < 1e-3
 
 
+def test_a_point_on_the_origin_does_not_move_the_others() -> None:
+    """pymap3d's batched vdist put every point 0.45 % off in east when one sat on the origin.
+
+    Reference: the tangent plane (pymap3d's NED, a separate computation), within 1 mm at 2 km.
+    """
+    lat = np.array([35.0, 34.9927886, 35.01])
+    lon = np.array([-117.0, -117.0087627, -116.99])
+    n, e, _ = geodetic_to_local(Origin(lat_deg=35.0, lon_deg=-117.0), lat, lon)
+    ned_n, ned_e, _ = pymap3d.geodetic2ned(lat, lon, 0.0, 35.0, -117.0, 0.0)
+    assert np.max(np.hypot(n - ned_n / 1000.0, e - ned_e / 1000.0)) * 1000.0 < 1e-3
+    assert n[0] == e[0] == 0.0
+
+
 def _segment_distance_m(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
     """Distance of each point to a polyline, by brute force over its segments (numpy only)."""
     a, b = polyline[:-1], polyline[1:]

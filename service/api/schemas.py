@@ -8,7 +8,7 @@ from pydantic import Field
 
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics
-from planner.scenario import StrictModel
+from planner.scenario import Scenario, StrictModel
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.items import Profile
 from service.store import JobRecord, UploadRecord
@@ -126,3 +126,23 @@ class CurrentItemView(StrictModel):
     connection: str
     seq: int
     mission_count: int
+
+
+class ScenarioImportIn(StrictModel):
+    """A route file's text, and the scenario that gives its radars, vehicle and solver."""
+
+    format: Literal["plan", "wpl", "kml"]
+    text: Annotated[str, Field(min_length=1, description="the .plan, WPL or KML file's text")]
+    #: A built-in scenario by name (never a path: the API reads no files of the client's choice).
+    base: str = "sitl"
+    #: A whole scenario instead of a built-in one.
+    base_scenario: Scenario | None = None
+    name: Annotated[str, Field(max_length=200)] | None = None
+    placemark: Annotated[str, Field(max_length=200)] | None = None
+
+
+class ScenarioImportView(StrictModel):
+    """The scenario flying the imported route, and what the import read and left out."""
+
+    scenario: Scenario
+    notes: list[str]

@@ -76,9 +76,17 @@ def geodetic_to_local(
     lat, lon, alt = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (lat_deg, lon_deg, alt_m))
     )
-    distance_m, bearing_deg = vdist(origin.lat_deg, origin.lon_deg, lat.ravel(), lon.ravel())
-    distance_km = np.asarray(distance_m, dtype=float).reshape(lat.shape) / 1000.0
-    bearing = np.radians(np.asarray(bearing_deg, dtype=float).reshape(lat.shape))
+    flat_lat, flat_lon = lat.ravel(), lon.ravel()
+    distance_m, bearing_deg = np.zeros(flat_lat.size), np.zeros(flat_lat.size)
+    # pymap3d 3.2's vectorised vdist divides by sin(sigma) = 0 for a point on the origin, and its
+    # fallback then sets sin(alpha) = 0 for every point of the batch: 0.45 % off in east at 35 N
+    # for all the others (seen importing a route that starts at home). Those points are 0 km.
+    away = (flat_lat != origin.lat_deg) | (flat_lon != origin.lon_deg)
+    if away.any():
+        d_m, b_deg = vdist(origin.lat_deg, origin.lon_deg, flat_lat[away], flat_lon[away])
+        distance_m[away], bearing_deg[away] = d_m, b_deg
+    distance_km = distance_m.reshape(lat.shape) / 1000.0
+    bearing = np.radians(bearing_deg.reshape(lat.shape))
     return (
         distance_km * np.cos(bearing),
         distance_km * np.sin(bearing),

@@ -87,9 +87,13 @@ def curvature_per_km(samples: TrackSamples) -> FloatArray:
     arc = np.concatenate(
         [[0.0], np.cumsum(np.hypot(np.diff(samples.north_km), np.diff(samples.east_km)))]
     )
-    if arc.size < 3 or arc[-1] <= 0:
+    # A sample where the aircraft has not moved (a flown track before take-off) is the point
+    # before it again: the differences are taken over the samples that advance along the path.
+    moved = np.concatenate([[True], np.diff(arc) > 0])
+    if int(moved.sum()) < 3:
         return np.zeros(arc.size)
-    out: FloatArray = np.abs(np.gradient(heading, arc, edge_order=1))
+    along: FloatArray = np.abs(np.gradient(heading[moved], arc[moved], edge_order=1))
+    out: FloatArray = along[np.cumsum(moved) - 1]
     return out
 
 

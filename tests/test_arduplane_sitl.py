@@ -29,6 +29,7 @@ from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, Mis
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
 from service.mavlink.upload import UploadRequest, upload_plan
+from service.mavlink.vehicle import VehicleTarget, vehicle_state
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import ArduPlaneSitl, free_udp_port
 
@@ -180,9 +181,14 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
                                        (2, conversion.geofence.rally_items)):  # fmt: skip
                 back = MissionClient(link, mission_type=mission_type).download()
                 assert compare_missions(sent, back, "ardupilot") == [] and len(back) == len(sent)
+        # What `lowobs mission watch` shows of it: AUTO, armed, on the loiter, at the altitude.
+        state = vehicle_state(VehicleTarget(arduplane_sitl.connection))
     finally:
         stop.set()
         listener.join(timeout=10)
+    assert state.mode == "AUTO" and state.armed and state.current_seq == loiter_seq, state
+    assert state.relative_alt_m is not None and abs(state.relative_alt_m - 100.0) < 20.0, state
+    assert state.groundspeed_m_s is not None and state.groundspeed_m_s > 10.0, state
     assert outcome.verified and outcome.armed and outcome.fence_items == 2
     assert outcome.rally_items == 1
     assert log.current == loiter_seq, (log.current, log.texts[-10:])
@@ -197,9 +203,11 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     reached = {max(n for n in navs if n <= seq): at for seq, at in log.reached.items()}
     assert set(navs) <= set(reached), (sorted(set(navs) - set(reached)), log.reached)
     assert not any("Mission complete" in text for text in log.texts), log.texts
-    # One sample per vehicle time (a stream may repeat a GLOBAL_POSITION_INT's time).
-    samples = list({s[0]: s for s in log.samples}.values())
+    # One sample per vehicle time, in time order (a stream may repeat a GLOBAL_POSITION_INT's
+    # time, and two streams interleave theirs): np.gradient needs strictly increasing times.
+    samples = sorted({s[0]: s for s in log.samples}.values())
     t = np.array([s[0] for s in samples])
+    assert np.all(np.diff(t) > 0)
     north, east, _ = geodetic_to_local(
         scenario.origin, [s[1] for s in samples], [s[2] for s in samples]
     )

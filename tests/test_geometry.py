@@ -116,3 +116,27 @@ def test_turn_then_straight_is_the_straight_line_when_the_end_is_ahead() -> None
     flight = turn_then_straight((0.0, 0.0), math.radians(45.0), (10.0, 10.0), 5.0, 0.25)
     assert flight.t_s[-1] == pytest.approx(math.hypot(10, 10) / 0.25, rel=1e-12)
     np.testing.assert_allclose(flight.heading_rad, math.radians(45.0), atol=1e-12)
+
+
+def test_curvature_of_a_circle_with_a_stationary_start_is_one_over_its_radius() -> None:
+    """A flown track sits still before take-off: those samples add no path and no curvature.
+
+    Reference: a circle of radius 2 km has curvature 0.5 per km everywhere.
+    """
+    from planner.track import TrackSamples, curvature_per_km
+
+    t = np.arange(0.0, 60.0, 0.5)
+    angle = 0.01 * t  # 0.02 km/s along a 2 km circle
+    north, east = 2.0 * np.sin(angle), 2.0 * (1 - np.cos(angle))
+    v_n, v_e = 0.02 * np.cos(angle), 0.02 * np.sin(angle)
+    still = 10  # ten samples on the ground at the start, not moving
+    samples = TrackSamples(
+        np.concatenate([t[:still] - 5.0 - t[still], t]),
+        np.concatenate([np.zeros(still), north]),
+        np.concatenate([np.zeros(still), east]),
+        np.concatenate([np.zeros(still), v_n]),
+        np.concatenate([np.zeros(still), v_e]),
+    )
+    curvature = curvature_per_km(samples)
+    assert np.all(np.isfinite(curvature))
+    np.testing.assert_allclose(curvature[still + 1 : -1], 0.5, rtol=1e-3)

@@ -158,6 +158,7 @@ def _upload(args: argparse.Namespace) -> int:
             connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
             verify=args.verify, start=args.start, arm=args.arm, geofence=args.geofence,
             wind=args.wind, key=_signing_key(args.signing_passphrase),
+            restore_on_failure=args.restore,
             check_envelope=args.envelope_check,
         )  # fmt: skip
         with tqdm(desc="uploading", unit="item") as bar:
@@ -422,6 +423,10 @@ def build_parser() -> argparse.ArgumentParser:
     upload.add_argument(
         "--no-geofence", dest="geofence", action="store_false",
         help="do not upload the exclusion circles (FENCE) and rally point (RALLY)",
+    )  # fmt: skip
+    upload.add_argument(
+        "--no-restore", dest="restore", action="store_false",
+        help="do not read the vehicle's mission first to put it back if the new one fails",
     )  # fmt: skip
     upload.add_argument(
         "--no-wind", dest="wind", action="store_false",

@@ -20,11 +20,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from service.store import Store
+from service.store import STORE_ERRORS, Store
 
 log = logging.getLogger("lowobs.jobs")
 #: Seconds a worker gets to stop on its own after a cancel or its time limit before it is killed.
 GRACE_S = 15.0
+#: Back-off of store retries: first wait, growth, longest wait.
+STORE_RETRY_FIRST_S, STORE_RETRY_GROWTH, STORE_RETRY_MAX_S = 0.1, 2.0, 5.0
 
 
 class QueueFullError(Exception):
@@ -61,16 +63,17 @@ def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
                 "legs_done": p.legs_done, "legs": p.legs,
                 "leg": p.leg + 1, "starts_done": p.starts_done, "starts": p.starts,
             }))  # fmt: skip
-            if cancel.is_set():
-                raise _StopError("cancelled")
+            # The deadline first: the parent also sets ``cancel`` when the time is up.
             if time.monotonic() > deadline:
                 raise _StopError(f"time limit of {limit_s:.0f} s exceeded")
+            if cancel.is_set():
+                raise _StopError("cancelled")
 
         try:
             scenario = Scenario.model_validate(document)
             conn.send(("succeeded", job_id, plan_mission(scenario, progress).to_json()))
         except _StopError as stop:
-            conn.send(("cancelled" if str(stop) == "cancelled" else "failed", job_id, str(stop)))
+            conn.send(("cancelled" if str(stop) == "cancelled" else "timed_out", job_id, str(stop)))
         except Exception as exc:  # reported as the job's error, the worker lives on
             conn.send(("failed", job_id, f"{type(exc).__name__}: {exc}"))
 
@@ -84,6 +87,8 @@ class _Worker:
     started: float = 0.0
     time_limit_s: float = 0.0
     stop_requested: float | None = None
+    #: Why the parent asked the worker to stop: "cancelled" (a person) or "timed_out".
+    stop_reason: str = "cancelled"
 
 
 class PlanningPool:
@@ -119,6 +124,8 @@ class PlanningPool:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="planning-pool", daemon=True)
         self._recent_s: deque[float] = deque(maxlen=20)
+        #: The store error the pool is riding out, or None (``/readyz`` reports it).
+        self.store_error: str | None = None
 
     # -- lifecycle -------------------------------------------------------------------------------
     def _spawn(self) -> _Worker:
@@ -155,8 +162,35 @@ class PlanningPool:
 
     @property
     def ready(self) -> bool:
-        """Every worker process is alive."""
-        return bool(self._workers) and all(w.process.is_alive() for w in self._workers)
+        """Every worker process is alive, the loop runs, and the store takes its writes."""
+        return (
+            bool(self._workers)
+            and all(w.process.is_alive() for w in self._workers)
+            and self._thread.is_alive()
+            and self.store_error is None
+        )
+
+    def _stored(self, what: str, write: Callable[[], Any]) -> Any:
+        """Do one store operation, retrying with back-off while the store fails (never raising).
+
+        A result read from a worker's pipe exists nowhere else: it is written or waited for.
+        """
+        delay_s = STORE_RETRY_FIRST_S
+        while True:
+            try:
+                result = write()
+            except STORE_ERRORS as exc:
+                if self.store_error is None:
+                    log.error("store failing, retrying: %s", exc, extra={"operation": what})
+                self.store_error = f"{what}: {type(exc).__name__}: {exc}"
+                if self._stop.wait(delay_s):
+                    return None
+                delay_s = min(delay_s * STORE_RETRY_GROWTH, STORE_RETRY_MAX_S)
+                continue
+            if self.store_error is not None:
+                log.warning("store recovered", extra={"operation": what})
+                self.store_error = None
+            return result
 
     # -- queue -----------------------------------------------------------------------------------
     def depth(self) -> tuple[int, int]:
@@ -186,7 +220,7 @@ class PlanningPool:
             for worker in self._workers:
                 if worker.job_id == job_id:
                     worker.cancel.set()
-                    worker.stop_requested = time.monotonic()
+                    worker.stop_requested, worker.stop_reason = time.monotonic(), "cancelled"
                     return True
         return False
 
@@ -194,8 +228,11 @@ class PlanningPool:
     def _finish(
         self, job_id: str, status: str, result: Any = None, error: str | None = None
     ) -> None:
-        self.store.update_job(
-            job_id, status=status, finished_at=time.time(), result=result, error=error
+        self._stored(
+            "finish job",
+            lambda: self.store.update_job(
+                job_id, status=status, finished_at=time.time(), result=result, error=error
+            ),
         )
         self.on_change(job_id, status)
 
@@ -204,16 +241,22 @@ class PlanningPool:
             for worker in self._workers:
                 if worker.job_id is None and self._queue:
                     job_id = self._queue.popleft()
-                    job = self.store.get_job(job_id)
-                    if job is None or job.status != "queued":
-                        continue
-                    self.store.update_job(
-                        job_id, status="running", started_at=time.time(),
-                        attempts=job.attempts + 1,
-                    )  # fmt: skip
+                    try:  # under the lock: a failing store puts the job back, no retry here
+                        job = self.store.get_job(job_id)
+                        if job is None or job.status != "queued":
+                            continue
+                        self.store.update_job(
+                            job_id, status="running", started_at=time.time(),
+                            attempts=job.attempts + 1,
+                        )  # fmt: skip
+                    except STORE_ERRORS as exc:
+                        self._queue.appendleft(job_id)
+                        self.store_error = f"dispatch: {type(exc).__name__}: {exc}"
+                        return
                     self.on_change(job_id, "running")
                     worker.job_id, worker.started = job_id, time.monotonic()
                     worker.time_limit_s, worker.stop_requested = self.time_limit_s, None
+                    worker.stop_reason = "cancelled"
                     # Cleared here, not in the worker: a cancel that arrives while the worker is
                     # still starting up must not be wiped when it picks the job up.
                     worker.cancel.clear()
@@ -224,12 +267,14 @@ class PlanningPool:
         if job_id != worker.job_id:
             return
         if kind == "progress":
-            self.store.update_job(job_id, progress=payload)
+            self._stored("progress", lambda: self.store.update_job(job_id, progress=payload))
             return
         self._recent_s.append(time.monotonic() - worker.started)
         if kind == "succeeded":
             self._finish(job_id, "succeeded", result=payload)
         else:
+            if kind == "cancelled" and worker.stop_requested is not None:
+                kind = worker.stop_reason  # the parent's own stop: a person's, or the clock's
             self._finish(job_id, kind, error=str(payload))
         worker.job_id = None
 
@@ -240,13 +285,13 @@ class PlanningPool:
             return
         if worker.stop_requested is None and now - worker.started > worker.time_limit_s:
             worker.cancel.set()
-            worker.stop_requested = now
+            worker.stop_requested, worker.stop_reason = now, "timed_out"
         if worker.stop_requested is not None and now - worker.stop_requested > GRACE_S:
-            job_id, cancelled = worker.job_id, now - worker.started <= worker.time_limit_s
+            job_id, cancelled = worker.job_id, worker.stop_reason == "cancelled"
             worker.process.terminate()
             worker.process.join(timeout=2.0)
             self._finish(
-                job_id, "cancelled" if cancelled else "failed",
+                job_id, "cancelled" if cancelled else "timed_out",
                 error="cancelled (worker stopped)" if cancelled
                 else f"time limit of {worker.time_limit_s:.0f} s exceeded (worker stopped)",
             )  # fmt: skip
@@ -259,24 +304,33 @@ class PlanningPool:
 
     def _loop(self) -> None:
         while not self._stop.is_set():
-            self._dispatch()
-            conns = [w.conn for w in self._workers]
             try:
-                ready = mpc.wait(conns, timeout=0.2)
-            except OSError:
-                ready = []
-            for worker in list(self._workers):
-                if worker.conn in ready:
-                    try:
-                        self._receive(worker)
-                    except (EOFError, OSError):
-                        if worker.job_id is not None:
-                            self._finish(worker.job_id, "failed", error="worker process died")
-                        self._replace(worker)
-                        continue
-                elif not worker.process.is_alive():
+                self._step()
+            except STORE_ERRORS as exc:  # a store call not yet wrapped: back off, keep going
+                self.store_error = f"loop: {type(exc).__name__}: {exc}"
+                log.error("store failing in the pool loop: %s", exc)
+                self._stop.wait(STORE_RETRY_MAX_S)
+
+    def _step(self) -> None:
+        """Dispatch, read what the workers sent, enforce limits: one turn of the loop."""
+        self._dispatch()
+        conns = [w.conn for w in self._workers]
+        try:
+            ready = mpc.wait(conns, timeout=0.2)
+        except OSError:
+            ready = []
+        for worker in list(self._workers):
+            if worker.conn in ready:
+                try:
+                    self._receive(worker)
+                except (EOFError, OSError):
                     if worker.job_id is not None:
                         self._finish(worker.job_id, "failed", error="worker process died")
                     self._replace(worker)
                     continue
-                self._enforce(worker)
+            elif not worker.process.is_alive():
+                if worker.job_id is not None:
+                    self._finish(worker.job_id, "failed", error="worker process died")
+                self._replace(worker)
+                continue
+            self._enforce(worker)

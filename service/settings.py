@@ -9,7 +9,8 @@ from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import NoDecode, SettingsConfigDict
 
 from planner.settings import PlannerSettings
-from service.mavlink.link import check_connection_string, signing_key
+from service.mavlink.connection import Connection
+from service.mavlink.link import signing_key
 
 
 class Settings(PlannerSettings):
@@ -77,9 +78,8 @@ class Settings(PlannerSettings):
     @field_validator("upload_allowlist")
     @classmethod
     def _connections(cls, value: list[str]) -> list[str]:
-        for entry in value:
-            check_connection_string(entry)
-        return value
+        # Held in the normal form requests are compared in (a device need not be plugged in yet).
+        return [str(Connection.parse(entry)) for entry in value]
 
     @property
     def database_path(self) -> Path:

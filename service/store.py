@@ -16,9 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
-JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled", "timed_out"]
 UploadStatus = Literal["queued", "running", "succeeded", "failed"]
-FINAL_JOB_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
+FINAL_JOB_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled", "timed_out"})
+#: What a store raises when it cannot be read or written now (locked, full, I/O): retried by
+#: the pool, 503 at the API, never the end of a thread.
+STORE_ERRORS: tuple[type[Exception], ...] = (sqlite3.OperationalError, sqlite3.DatabaseError)
 #: A job interrupted by a restart this many times is not tried again.
 MAX_ATTEMPTS = 2
 

@@ -7,6 +7,7 @@ the store before anyone is told.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -18,6 +19,17 @@ from service.mavlink.upload import UploadRequest, upload_plan
 from service.store import Store, UploadRecord
 
 log = logging.getLogger("lowobs.uploads")
+
+
+class VehicleBusyError(Exception):
+    """An upload to this vehicle is queued or running: two at once would mix their items."""
+
+    def __init__(self, connection: str, upload_id: str) -> None:
+        super().__init__(
+            f"connection: {connection!r} has upload {upload_id!r} in progress; wait for it to "
+            "finish (two uploads to one vehicle at once leave it holding a blend of both)"
+        )
+        self.connection, self.upload_id = connection, upload_id
 
 
 class UploadQueue:
@@ -32,22 +44,53 @@ class UploadQueue:
         self.store = store
         self.on_finish = on_finish or (lambda upload_id, status: None)
         self._executor = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="upload")
+        #: The upload in progress per vehicle (its connection's normal form), for one at a time.
+        self._active: dict[str, str] = {}
+        self._lock = threading.Lock()
+
+    def active_upload(self, connection: str) -> str | None:
+        """Return the id of the upload queued or running to ``connection``, if any."""
+        with self._lock:
+            return self._active.get(connection)
 
     def submit(self, job_id: str, plan: PlanDocument, request: UploadRequest) -> UploadRecord:
-        """Record an upload of ``plan`` (the job ``job_id``'s) and start it."""
-        upload = self.store.create_upload(
+        """Record an upload of ``plan`` (the job ``job_id``'s) and start it.
+
+        Raises
+        ------
+        VehicleBusyError
+            While another upload to the same vehicle is queued or running (checked and claimed
+            under one lock, so two simultaneous requests cannot both pass).
+        """
+        with self._lock:
+            running = self._active.get(request.connection)
+            if running is not None:
+                raise VehicleBusyError(request.connection, running)
+            upload = self._record(job_id, request)
+            self._active[request.connection] = upload.id
+        self._executor.submit(self._run, upload.id, plan, request)
+        return upload
+
+    def _record(self, job_id: str, request: UploadRequest) -> UploadRecord:
+        return self.store.create_upload(
             job_id,
             {
                 "connection": request.connection, "profile": request.profile,
                 "verify": request.verify, "start": request.start,
                 "tolerance_m": request.tolerance_m, "check_envelope": request.check_envelope,
                 "arm": request.arm, "geofence": request.geofence, "wind": request.wind,
+                "restore_on_failure": request.restore_on_failure,
             },
         )  # fmt: skip
-        self._executor.submit(self._run, upload.id, plan, request)
-        return upload
 
     def _run(self, upload_id: str, plan: PlanDocument, request: UploadRequest) -> None:
+        try:
+            self._upload(upload_id, plan, request)
+        finally:
+            with self._lock:
+                self._active.pop(request.connection, None)
+
+    def _upload(self, upload_id: str, plan: PlanDocument, request: UploadRequest) -> None:
         self.store.update_upload(upload_id, status="running")
         try:
             outcome = upload_plan(plan, request)

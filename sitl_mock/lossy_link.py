@@ -11,6 +11,7 @@ import random
 import select
 import socket
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
@@ -53,12 +54,21 @@ class LossyRelay:
         Seed of both directions' generators.
     listen_port
         Port the GCS sends to (0: pick a free one; read :attr:`listen_port`).
+    tamper
+        Called on each datagram towards the vehicle, returns what to send instead: an attacker
+        or a faulty radio that changes a message and re-signs its CRC (tests only).
     """
 
     def __init__(
-        self, vehicle_port: int, model: LossModel | None = None, seed: int = 0, listen_port: int = 0
+        self,
+        vehicle_port: int,
+        model: LossModel | None = None,
+        seed: int = 0,
+        listen_port: int = 0,
+        tamper: Callable[[bytes], bytes] | None = None,
     ) -> None:
         self.model = model or LossModel()
+        self.tamper = tamper
         self.stats = RelayStats()
         self._gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._gcs.bind(("127.0.0.1", listen_port))
@@ -128,6 +138,6 @@ class LossyRelay:
                     continue
                 if sock is self._gcs:
                     self._gcs_addr = addr
-                    self._forward("up", data)
+                    self._forward("up", self.tamper(data) if self.tamper else data)
                 else:
                     self._forward("down", data)

@@ -23,7 +23,7 @@ from service.api.routes import missions, operations, plans, scenarios, uploads, 
 from service.jobs import PlanningPool, QueueFullError
 from service.mavlink.conversion import ConversionError
 from service.settings import Settings
-from service.store import SQLiteStore, Store
+from service.store import STORE_ERRORS, SQLiteStore, Store
 from service.upload_jobs import UploadQueue
 
 log = logging.getLogger("lowobs.api")
@@ -84,6 +84,17 @@ def create_app(
     async def conversion_refused(request: Request, exc: ConversionError) -> JSONResponse:
         """Return a plan that must not become a mission (a failed leg): 409."""
         return JSONResponse({"detail": str(exc)}, status_code=409)
+
+    async def store_unavailable(request: Request, exc: Exception) -> JSONResponse:
+        """Answer 503 with Retry-After: the store cannot be written now (locked, full)."""
+        log.error("store error: %s", exc)
+        return JSONResponse(
+            {"detail": f"store: unavailable ({type(exc).__name__}); retry shortly"},
+            status_code=503, headers={"Retry-After": "5"},
+        )  # fmt: skip
+
+    for error in STORE_ERRORS:
+        app.add_exception_handler(error, store_unavailable)
 
     @app.exception_handler(QueueFullError)
     async def queue_full(request: Request, exc: QueueFullError) -> JSONResponse:

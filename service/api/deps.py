@@ -13,6 +13,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from planner.document import PlanDocument
 from service.api.observability import Metrics
 from service.jobs import PlanningPool
+from service.mavlink.connection import Connection, ConnectionStringError, shown
 from service.settings import Settings
 from service.store import JobRecord, Store
 from service.upload_jobs import UploadQueue
@@ -93,14 +94,22 @@ Authorized = [Depends(require_token)]
 
 
 def require_allowed(connection: str, settings: Settings) -> str:
-    """Return ``connection`` if it is on the operator's allowlist, else 403 (checked first).
+    """Return ``connection``'s normal form if it is on the operator's allowlist, else 403.
 
-    Only the vehicles the operator listed are ever contacted: a request cannot make the service
-    send MAVLink to an address of its choosing.
+    Compared in the normal form (:class:`service.mavlink.connection.Connection`), so that
+    ``udp:`` and ``udpin:``, or a device and a link to it, are one entry; a string lowobs would
+    not open is 422. Only the vehicles the operator listed are ever contacted: a request cannot
+    make the service send MAVLink to an address of its choosing.
     """
-    if connection not in settings.upload_allowlist:
-        raise HTTPException(403, f"connection: {connection!r} is not on LOWOBS_UPLOAD_ALLOWLIST")
-    return connection
+    try:
+        normal = str(Connection.parse(connection))
+    except ConnectionStringError as exc:
+        raise HTTPException(422, str(exc)) from exc
+    if normal not in settings.upload_allowlist:
+        raise HTTPException(
+            403, f"connection: {shown(connection)} is not on LOWOBS_UPLOAD_ALLOWLIST"
+        )
+    return normal
 
 
 async def _allowed_query(connection: str, settings: SettingsDep) -> str:

@@ -11,7 +11,7 @@ from planner.evaluation import FlightMetrics
 from planner.scenario import Scenario, StrictModel
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.items import Profile
-from service.store import JobRecord, UploadRecord
+from service.store import JobRecord, JobStatus, UploadRecord
 
 
 class JobCreated(StrictModel):
@@ -26,7 +26,7 @@ class JobView(StrictModel):
     """A planning job: status, progress, and when done its plan document."""
 
     id: str
-    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    status: JobStatus
     created_at: float
     started_at: float | None
     finished_at: float | None
@@ -62,6 +62,8 @@ class UploadIn(StrictModel):
     geofence: bool = True
     #: Command airspeeds for the wind the vehicle reports (else for still air).
     wind: bool = True
+    #: Read the vehicle's mission first and put it back if the new one fails after replacing it.
+    restore_on_failure: bool = True
 
 
 class UploadView(StrictModel):

@@ -10,31 +10,21 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import re
-import stat
 import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from service.mavlink.connection import DEFAULT_SERIAL_BAUD, Connection, ConnectionStringError
 from service.mavlink.dialect import mavlink, mavutil
 
 __all__ = [
-    "ConnectionStringError", "Heartbeat", "LinkTimeoutError", "MavlinkError", "MavlinkLink",
-    "check_connection_string", "signing_key",
+    "DEFAULT_SERIAL_BAUD", "Connection", "ConnectionStringError", "Heartbeat", "LinkTimeoutError",
+    "MavlinkError", "MavlinkLink", "check_connection_string", "signing_key",
 ]  # fmt: skip
 
-#: pymavlink connection strings this service accepts (udpin/udpout/udp/tcp/tcpin, or a serial
-#: device with an optional ",baud").
-_CONNECTION = re.compile(
-    r"^(?:(?:udpin|udpout|udp|udpbcast|tcp|tcpin):[A-Za-z0-9.\-]+:\d{1,5}"
-    r"|/dev/[A-Za-z0-9_./\-]+(?:,\d{3,7})?|COM\d{1,3}(?:,\d{3,7})?)$"
-)
 GCS_SYSTEM_ID = 255
-#: A telemetry radio's usual rate (SiK radios, ArduPilot's SERIAL1_BAUD default 57).
-DEFAULT_SERIAL_BAUD = 57600
 GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 
@@ -51,42 +41,15 @@ class LinkTimeoutError(MavlinkError):
         self.timeout_s = timeout_s
 
 
-class ConnectionStringError(ValueError):
-    """A connection string pymavlink would not open, or that this service does not allow."""
-
-
 def check_connection_string(connection: str) -> str:
-    """Return ``connection`` if it is a pymavlink connection string of an accepted kind.
+    """Return the normal form of ``connection`` if lowobs opens it (:class:`Connection`).
 
     Raises
     ------
     ConnectionStringError
-        Naming the value and what was expected.
+        Naming the value (cut short) and what was expected; a serial device must exist.
     """
-    if not isinstance(connection, str) or not _CONNECTION.match(connection):
-        raise ConnectionStringError(
-            f"connection: got {connection!r}, expected a pymavlink connection string such as "
-            "'udpin:0.0.0.0:14550', 'udpout:127.0.0.1:14550', 'tcp:127.0.0.1:5760', "
-            "'tcpin:0.0.0.0:5760' or '/dev/ttyUSB0,57600'"
-        )
-    if connection.startswith("/dev/"):
-        device = os.path.realpath(connection.split(",", 1)[0])
-        # pymavlink runs an existing regular file whose path has "/bin/" in it: only a character
-        # device (a serial port, a pty) under /dev is opened.
-        if not device.startswith("/dev/") or not (
-            os.path.exists(device) and stat.S_ISCHR(os.stat(device).st_mode)
-        ):
-            raise ConnectionStringError(
-                f"connection: got {connection!r}, which is not a serial device under /dev "
-                "(expected e.g. '/dev/ttyUSB0,57600' naming a character device that exists)"
-            )
-        return connection
-    port = connection.rsplit(":", 1)[-1]
-    if ":" in connection and not 0 < int(port) < 65536:
-        raise ConnectionStringError(
-            f"connection: got port {port} in {connection!r}, expected 1-65535"
-        )
-    return connection
+    return str(Connection.parse(connection).require_device())
 
 
 def signing_key(passphrase: str) -> bytes:
@@ -144,16 +107,22 @@ class MavlinkLink:
         key: bytes | None = None,
         heartbeat: Heartbeat | None = Heartbeat(),
     ) -> None:
-        self.connection = check_connection_string(connection)
-        device, _, baud = connection.partition(",")  # "/dev/ttyUSB0,57600": pyserial's baud
+        parsed = Connection.parse(connection).require_device()
+        self.connection = str(parsed)
+        # pymavlink gets only what was rebuilt from the parsed form, never the caller's string.
         self._conn: Any = mavutil.mavlink_connection(
-            device if baud else connection,
-            baud=int(baud) if baud else DEFAULT_SERIAL_BAUD,
+            parsed.device if parsed.kind == "serial" else self.connection,
+            baud=parsed.baud,
             source_system=source_system,
             source_component=source_component,
             dialect="ardupilotmega",
             autoreconnect=True,
         )
+        if parsed.kind == "udpout":
+            # A connected UDP socket is bound to the interface that reaches the vehicle (not
+            # 0.0.0.0) and the kernel drops datagrams from any other address: forged replies
+            # sent to the upload's port never reach pymavlink.
+            self._conn.port.connect((parsed.host, parsed.port))
         if isinstance(getattr(self._conn, "clients", None), set):
             # udpin: pymavlink's write() iterates the peers the reading thread adds to.
             self._conn.clients = _SnapshotSet(self._conn.clients)

@@ -17,7 +17,15 @@ from service.mavlink.envelope import read_envelope
 from service.mavlink.geofence import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY
 from service.mavlink.items import MissionItem, Profile, profile_of_autopilot
 from service.mavlink.link import MavlinkError, MavlinkLink
-from service.mavlink.protocol import MissionClient, ProtocolTimeouts, TransferProgress, verify
+from service.mavlink.protocol import (
+    MissionClient,
+    MissionProtocolError,
+    MissionTimeoutError,
+    ProtocolTimeouts,
+    TransferProgress,
+    VerificationError,
+    verify,
+)
 from service.mavlink.speeds import STILL_AIR, read_wind
 
 
@@ -61,6 +69,10 @@ class UploadRequest:
         (:mod:`service.mavlink.envelope`).
     heartbeat_timeout_s
         How long to wait for the vehicle's heartbeat.
+    restore_on_failure
+        Read the mission the vehicle holds before uploading; if the new one then fails to
+        verify, or the transfer times out while the vehicle is still heard, upload the old one
+        back (and verify it). A rejected upload needs nothing: the vehicle keeps its mission.
     """
 
     connection: str
@@ -73,6 +85,8 @@ class UploadRequest:
     wind: bool = True
     key: bytes | None = None
     heartbeat_timeout_s: float = 10.0
+    #: Read the vehicle's mission first, and put it back if the new one fails after replacing it.
+    restore_on_failure: bool = True
     #: Read the vehicle's limits and refuse a plan outside them before anything is uploaded.
     check_envelope: bool = True
     timeouts: ProtocolTimeouts = field(default_factory=ProtocolTimeouts)
@@ -116,6 +130,18 @@ class UploadOutcome:
         }
 
 
+def _restore(client: MissionClient, previous: list[MissionItem], profile: Profile) -> str:
+    """Upload the mission the vehicle held before, verified; return what happened, for the error."""
+    if client.link.silent_for_s() >= client.timeouts.reply_s:
+        return "the vehicle is silent: its mission is unknown, read it back before flying"
+    try:
+        client.upload(previous)
+        verify(client, previous, profile)
+    except MavlinkError as exc:
+        return f"restoring its previous mission ({len(previous)} items) failed too: {exc}"
+    return f"the vehicle's previous mission ({len(previous)} items) was restored"
+
+
 def upload_plan(
     plan: PlanDocument, request: UploadRequest, progress: TransferProgress | None = None
 ) -> UploadOutcome:
@@ -146,11 +172,17 @@ def upload_plan(
             airspeeds = [c.airspeed_m_s for c in conversion.speed_commands]
             read_envelope(link, request.profile).check(plan, airspeeds)
         client = MissionClient(link, request.timeouts)
+        previous = client.download() if request.restore_on_failure else None
         t0 = time.monotonic()
-        report = client.upload(conversion.items, progress)
-        upload_s = time.monotonic() - t0
-        if request.verify:
-            verify(client, conversion.items, request.profile)
+        try:
+            report = client.upload(conversion.items, progress)
+            upload_s = time.monotonic() - t0
+            if request.verify:
+                verify(client, conversion.items, request.profile)
+        except (VerificationError, MissionTimeoutError, MissionProtocolError) as exc:
+            if previous is None:
+                raise
+            raise type(exc)(f"{exc}; {_restore(client, previous, request.profile)}") from exc
         fence: list[MissionItem] = []
         rally: list[MissionItem] = []
         if request.geofence and conversion.geofence is not None:

@@ -25,11 +25,17 @@ def readyz(store: StoreDep, pool: PoolDep) -> JSONResponse:
         store_ok = True
     except Exception:  # any store failure means not ready
         store_ok = False
+    # A store that answers reads can still refuse writes (another process holding its lock):
+    # the pool's own store error says so.
+    store_ok = store_ok and pool.store_error is None
     ok = store_ok and pool.ready
     return JSONResponse(
-        {"status": "ready" if ok else "not ready", "workers": pool.ready, "store": store_ok},
+        {
+            "status": "ready" if ok else "not ready", "workers": pool.ready, "store": store_ok,
+            "store_error": pool.store_error,
+        },
         status_code=200 if ok else 503,
-    )
+    )  # fmt: skip
 
 
 @router.get("/metrics", response_class=PlainTextResponse)

@@ -17,19 +17,22 @@ from service.api.deps import (
 )
 from service.api.schemas import UploadIn, UploadView
 from service.mavlink.upload import UploadRequest
+from service.upload_jobs import VehicleBusyError
 
 router = APIRouter(prefix="/v1/plans/{plan_id}/uploads", tags=["uploads"])
 
 
 def _allowed(body: UploadIn, settings: SettingsDep) -> UploadIn:
     """Return the upload, if its connection is on the allowlist (checked before anything else)."""
-    require_allowed(body.connection, settings)
-    return body
+    return body.model_copy(update={"connection": require_allowed(body.connection, settings)})
 
 
 @router.post(
     "", status_code=202, response_model=UploadView, dependencies=Authorized,
-    responses={403: {"description": "connection not on the allowlist"}},
+    responses={
+        403: {"description": "connection not on the allowlist"},
+        409: {"description": "an upload to this vehicle is in progress (its id in the detail)"},
+    },
 )  # fmt: skip
 def create_upload(
     # Dependencies are solved in order: the allowlist before the plan is even looked up.
@@ -38,6 +41,7 @@ def create_upload(
     plan_id: str,
     response: Response,
     settings: SettingsDep,
+    store: StoreDep,
     uploads: UploadsDep,
 ) -> UploadView:
     """Upload the plan's mission to a vehicle on the allowlist (a job; poll its status)."""
@@ -45,8 +49,14 @@ def create_upload(
         body.connection, body.profile, body.tolerance_m, body.verify, body.start,
         heartbeat_timeout_s=settings.upload_heartbeat_timeout_s, key=settings.signing_key(),
         check_envelope=body.check_envelope, arm=body.arm, geofence=body.geofence, wind=body.wind,
+        restore_on_failure=body.restore_on_failure,
     )  # fmt: skip
-    upload = uploads.submit(plan_id, plan, request)
+    try:
+        upload = uploads.submit(plan_id, plan, request)
+    except VehicleBusyError as exc:
+        running = store.get_upload(exc.upload_id)
+        where = f"/v1/plans/{running.job_id}/uploads/{running.id}" if running else ""
+        raise HTTPException(409, str(exc), headers={"Location": where}) from exc
     response.headers["Location"] = f"/v1/plans/{plan_id}/uploads/{upload.id}"
     return UploadView.of(upload)
 

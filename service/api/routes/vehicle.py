@@ -93,8 +93,7 @@ def delete_vehicle_mission(
 
 
 def _allowed_body(body: CurrentItemIn, settings: SettingsDep) -> CurrentItemIn:
-    require_allowed(body.connection, settings)
-    return body
+    return body.model_copy(update={"connection": require_allowed(body.connection, settings)})
 
 
 @router.put(

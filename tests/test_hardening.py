@@ -1,0 +1,309 @@
+"""Issue 12's attacks, each reproduced: the service must not be talked into them.
+
+Each test is the attack as it was found; it failed before the fix it guards.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import stat
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from fastapi import HTTPException
+from pydantic import ValidationError
+
+from planner.mission import MissionPlan
+from planner.scenario import load_scenario
+from service.api.deps import require_allowed
+from service.jobs import PlanningPool
+from service.mavlink.connection import Connection, ConnectionStringError
+from service.mavlink.conversion import convert_plan
+from service.mavlink.dialect import mavlink
+from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
+from service.mavlink.protocol import VerificationError, compare_missions
+from service.mavlink.upload import UploadRequest, upload_plan
+from service.settings import Settings
+from service.store import FINAL_JOB_STATUSES, SQLiteStore, Store
+from service.upload_jobs import UploadQueue, VehicleBusyError
+from sitl_mock.lossy_link import LossModel, LossyRelay
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+from tests.conftest import free_udp_port
+
+
+def _program(folder: Path) -> tuple[Path, Path]:
+    """An executable whose path has /bin/ in it (pymavlink runs those), and what it would touch."""
+    marker = folder / "ran"
+    program = folder / "x" / "bin" / "pwn"
+    program.parent.mkdir(parents=True)
+    program.write_text(f"#!/bin/sh\ntouch {marker}\n")
+    program.chmod(program.stat().st_mode | stat.S_IXUSR)
+    return program, marker
+
+
+def test_a_connection_string_cannot_run_a_program(tmp_path: Path) -> None:
+    """1: ``/dev/../tmp/x/bin/pwn`` was accepted, and pymavlink executes such a path."""
+    program, marker = _program(tmp_path)
+    attack = f"/dev/..{program}"
+    with pytest.raises(ConnectionStringError, match="not a serial device under /dev"):
+        Connection.parse(attack)
+    with pytest.raises(ConnectionStringError):
+        MavlinkLink(attack)
+    with pytest.raises(ValidationError, match="not a serial device under /dev"):
+        Settings(upload_allowlist=[attack])  # refused at start-up, not only at upload
+    assert not marker.exists()
+
+
+def test_a_regular_file_under_dev_is_not_a_serial_port(tmp_path: Path) -> None:
+    """1: /dev/shm is writable by anyone; a program there stays a file lowobs will not open."""
+    shm = Path("/dev/shm")
+    if not shm.is_dir() or not os.access(shm, os.W_OK):
+        pytest.skip("no writable /dev/shm here")
+    folder = shm / f"lowobs-test-{os.getpid()}"
+    try:
+        program, marker = _program(folder)
+        for check in (Connection.parse, MavlinkLink):
+            with pytest.raises(ConnectionStringError, match="not a serial device"):
+                check(str(program))
+        assert not marker.exists()
+    finally:
+        for path in sorted(folder.rglob("*"), reverse=True):
+            path.unlink() if path.is_file() else path.rmdir()
+        folder.rmdir()
+
+
+@pytest.mark.parametrize(
+    ("given", "normal"),
+    [
+        ("udp:127.0.0.1:14550", "udpin:127.0.0.1:14550"),
+        ("udpout:127.0.0.1:014550", "udpout:127.0.0.1:14550"),
+        ("tcp:Vehicle-1.Local:5760", "tcp:vehicle-1.local:5760"),
+        ("/dev/ttyUSB0", "/dev/ttyUSB0,57600"),
+        ("/dev/./ttyUSB0,115200", "/dev/ttyUSB0,115200"),
+    ],
+)
+def test_connections_have_one_normal_form(given: str, normal: str) -> None:
+    assert str(Connection.parse(given)) == normal
+
+
+@pytest.mark.parametrize(
+    "attack",
+    [
+        "udpout:127.1:14550",  # inet_aton's short form of 127.0.0.1: one address, one spelling
+        "udpout:2130706433:14550",
+        "udpbcast:255.255.255.255:14550",  # a mission broadcast to anyone
+        "udpout:127.0.0.1:0",
+        "udpout:127.0.0.1:65536",
+        "flight.tlog",  # pymavlink would replay a log file as a vehicle
+        "udpout:127.0.0.1:14550 ",
+        "tcp:-bad-:5760",
+    ],
+)
+def test_connection_kinds_lowobs_does_not_support_are_refused(attack: str) -> None:
+    with pytest.raises(ConnectionStringError, match="connection: got"):
+        Connection.parse(attack)
+
+
+def test_the_allowlist_is_compared_in_the_normal_form_and_never_echoes_100_kb() -> None:
+    settings = Settings(upload_allowlist=["udp:127.0.0.1:14550", "udpout:10.0.0.2:14550"])
+    assert settings.upload_allowlist == ["udpin:127.0.0.1:14550", "udpout:10.0.0.2:14550"]
+    assert require_allowed("udpin:127.0.0.1:014550", settings) == "udpin:127.0.0.1:14550"
+    with pytest.raises(HTTPException) as refused:
+        require_allowed("udpout:10.0.0.3:14550", settings)
+    assert refused.value.status_code == 403
+    with pytest.raises(HTTPException) as long:
+        require_allowed("udpout:" + "a" * 100_000 + ":14550", settings)
+    assert long.value.status_code == 422 and len(str(long.value.detail)) < 400
+    assert "(100013 chars)" in str(long.value.detail)
+
+
+def test_forged_replies_from_another_address_are_not_believed() -> None:
+    """2: an upload to an address where nothing listens took a forger's HEARTBEAT for the vehicle.
+
+    The forger sends a vehicle's HEARTBEAT to the upload's own port, from another socket on the
+    same host; the link must keep waiting for the address it dialled.
+    """
+    silent = free_udp_port()  # nothing listens there
+    with MavlinkLink(f"udpout:127.0.0.1:{silent}") as link:
+        own_port = link._conn.port.getsockname()[1]
+        assert link._conn.port.getsockname()[0] == "127.0.0.1"  # bound to loopback, not 0.0.0.0
+        vehicle = Heartbeat(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+        stop = threading.Event()
+        with MavlinkLink(f"udpout:127.0.0.1:{own_port}", source_system=1, source_component=1,
+                         heartbeat=vehicle) as forger:  # fmt: skip
+
+            def forge() -> None:
+                while not stop.wait(0.05):
+                    forger.send("heartbeat", vehicle.mav_type, vehicle.autopilot, 0, 0, 0)
+
+            thread = threading.Thread(target=forge, daemon=True)
+            thread.start()
+            try:
+                with pytest.raises(LinkTimeoutError, match=r"no HEARTBEAT within 1\.5 s"):
+                    link.wait_heartbeat(1.5)
+            finally:
+                stop.set()
+                thread.join()
+
+
+def test_two_uploads_to_one_vehicle_are_one_at_a_time(
+    fig7_plan: MissionPlan, fig8_plan: MissionPlan, tmp_path: Path
+) -> None:
+    """3: two uploads at once left the vehicle holding a blend (28 fig7 + 7 fig8 items).
+
+    Eight submissions to one vehicle at the same instant: one is taken, seven are refused with
+    its id, and the vehicle holds exactly the one taken.
+    """
+    port = free_udp_port()
+    connection = f"udpout:127.0.0.1:{port}"
+    store = SQLiteStore(tmp_path / "store.sqlite3")
+    queue = UploadQueue(store)
+    job = store.create_job({})
+    plans = [fig7_plan.to_document(), fig8_plan.to_document()] * 4
+    barrier = threading.Barrier(len(plans))
+    taken: list[tuple[str, int]] = []
+    refused: list[VehicleBusyError] = []
+
+    def submit(index: int) -> None:
+        barrier.wait()
+        try:
+            upload = queue.submit(job.id, plans[index], UploadRequest(connection, verify=True))
+            taken.append((upload.id, index))
+        except VehicleBusyError as exc:
+            refused.append(exc)
+
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig()) as vehicle:
+        threads = [threading.Thread(target=submit, args=(i,)) for i in range(len(plans))]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert len(taken) == 1 and len(refused) == len(plans) - 1
+        upload_id, index = taken[0]
+        assert {exc.upload_id for exc in refused} == {upload_id}
+        deadline = time.monotonic() + 60
+        while queue.active_upload(connection) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        record = store.get_upload(upload_id)
+        assert record is not None and record.status == "succeeded", record
+        expected = convert_plan(plans[index]).items
+        assert compare_missions(expected, vehicle.mission) == []  # as stored, not read back
+    queue.shutdown()
+
+
+def _change_item_once(seq: int) -> Callable[[bytes], bytes]:
+    """A relay's tamper: the first MISSION_ITEM_INT ``seq`` arrives 50 m higher, CRC made good."""
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    done = threading.Event()
+
+    def tamper(data: bytes) -> bytes:
+        messages = parser.parse_buffer(data) or []
+        if done.is_set() or len(messages) != 1 or messages[0].get_type() != "MISSION_ITEM_INT":
+            return data
+        message = messages[0]
+        if int(message.seq) != seq:
+            return data
+        done.set()
+        message.z += 50.0
+        encoder = mavlink.MAVLink(
+            None, srcSystem=message.get_srcSystem(), srcComponent=message.get_srcComponent()
+        )
+        return bytes(message.pack(encoder))
+
+    return tamper
+
+
+def test_a_mission_that_fails_to_verify_gives_the_vehicle_its_old_one_back(
+    fig7_plan: MissionPlan, fig8_plan: MissionPlan
+) -> None:
+    """3: with verify on, a failed upload had already replaced the vehicle's mission."""
+    port = free_udp_port()
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig()) as vehicle,
+        LossyRelay(port, LossModel(0.0, 0.0, 0.0), tamper=_change_item_once(3)) as relay,
+    ):
+        first = upload_plan(fig7_plan.to_document(), UploadRequest(f"udpout:127.0.0.1:{port}"))
+        held = list(vehicle.mission)
+        request = UploadRequest(f"udpout:127.0.0.1:{relay.listen_port}", geofence=False)
+        with pytest.raises(VerificationError, match=r"previous mission \(\d+ items\) was restored"):
+            upload_plan(fig8_plan.to_document(), request)
+        assert compare_missions(held, vehicle.mission, "ardupilot") == []
+        assert len(held) == first.items
+
+
+def _wait(condition: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+@pytest.fixture(scope="module")
+def pool_store(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[PlanningPool, Store]]:
+    """One planning pool (1 worker, 3 s limit) on its own SQLite store, for the pool's attacks."""
+    store = SQLiteStore(tmp_path_factory.mktemp("pool") / "lowobs.sqlite3")
+    pool = PlanningPool(store, workers=1, queue_size=4, time_limit_s=3.0)
+    pool.start()
+    try:
+        yield pool, store
+    finally:
+        pool.shutdown()
+
+
+def _job(pool: PlanningPool, store: Store, name: str) -> str:
+    job = store.create_job(load_scenario(name).model_dump(mode="json"))
+    pool.submit(job.id)
+    return job.id
+
+
+def _status(store: Store, job_id: str) -> str:
+    job = store.get_job(job_id)
+    return job.status if job else "missing"
+
+
+def test_a_locked_store_pauses_planning_and_readiness_says_so(
+    pool_store: tuple[PlanningPool, Store],
+) -> None:
+    """4: another process holding SQLite's write lock killed the pool's thread for good.
+
+    Here the lock is held for 8 s (longer than SQLite's 5 s busy timeout) while a job runs: the
+    pool reports the store error (``/readyz`` 503), keeps its thread, and when the lock goes the
+    job finishes and the next one is planned.
+    """
+    pool, store = pool_store
+    assert isinstance(store, SQLiteStore)
+    first = _job(pool, store, "fig7")
+    assert _wait(lambda: _status(store, first) == "running", 60)
+    locker = sqlite3.connect(store.path, isolation_level=None, timeout=0)
+    try:
+        locker.execute("BEGIN EXCLUSIVE")
+        assert _wait(lambda: pool.store_error is not None, 30), "no store error seen"
+        assert not pool.ready and pool._thread.is_alive()
+        time.sleep(2.0)
+        assert pool._thread.is_alive()
+    finally:
+        locker.rollback()
+        locker.close()
+    assert _wait(lambda: _status(store, first) == "succeeded", 60), _status(store, first)
+    assert pool.store_error is None and pool.ready
+    second = _job(pool, store, "fig7")
+    assert _wait(lambda: _status(store, second) == "succeeded", 60), _status(store, second)
+
+
+def test_a_job_past_its_time_limit_is_timed_out_not_cancelled(
+    pool_store: tuple[PlanningPool, Store],
+) -> None:
+    """10: a job that ran past the limit was reported 'cancelled', as if a person had."""
+    pool, store = pool_store
+    job_id = _job(pool, store, "fig9")  # about 6 s of solves against the 3 s limit
+    assert _wait(lambda: _status(store, job_id) in FINAL_JOB_STATUSES, 60)
+    job = store.get_job(job_id)
+    assert job is not None and job.status == "timed_out", job
+    assert job.error is not None and "time limit of 3 s exceeded" in job.error

@@ -158,7 +158,7 @@ def _upload(args: argparse.Namespace) -> int:
             connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
             verify=args.verify, start=args.start, arm=args.arm, geofence=args.geofence,
             wind=args.wind, key=_signing_key(args.signing_passphrase),
-            restore_on_failure=args.restore,
+            restore_on_failure=args.restore, restart=args.restart,
             check_envelope=args.envelope_check,
         )  # fmt: skip
         with tqdm(desc="uploading", unit="item") as bar:
@@ -416,6 +416,10 @@ def build_parser() -> argparse.ArgumentParser:
     upload.add_argument("--tolerance-m", type=float, default=100.0, help="decimation tolerance")
     upload.add_argument("--verify", action="store_true", help="read the mission back and compare")
     upload.add_argument("--start", action="store_true", help="start the mission after upload")
+    upload.add_argument(
+        "--restart", action="store_true",
+        help="with --start: restart the mission of a vehicle already flying one (else refused)",
+    )  # fmt: skip
     upload.add_argument(
         "--arm", action="store_true",
         help="arm the vehicle after the start (a mission that takes off needs it)",

@@ -79,7 +79,7 @@ class UploadQueue:
                 "verify": request.verify, "start": request.start,
                 "tolerance_m": request.tolerance_m, "check_envelope": request.check_envelope,
                 "arm": request.arm, "geofence": request.geofence, "wind": request.wind,
-                "restore_on_failure": request.restore_on_failure,
+                "restore_on_failure": request.restore_on_failure, "restart": request.restart,
             },
         )  # fmt: skip
 

@@ -26,7 +26,7 @@ from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
 from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import VerificationError, compare_missions
-from service.mavlink.upload import UploadRequest, upload_plan
+from service.mavlink.upload import MissionActiveError, UploadRequest, upload_plan
 from service.settings import Settings
 from service.store import FINAL_JOB_STATUSES, SQLiteStore, Store
 from service.upload_jobs import UploadQueue, VehicleBusyError
@@ -307,3 +307,22 @@ def test_a_job_past_its_time_limit_is_timed_out_not_cancelled(
     job = store.get_job(job_id)
     assert job is not None and job.status == "timed_out", job
     assert job.error is not None and "time limit of 3 s exceeded" in job.error
+
+
+def test_an_upload_with_start_does_not_restart_a_mission_in_flight(
+    fig7_plan: MissionPlan,
+) -> None:
+    """5: ``start: true`` sent a vehicle flying its mission at seq 11 back to the first item."""
+    port = free_udp_port()
+    connection = f"udpout:127.0.0.1:{port}"
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig(time_scale=50.0)) as vehicle:
+        plan = fig7_plan.to_document()
+        upload_plan(plan, UploadRequest(connection, start=True))
+        assert _wait(lambda: vehicle.current >= 4, 30)  # flying, some items along
+        held = list(vehicle.mission)
+        with pytest.raises(MissionActiveError, match="mode AUTO"):
+            upload_plan(plan, UploadRequest(connection, start=True))
+        assert vehicle.mission == held and vehicle.current >= 4  # nothing was sent
+        # An explicit restart is allowed.
+        upload_plan(plan, UploadRequest(connection, start=True, restart=True))
+        assert _wait(lambda: vehicle.current <= 3, 5)

@@ -53,6 +53,8 @@ class UploadIn(StrictModel):
     profile: Profile = "ardupilot"
     verify: bool = True
     start: bool = False
+    #: With start: restart the mission of a vehicle already flying one (refused otherwise).
+    restart: bool = False
     tolerance_m: Annotated[float, Field(gt=0, le=10_000)] = 100.0
     #: Refuse a plan outside the vehicle's airspeed and roll limits (read from it first).
     check_envelope: bool = True

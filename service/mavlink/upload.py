@@ -13,6 +13,7 @@ from service.mavlink.conversion import (
     convert_plan,
     require_flyable,
 )
+from service.mavlink.dialect import mavlink, mavutil
 from service.mavlink.envelope import read_envelope
 from service.mavlink.geofence import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY
 from service.mavlink.items import MissionItem, Profile, profile_of_autopilot
@@ -40,6 +41,22 @@ class ProfileMismatchError(MavlinkError):
         self.profile, self.detected = profile, detected
 
 
+#: pymavlink's names of the modes in which a vehicle flies its mission (ArduPilot, PX4).
+MISSION_MODES = frozenset({"AUTO", "MISSION"})
+
+
+class MissionActiveError(MavlinkError):
+    """An upload with ``start`` to a vehicle already flying a mission, without ``restart``."""
+
+    def __init__(self, mode: str) -> None:
+        super().__init__(
+            f"start: the vehicle is armed and flying its mission (mode {mode}); starting would "
+            "send it back to the first item. Upload without start to change the mission in "
+            "flight, or ask for restart to start it over"
+        )
+        self.mode = mode
+
+
 @dataclass(frozen=True)
 class UploadRequest:
     """Where and how to upload.
@@ -53,7 +70,11 @@ class UploadRequest:
     verify
         Read the mission back and compare.
     start
-        Set the first item current and send MAV_CMD_MISSION_START (only when asked).
+        Set the first item current and send MAV_CMD_MISSION_START (only when asked). Refused,
+        before anything is sent, when the vehicle is already armed in its mission mode, unless
+        ``restart`` is set too.
+    restart
+        Let ``start`` restart a mission the vehicle is flying.
     arm
         After the start, arm the vehicle (retrying while its pre-arm checks refuse): what a
         mission that takes off needs. Never done unless asked.
@@ -80,6 +101,7 @@ class UploadRequest:
     tolerance_m: float = 100.0
     verify: bool = True
     start: bool = False
+    restart: bool = False
     arm: bool = False
     geofence: bool = True
     wind: bool = True
@@ -163,6 +185,10 @@ def upload_plan(
         detected = profile_of_autopilot(heartbeat.autopilot)
         if detected is not None and detected != request.profile:
             raise ProfileMismatchError(request.profile, detected, int(heartbeat.autopilot))
+        mode = mavutil.mode_string_v10(heartbeat)
+        armed = bool(heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        if request.start and not request.restart and armed and mode in MISSION_MODES:
+            raise MissionActiveError(mode)
         wind = read_wind(link, request.profile) if request.wind else STILL_AIR
         conversion = convert_plan(
             plan,

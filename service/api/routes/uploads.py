@@ -49,7 +49,7 @@ def create_upload(
         body.connection, body.profile, body.tolerance_m, body.verify, body.start,
         heartbeat_timeout_s=settings.upload_heartbeat_timeout_s, key=settings.signing_key(),
         check_envelope=body.check_envelope, arm=body.arm, geofence=body.geofence, wind=body.wind,
-        restore_on_failure=body.restore_on_failure,
+        restore_on_failure=body.restore_on_failure, restart=body.restart,
     )  # fmt: skip
     try:
         upload = uploads.submit(plan_id, plan, request)

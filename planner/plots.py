@@ -16,6 +16,7 @@ from matplotlib.patches import Circle
 
 from planner.evaluation import FlightMetrics, detection_profile, score_track
 from planner.mission import MissionPlan
+from planner.rendering import rendered
 from planner.scenario import Scenario
 from planner.track import TrackSamples, resample_polyline
 
@@ -59,6 +60,7 @@ def plot_mission(plan: MissionPlan, path: Path) -> Path:
     return plot_flight(plan.scenario, plan.samples, path, plan.metrics, plan.straight_line_metrics)
 
 
+@rendered
 def plot_flight(
     scenario: Scenario,
     samples: TrackSamples,

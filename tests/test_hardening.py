@@ -13,11 +13,13 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import matplotlib.image
 import pytest
 from fastapi import HTTPException
 from pydantic import ValidationError
 
 from planner.mission import MissionPlan
+from planner.plots import plot_flight
 from planner.scenario import load_scenario
 from service.api.deps import require_allowed
 from service.jobs import PlanningPool
@@ -326,3 +328,39 @@ def test_an_upload_with_start_does_not_restart_a_mission_in_flight(
         # An explicit restart is allowed.
         upload_plan(plan, UploadRequest(connection, start=True, restart=True))
         assert _wait(lambda: vehicle.current <= 3, 5)
+
+
+def test_pictures_drawn_at_once_from_many_threads_all_come_out(
+    fig8_plan: MissionPlan, tmp_path: Path
+) -> None:
+    """6: 4 clients x 3 PNG exports at once: 6 of 12 failed (matplotlib is not thread-safe).
+
+    And a radar named ``$\\frac$`` failed every time (mathtext). Twelve drawings from four
+    threads, that radar among the labels: twelve whole PNGs.
+    """
+    radars = [fig8_plan.scenario.radars[0].model_copy(update={"name": "$\\frac$"})]
+    scenario = fig8_plan.scenario.model_copy(
+        update={"radars": radars + fig8_plan.scenario.radars[1:]}
+    )
+    errors: list[BaseException] = []
+    barrier = threading.Barrier(4)
+
+    def draw(client: int) -> None:
+        barrier.wait()
+        for k in range(3):
+            try:
+                plot_flight(scenario, fig8_plan.samples, tmp_path / f"{client}-{k}.png")
+            except BaseException as exc:
+                errors.append(exc)
+
+    threads = [threading.Thread(target=draw, args=(c,)) for c in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert errors == []
+    pictures = sorted(tmp_path.glob("*.png"))
+    assert len(pictures) == 12
+    for picture in pictures:
+        image = matplotlib.image.imread(picture)
+        assert image.shape[0] > 500 and image.shape[1] > 500

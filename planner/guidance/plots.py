@@ -12,6 +12,7 @@ import numpy as np
 
 from planner.guidance import GUIDANCE_NAMES, load_guidance
 from planner.guidance.base import SIGNATURE_MAX, SIGNATURE_MIN
+from planner.rendering import rendered
 from planner.tables import load_detection_table, load_signature_table
 
 
@@ -20,6 +21,7 @@ def _log10s(values: np.ndarray) -> np.ndarray:
     return out
 
 
+@rendered
 def plot_surfaces(name: str, path: Path) -> Path:
     """Plot s(azimuth, elevation) and PD(log10 s, range) surfaces with the table entries marked."""
     model = load_guidance(name)
@@ -56,6 +58,7 @@ def plot_surfaces(name: str, path: Path) -> Path:
     return path
 
 
+@rendered
 def plot_signature_jumps(path: Path, names: tuple[str, ...] = GUIDANCE_NAMES) -> Path:
     """log10 s against azimuth through the 30/31 and 159/160 deg jumps, at three elevations."""
     fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharey="row")
@@ -91,6 +94,7 @@ def plot_signature_jumps(path: Path, names: tuple[str, ...] = GUIDANCE_NAMES) ->
     return path
 
 
+@rendered
 def plot_pd_curves(path: Path, names: tuple[str, ...] = GUIDANCE_NAMES) -> Path:
     """PD against slant range for every Table 2 row, one panel per model."""
     table = load_detection_table()

@@ -7,6 +7,7 @@ Unknown fields are rejected everywhere, and every error names its field and the 
 from __future__ import annotations
 
 import json
+import math
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
@@ -170,6 +171,9 @@ class SolverOptions(StrictModel):
             raise ValueError(
                 f"solver.ipopt: got option(s) {unknown}, expected only {sorted(IPOPT_OPTIONS)}"
             )
+        for name, option in value.items():
+            if isinstance(option, float) and not math.isfinite(option):
+                raise ValueError(f"solver.ipopt.{name}: got {option}, expected a finite number")
         return value
 
     @model_validator(mode="after")

@@ -16,7 +16,8 @@ import multiprocessing.connection as mpc
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,6 +127,8 @@ class PlanningPool:
         self._recent_s: deque[float] = deque(maxlen=20)
         #: The store error the pool is riding out, or None (``/readyz`` reports it).
         self.store_error: str | None = None
+        #: Places held by :meth:`admission` for jobs being stored.
+        self._reserved = 0
 
     # -- lifecycle -------------------------------------------------------------------------------
     def _spawn(self) -> _Worker:
@@ -198,12 +201,33 @@ class PlanningPool:
         with self._lock:
             return len(self._queue), sum(w.job_id is not None for w in self._workers)
 
-    def admit(self) -> None:
-        """Raise :class:`QueueFullError` when no job can be accepted now."""
-        queued, running = self.depth()
-        if queued >= self.queue_size + (self.n_workers - running):
-            typical = sorted(self._recent_s)[len(self._recent_s) // 2] if self._recent_s else 5.0
-            raise QueueFullError(max(1, round(typical * (queued + 1) / self.n_workers)))
+    @contextmanager
+    def admission(self) -> Iterator[None]:
+        """Hold a place in the queue while the caller stores its job, then :meth:`submit` it.
+
+        The check and the claim are one step under the pool's lock, so simultaneous requests
+        cannot all see room (60 at once against a queue of 2 admitted 15 when they were two
+        steps). The place is released when the block ends; a submitted job holds its own.
+
+        Raises
+        ------
+        QueueFullError
+            When no job can be accepted now.
+        """
+        with self._lock:
+            queued = len(self._queue) + self._reserved
+            running = sum(w.job_id is not None for w in self._workers)
+            idle = (len(self._workers) or self.n_workers) - running
+            if queued >= self.queue_size + idle:
+                recent = sorted(self._recent_s)
+                typical = recent[len(recent) // 2] if recent else 5.0
+                raise QueueFullError(max(1, round(typical * (queued + 1) / self.n_workers)))
+            self._reserved += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._reserved -= 1
 
     def submit(self, job_id: str) -> None:
         """Queue a job the store already holds as queued."""

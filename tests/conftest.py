@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
 import socket
 import subprocess
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 
@@ -146,3 +148,27 @@ def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPla
     finally:
         stop_process(proc, timeout_s=10)
         log.close()
+
+
+class InProcessClient:
+    """A synchronous face on an ``httpx.AsyncClient`` bound to the app, in one event loop."""
+
+    def __init__(self, app: Any) -> None:
+        self.runner = asyncio.Runner()
+        self.app = app
+        self.client = httpx.AsyncClient(
+            transport=httpx.ASGITransport(app=app), base_url="http://lowobs.test"
+        )
+        self._lifespan = app.router.lifespan_context(app)
+        self.runner.run(self._lifespan.__aenter__())
+
+    def request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        """Send one request and return its response."""
+        response: httpx.Response = self.runner.run(self.client.request(method, path, **kwargs))
+        return response
+
+    def close(self) -> None:
+        """Run the lifespan's shutdown and close the loop."""
+        self.runner.run(self._lifespan.__aexit__(None, None, None))
+        self.runner.run(self.client.aclose())
+        self.runner.close()

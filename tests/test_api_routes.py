@@ -6,14 +6,12 @@ behaviour: restarts, signals, the access log).
 
 from __future__ import annotations
 
-import asyncio
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from tempfile import NamedTemporaryFile
 from typing import Any
 
-import httpx
 import pytest
 from pydantic import SecretStr
 from pymavlink import mavwp
@@ -22,34 +20,10 @@ from planner.scenario import load_scenario
 from service.api.app import create_app
 from service.settings import Settings
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import free_udp_port
+from tests.conftest import InProcessClient, free_udp_port
 
 TOKEN = "in-process-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-class InProcessClient:
-    """A synchronous face on an ``httpx.AsyncClient`` bound to the app, in one event loop."""
-
-    def __init__(self, app: Any) -> None:
-        self.runner = asyncio.Runner()
-        self.app = app
-        self.client = httpx.AsyncClient(
-            transport=httpx.ASGITransport(app=app), base_url="http://lowobs.test"
-        )
-        self._lifespan = app.router.lifespan_context(app)
-        self.runner.run(self._lifespan.__aenter__())
-
-    def request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
-        """Send one request and return its response."""
-        response: httpx.Response = self.runner.run(self.client.request(method, path, **kwargs))
-        return response
-
-    def close(self) -> None:
-        """Run the lifespan's shutdown and close the loop."""
-        self.runner.run(self._lifespan.__aexit__(None, None, None))
-        self.runner.run(self.client.aclose())
-        self.runner.close()
 
 
 @pytest.fixture(scope="module")

@@ -16,13 +16,14 @@ from pathlib import Path
 import matplotlib.image
 import pytest
 from fastapi import HTTPException
-from pydantic import ValidationError
+from pydantic import SecretStr, ValidationError
 
 from planner.mission import MissionPlan
 from planner.plots import plot_flight
-from planner.scenario import load_scenario
+from planner.scenario import Scenario, load_scenario
+from service.api.app import create_app
 from service.api.deps import require_allowed
-from service.jobs import PlanningPool
+from service.jobs import PlanningPool, QueueFullError
 from service.mavlink.connection import Connection, ConnectionStringError
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
@@ -34,7 +35,7 @@ from service.store import FINAL_JOB_STATUSES, SQLiteStore, Store
 from service.upload_jobs import UploadQueue, VehicleBusyError
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import free_udp_port
+from tests.conftest import InProcessClient, free_udp_port
 
 
 def _program(folder: Path) -> tuple[Path, Path]:
@@ -364,3 +365,70 @@ def test_pictures_drawn_at_once_from_many_threads_all_come_out(
     for picture in pictures:
         image = matplotlib.image.imread(picture)
         assert image.shape[0] > 500 and image.shape[1] > 500
+
+
+TOKEN = "hardening-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[InProcessClient]:
+    settings = Settings(
+        api_token=SecretStr(TOKEN), data_dir=tmp_path_factory.mktemp("api"), workers=1,
+        queue_size=2, upload_allowlist=["udpout:127.0.0.1:9"],
+    )  # fmt: skip
+    client = InProcessClient(create_app(settings))
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+@pytest.mark.parametrize("number", ["NaN", "Infinity", "-Infinity", "1e400"])
+def test_numbers_json_cannot_hold_are_a_422_naming_them(api: InProcessClient, number: str) -> None:
+    """7: NaN, Infinity or 1e400 in a body gave a 500 while the 422 was written."""
+    scenario = load_scenario("fig7").model_dump_json()
+    body = scenario.replace('"altitude_km":12.0', f'"altitude_km":{number}')
+    assert body != scenario
+    headers = {**AUTH, "Content-Type": "application/json"}
+    answer = api.request("POST", "/v1/plans", content=body, headers=headers)
+    assert answer.status_code == 422, answer.text
+    assert answer.json()["detail"].startswith(f"body: got {number}")
+    ipopt = scenario.replace('"ipopt":{}', f'"ipopt":{{"tol":{number}}}')
+    assert api.request("POST", "/v1/plans", content=ipopt, headers=headers).status_code == 422
+
+
+def test_non_finite_ipopt_options_are_refused_by_the_model() -> None:
+    """14: NaN and Inf IPOPT options were accepted, and read back as null."""
+    document = load_scenario("fig7").model_dump(mode="json")
+    document["solver"]["ipopt"] = {"tol": float("nan")}
+    with pytest.raises(ValidationError, match=r"solver\.ipopt\.tol: got nan, expected a finite"):
+        Scenario.model_validate(document)
+
+
+def test_admission_is_one_step_under_simultaneous_requests(tmp_path: Path) -> None:
+    """9: 60 simultaneous POSTs against a queue of 2 and 1 worker admitted 15 in one round."""
+    store = SQLiteStore(tmp_path / "lowobs.sqlite3")
+    pool = PlanningPool(store, workers=1, queue_size=2, time_limit_s=60.0)  # not started: idle
+    barrier = threading.Barrier(60)
+    admitted: list[str] = []
+    refused: list[QueueFullError] = []
+
+    def post() -> None:
+        barrier.wait()
+        try:
+            with pool.admission():
+                job = store.create_job({})
+                pool.submit(job.id)
+                admitted.append(job.id)
+        except QueueFullError as exc:
+            refused.append(exc)
+
+    threads = [threading.Thread(target=post) for _ in range(60)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    # Room for 2 queued and 1 for the idle worker: 3, and only 3.
+    assert len(admitted) == 3 and len(refused) == 57
+    assert pool.depth() == (3, 0)

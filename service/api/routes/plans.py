@@ -10,10 +10,11 @@ from fastapi import APIRouter, Body, HTTPException, Response
 from planner.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from service.api.deps import Authorized, JobDep, MetricsDep, PoolDep, StoreDep
 from service.api.schemas import JobCreated, JobView
+from service.api.strict_json import StrictJSONRoute
 from service.store import FINAL_JOB_STATUSES
 
 log = logging.getLogger("lowobs.api")
-router = APIRouter(prefix="/v1/plans", tags=["plans"])
+router = APIRouter(prefix="/v1/plans", tags=["plans"], route_class=StrictJSONRoute)
 
 _EXAMPLES = {
     name: {"summary": f"the paper's {name} experiment", "value": load_scenario(name).model_dump()}
@@ -33,9 +34,9 @@ def create_plan(
     metrics: MetricsDep,
 ) -> JobCreated:
     """Queue a planning job for the scenario document (the same one `lowobs plan` reads)."""
-    pool.admit()  # QueueFullError -> 429 (the app's handler)
-    job = store.create_job(scenario.model_dump(mode="json"))
-    pool.submit(job.id)
+    with pool.admission():  # QueueFullError -> 429 (the app's handler)
+        job = store.create_job(scenario.model_dump(mode="json"))
+        pool.submit(job.id)
     metrics.queue_depth.set(pool.depth()[0])
     location = f"/v1/plans/{job.id}"
     response.headers["Location"] = location

@@ -7,9 +7,10 @@ from fastapi import APIRouter, HTTPException
 from planner.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from service.api.deps import Authorized
 from service.api.schemas import ScenarioImportIn, ScenarioImportView
+from service.api.strict_json import StrictJSONRoute
 from service.mavlink.route_import import RouteImportError, import_scenario
 
-router = APIRouter(prefix="/v1/scenarios", tags=["scenarios"])
+router = APIRouter(prefix="/v1/scenarios", tags=["scenarios"], route_class=StrictJSONRoute)
 
 
 def _builtin(name: str, field: str = "name") -> Scenario:

@@ -16,10 +16,13 @@ from service.api.deps import (
     require_allowed,
 )
 from service.api.schemas import UploadIn, UploadView
+from service.api.strict_json import StrictJSONRoute
 from service.mavlink.upload import UploadRequest
 from service.upload_jobs import VehicleBusyError
 
-router = APIRouter(prefix="/v1/plans/{plan_id}/uploads", tags=["uploads"])
+router = APIRouter(
+    prefix="/v1/plans/{plan_id}/uploads", tags=["uploads"], route_class=StrictJSONRoute
+)
 
 
 def _allowed(body: UploadIn, settings: SettingsDep) -> UploadIn:

@@ -16,6 +16,7 @@ from fastapi import APIRouter, Depends, HTTPException, Response
 
 from service.api.deps import AllowedConnection, Authorized, SettingsDep, require_allowed
 from service.api.schemas import CurrentItemIn, CurrentItemView, VehicleMissionView
+from service.api.strict_json import StrictJSONRoute
 from service.mavlink.files import to_wpl
 from service.mavlink.link import LinkTimeoutError, MavlinkError
 from service.mavlink.protocol import MissionTimeoutError
@@ -29,7 +30,7 @@ from service.mavlink.vehicle import (
     vehicle_state,
 )
 
-router = APIRouter(prefix="/v1/vehicle", tags=["vehicle"])
+router = APIRouter(prefix="/v1/vehicle", tags=["vehicle"], route_class=StrictJSONRoute)
 MissionType = Literal["mission", "fence", "rally"]
 _ERRORS: dict[int | str, dict[str, Any]] = {
     502: {"description": "the vehicle refused or answered out of protocol"},

@@ -178,6 +178,12 @@ class SolverOptions(StrictModel):
 
     @model_validator(mode="after")
     def _smoothness_below_order(self) -> SolverOptions:
+        if self.smoothness < 2:
+            raise ValueError(
+                f"solver.smoothness: got {self.smoothness}, expected >= 2: the transcription "
+                "takes second derivatives of the flat outputs (turn rate, curvature), which a "
+                "spline that is only continuous at its knots does not have"
+            )
         if self.smoothness >= self.order:
             raise ValueError(
                 f"solver.smoothness: got {self.smoothness}, expected less than order = {self.order}"
@@ -218,6 +224,11 @@ class Scenario(StrictModel):
                     f"route[{i}]: got the same point as route[{i - 1}] "
                     f"({b.north_km}, {b.east_km}), expected consecutive points to differ"
                 )
+        if self.temporal.enabled and not self.radars:
+            raise ValueError(
+                "temporal.enabled: got true, no radar; expected at least one radar: the "
+                "observability events alternate high- and low-PND periods inside radar zones"
+            )
         objective, vehicle = self.objective, self.vehicle
         if objective.kind == "paper":
             bound = objective.time_weight + objective.speed_weight * vehicle.speed_min_km_s**2

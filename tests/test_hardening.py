@@ -12,6 +12,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import matplotlib.image
 import pytest
@@ -432,3 +433,28 @@ def test_admission_is_one_step_under_simultaneous_requests(tmp_path: Path) -> No
     # Room for 2 queued and 1 for the idle worker: 3, and only 3.
     assert len(admitted) == 3 and len(refused) == 57
     assert pool.depth() == (3, 0)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (
+            {"radars": [], "temporal": {"enabled": True}},
+            r"temporal\.enabled: got true, no radar",
+        ),
+        (
+            {"solver": {"order": 8, "smoothness": 1}},
+            r"solver\.smoothness: got 1, expected >= 2",
+        ),
+    ],
+)
+def test_scenarios_the_transcription_would_reject_are_refused_naming_the_field(
+    change: dict[str, Any], message: str
+) -> None:
+    """13: these passed validation and failed in the job ("operands could not be broadcast",
+    "internal repeated knots"); a fuzz of 40 seeded solver settings found no other."""
+    document = load_scenario("fig7").model_dump(mode="json")
+    for key, value in change.items():
+        document[key] = {**document[key], **value} if isinstance(value, dict) else value
+    with pytest.raises(ValidationError, match=message):
+        Scenario.model_validate(document)

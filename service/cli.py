@@ -331,7 +331,15 @@ def _serve(args: argparse.Namespace) -> int:
         settings = settings.model_copy(
             update={"upload_allowlist": [*settings.upload_allowlist, demo]}
         )
-    app = create_app(settings)
+    from service.store import StoreIntegrityError
+
+    try:
+        app = create_app(settings)
+    except StoreIntegrityError as exc:
+        print(f"lowobs serve: {exc}", file=sys.stderr)
+        if vehicle is not None:
+            vehicle.stop()
+        return 2
     print(_serve_banner(f"http://{args.host}:{port}", settings, args.demo_vehicle), flush=True)
     try:
         uvicorn.run(app, host=args.host, port=port, log_level="warning")

@@ -44,6 +44,9 @@ class Settings(PlannerSettings):
         MAVLink 2 signing passphrase of every link to a vehicle: the API's uploads and vehicle
         verbs, ``lowobs upload``, ``lowobs mission ...`` and ``lowobs mock-vehicle``
         (``LOWOBS_SIGNING_PASSPHRASE``; a command-line option wins).
+    new_store
+        Start an empty store although the data directory's marker says one lived there
+        (``LOWOBS_NEW_STORE``): without it a deleted or emptied database stops the start-up.
     log_level
         Level of the JSON logs.
     """
@@ -62,6 +65,7 @@ class Settings(PlannerSettings):
     port: Annotated[int, Field(ge=1, le=65535)] = 8080
     signing_passphrase: SecretStr | None = None
     log_level: str = "INFO"
+    new_store: bool = False
 
     def signing_key(self) -> bytes | None:
         """Return the MAVLink 2 signing key of :attr:`signing_passphrase` (None if unset)."""

@@ -40,6 +40,8 @@ class JobRecord:
     progress: dict[str, Any] = field(default_factory=dict)
     result: dict[str, Any] | None = None
     error: str | None = None
+    #: The solver's own output during the job (its last 64 KiB), never the service's log.
+    solver_output: str | None = None
 
 
 @dataclass
@@ -98,7 +100,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     finished_at REAL,
     progress TEXT NOT NULL DEFAULT '{}',
     result TEXT,
-    error TEXT
+    error TEXT,
+    solver_output TEXT
 );
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status, created_at);
 CREATE TABLE IF NOT EXISTS uploads (
@@ -112,11 +115,28 @@ CREATE TABLE IF NOT EXISTS uploads (
     error TEXT
 );
 CREATE INDEX IF NOT EXISTS uploads_job ON uploads(job_id, created_at);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
+#: PRAGMA user_version of the schema above. 1: before the version was kept (no meta table, no
+#: solver_output); each step of :data:`_MIGRATIONS` takes a store one version up.
+SCHEMA_VERSION = 2
+_MIGRATIONS = {
+    1: "ALTER TABLE jobs ADD COLUMN solver_output TEXT;"
+    "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);",
+}
+#: Beside the database: the id of the store this data directory holds. A marker without its
+#: database (deleted, emptied) means the store was lost, not that this is a first start.
+MARKER_NAME = "lowobs.store-id"
+
+
+class StoreIntegrityError(RuntimeError):
+    """The store on disk is missing, emptied, damaged, foreign or from a newer lowobs."""
+
+
 _JSON_FIELDS = {"scenario", "progress", "result", "request", "outcome"}
 _COLUMNS = {
     "jobs": {"status", "scenario", "attempts", "started_at", "finished_at", "progress", "result",
-             "error"},
+             "error", "solver_output"},
     "uploads": {"status", "request", "finished_at", "outcome", "error"},
 }  # fmt: skip
 
@@ -124,15 +144,82 @@ _COLUMNS = {
 class SQLiteStore:
     """:class:`Store` on one SQLite file (WAL; one connection guarded by a lock)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, new_store: bool = False) -> None:
+        """Open the store at ``path``, checked; create it on a data directory's first start.
+
+        Parameters
+        ----------
+        new_store
+            Start an empty store even though the data directory's marker says one was there
+            (the operator's word that the old one is gone for good).
+
+        Raises
+        ------
+        StoreIntegrityError
+            A marker without its database (deleted or emptied: 108 jobs would silently be 404),
+            a database failing ``PRAGMA integrity_check``, one whose id is not the marker's, or
+            one from a newer schema.
+        """
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
+        marker = path.with_name(MARKER_NAME)
+        fresh = not path.exists() or path.stat().st_size == 0
+        if fresh and marker.exists() and not new_store:
+            raise StoreIntegrityError(
+                f"store: {path} is {'missing' if not path.exists() else 'empty'} but {marker} "
+                "says a store lived there: restore it from a backup, or start an empty one with "
+                "LOWOBS_NEW_STORE=1"
+            )
         self._lock = threading.Lock()
         self._db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")  # acknowledged means on disk
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._db.executescript(_SCHEMA)
+        try:
+            self._open(fresh, marker)
+        except BaseException:
+            self._db.close()
+            raise
+
+    def _open(self, fresh: bool, marker: Path) -> None:
+        db = self._db
+        if not fresh:
+            try:
+                problems = [row[0] for row in db.execute("PRAGMA integrity_check").fetchall()]
+            except sqlite3.DatabaseError as exc:
+                problems = [str(exc)]
+            if problems != ["ok"]:
+                raise StoreIntegrityError(
+                    f"store: {self.path} is damaged (integrity_check: {'; '.join(problems[:3])}): "
+                    "restore it from a backup"
+                )
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")  # acknowledged means on disk
+        db.execute("PRAGMA foreign_keys=ON")
+        version = int(db.execute("PRAGMA user_version").fetchone()[0])
+        legacy = not fresh and version == 0  # a store from before the version was kept
+        if version > SCHEMA_VERSION:
+            raise StoreIntegrityError(
+                f"store: {self.path} has schema version {version}, this lowobs knows up to "
+                f"{SCHEMA_VERSION}: run the newer lowobs, or restore an older backup"
+            )
+        if legacy:
+            version = 1
+        while 0 < version < SCHEMA_VERSION:
+            db.executescript(_MIGRATIONS[version])
+            version += 1
+        db.executescript(_SCHEMA)
+        db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        row = db.execute("SELECT value FROM meta WHERE key = 'store_id'").fetchone()
+        store_id = row[0] if row else uuid.uuid4().hex
+        if row is None:
+            db.execute("INSERT INTO meta (key, value) VALUES ('store_id', ?)", (store_id,))
+        recorded = marker.read_text(encoding="utf-8").strip() if marker.exists() else None
+        if recorded is not None and recorded != store_id and not fresh:
+            raise StoreIntegrityError(
+                f"store: {self.path} is store {store_id}, but {marker} names {recorded}: another "
+                "data directory's database was put here"
+            )
+        if recorded != store_id:
+            marker.write_text(store_id + "\n", encoding="utf-8")
+        self.store_id = store_id
 
     def close(self) -> None:
         """Close the database."""

@@ -32,7 +32,14 @@ from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import VerificationError, compare_missions
 from service.mavlink.upload import MissionActiveError, UploadRequest, upload_plan
 from service.settings import Settings
-from service.store import FINAL_JOB_STATUSES, SQLiteStore, Store
+from service.store import (
+    _SCHEMA,
+    FINAL_JOB_STATUSES,
+    SCHEMA_VERSION,
+    SQLiteStore,
+    Store,
+    StoreIntegrityError,
+)
 from service.upload_jobs import UploadQueue, VehicleBusyError
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
@@ -458,3 +465,73 @@ def test_scenarios_the_transcription_would_reject_are_refused_naming_the_field(
         document[key] = {**document[key], **value} if isinstance(value, dict) else value
     with pytest.raises(ValidationError, match=message):
         Scenario.model_validate(document)
+
+
+def _filled_store(folder: Path, jobs: int = 108) -> list[str]:
+    store = SQLiteStore(folder / "lowobs.sqlite3")
+    ids = [store.create_job({"n": n}).id for n in range(jobs)]
+    store.close()
+    return ids
+
+
+def test_a_deleted_or_emptied_store_stops_the_start_instead_of_starting_empty(
+    tmp_path: Path,
+) -> None:
+    """12: truncated to 0 bytes or deleted, the store started empty: 108 jobs answered 404."""
+    for damage in ("delete", "truncate"):
+        folder = tmp_path / damage
+        _filled_store(folder)
+        database = folder / "lowobs.sqlite3"
+        for suffix in ("", "-wal", "-shm"):
+            side = database.with_name(database.name + suffix)
+            if side.exists():
+                side.unlink() if damage == "delete" or suffix else side.write_bytes(b"")
+        with pytest.raises(StoreIntegrityError, match="restore it from a backup"):
+            SQLiteStore(database)
+        # The operator's word that it is gone for good starts an empty one.
+        assert SQLiteStore(database, new_store=True).jobs_with_status("queued") == []
+
+
+def test_a_damaged_store_is_refused_at_start_up(tmp_path: Path) -> None:
+    """12: garbage in the middle of the file: it started, and 1 plan in 108 answered 500."""
+    _filled_store(tmp_path)
+    database = tmp_path / "lowobs.sqlite3"
+    for side in ("-wal", "-shm"):
+        assert not database.with_name(database.name + side).exists()  # checkpointed on close
+    data = bytearray(database.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 4096] = os.urandom(4096)
+    database.write_bytes(bytes(data))
+    with pytest.raises(StoreIntegrityError, match="is damaged"):
+        SQLiteStore(database)
+
+
+def test_a_store_from_another_data_directory_or_a_newer_lowobs_is_refused(tmp_path: Path) -> None:
+    _filled_store(tmp_path / "a", 3)
+    _filled_store(tmp_path / "b", 3)
+    (tmp_path / "a" / "lowobs.sqlite3").replace(tmp_path / "b" / "lowobs.sqlite3")
+    with pytest.raises(StoreIntegrityError, match="another data directory's database"):
+        SQLiteStore(tmp_path / "b" / "lowobs.sqlite3")
+    newer = tmp_path / "c"
+    _filled_store(newer, 1)
+    with sqlite3.connect(newer / "lowobs.sqlite3") as db:
+        db.execute(f"PRAGMA user_version={SCHEMA_VERSION + 1}")
+    with pytest.raises(StoreIntegrityError, match=f"schema version {SCHEMA_VERSION + 1}"):
+        SQLiteStore(newer / "lowobs.sqlite3")
+
+
+def test_a_store_from_before_the_schema_version_is_migrated_with_its_jobs(tmp_path: Path) -> None:
+    """A version-1 store (no meta table, no solver_output) opens with every job in it."""
+    legacy = tmp_path / "lowobs.sqlite3"
+    version_1 = _SCHEMA.replace(",\n    solver_output TEXT", "")
+    version_1 = version_1.split("CREATE TABLE IF NOT EXISTS meta")[0]
+    with sqlite3.connect(legacy) as db:
+        db.executescript(version_1)
+        db.execute(
+            "INSERT INTO jobs (id, status, scenario, created_at) "
+            "VALUES ('old', 'succeeded', '{}', 1)"
+        )
+    store = SQLiteStore(legacy)
+    job = store.get_job("old")
+    assert job is not None and job.status == "succeeded" and job.solver_output is None
+    assert (tmp_path / "lowobs.store-id").read_text().strip() == store.store_id

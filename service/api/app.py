@@ -39,7 +39,7 @@ def create_app(
     """
     settings = settings or Settings()
     configure_logging(settings.log_level)
-    store = store or SQLiteStore(settings.database_path)
+    store = store or SQLiteStore(settings.database_path, new_store=settings.new_store)
     metrics = Metrics()
     pool = pool or PlanningPool(
         store, settings.workers, settings.queue_size, settings.job_time_limit_s

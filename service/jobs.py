@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import multiprocessing.connection as mpc
+import os
 import threading
 import time
 from collections import deque
@@ -40,6 +41,46 @@ class QueueFullError(Exception):
 
 class _StopError(Exception):
     """Raised inside a worker to abandon its job (cancelled or out of time)."""
+
+
+#: How much of a job's solver output is kept with the job (its end: where IPOPT says why).
+SOLVER_OUTPUT_BYTES = 64 * 1024
+
+
+@contextmanager
+def _solver_output(sink: list[str]) -> Iterator[None]:
+    """Send what the process writes to file descriptors 1 and 2 into a file; keep its tail.
+
+    IPOPT prints through C stdio, beneath Python: with ``print_level`` 12 one fig7 job wrote
+    77 MiB into the service's log. Here the worker's descriptors point at a temporary file for
+    the job, C's buffers are flushed before they are put back, and the last
+    :data:`SOLVER_OUTPUT_BYTES` go with the job's result.
+    """
+    import ctypes
+    import sys
+    import tempfile
+
+    libc = ctypes.CDLL(None)
+    with tempfile.TemporaryFile() as file:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = [os.dup(1), os.dup(2)]
+        os.dup2(file.fileno(), 1)
+        os.dup2(file.fileno(), 2)
+        try:
+            yield
+        finally:
+            libc.fflush(None)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            for fd, copy in zip((1, 2), saved, strict=True):
+                os.dup2(copy, fd)
+                os.close(copy)
+            size = file.seek(0, os.SEEK_END)
+            file.seek(max(0, size - SOLVER_OUTPUT_BYTES))
+            tail = file.read().decode("utf-8", "replace")
+            sink.append(tail if size <= SOLVER_OUTPUT_BYTES else f"[{size} bytes, the last "
+                        f"{SOLVER_OUTPUT_BYTES}]\n{tail}")  # fmt: skip
 
 
 def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
@@ -70,12 +111,18 @@ def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
             if cancel.is_set():
                 raise _StopError("cancelled")
 
+        output: list[str] = []
         try:
             scenario = Scenario.model_validate(document)
-            conn.send(("succeeded", job_id, plan_mission(scenario, progress).to_json()))
+            with _solver_output(output):
+                planned = plan_mission(scenario, progress).to_json()
+            conn.send(("solver_output", job_id, output[0]))
+            conn.send(("succeeded", job_id, planned))
         except _StopError as stop:
+            conn.send(("solver_output", job_id, output[0] if output else ""))
             conn.send(("cancelled" if str(stop) == "cancelled" else "timed_out", job_id, str(stop)))
         except Exception as exc:  # reported as the job's error, the worker lives on
+            conn.send(("solver_output", job_id, output[0] if output else ""))
             conn.send(("failed", job_id, f"{type(exc).__name__}: {exc}"))
 
 
@@ -292,6 +339,12 @@ class PlanningPool:
             return
         if kind == "progress":
             self._stored("progress", lambda: self.store.update_job(job_id, progress=payload))
+            return
+        if kind == "solver_output":
+            if payload:
+                self._stored(
+                    "solver output", lambda: self.store.update_job(job_id, solver_output=payload)
+                )
             return
         self._recent_s.append(time.monotonic() - worker.started)
         if kind == "succeeded":

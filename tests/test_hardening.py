@@ -24,7 +24,7 @@ from planner.plots import plot_flight
 from planner.scenario import Scenario, load_scenario
 from service.api.app import create_app
 from service.api.deps import require_allowed
-from service.jobs import PlanningPool, QueueFullError
+from service.jobs import SOLVER_OUTPUT_BYTES, PlanningPool, QueueFullError
 from service.mavlink.connection import Connection, ConnectionStringError
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
@@ -535,3 +535,33 @@ def test_a_store_from_before_the_schema_version_is_migrated_with_its_jobs(tmp_pa
     job = store.get_job("old")
     assert job is not None and job.status == "succeeded" and job.solver_output is None
     assert (tmp_path / "lowobs.store-id").read_text().strip() == store.store_id
+
+
+def test_solver_output_goes_with_its_job_not_into_the_service_log(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """11: ``ipopt.print_level: 12`` wrote 77 MiB of solver output into the service's log.
+
+    The worker is a separate process started here, so it writes to the descriptors capfd
+    holds: with the capture nothing of IPOPT's reaches them, and the job holds the end of it.
+    """
+    store = SQLiteStore(tmp_path / "lowobs.sqlite3")
+    pool = PlanningPool(store, workers=1, queue_size=2, time_limit_s=120.0)
+    pool.start()
+    try:
+        document = load_scenario("fig7").model_dump(mode="json")
+        document["solver"]["ipopt"] = {"print_level": 12}
+        document["solver"]["multistart"] = False
+        job = store.create_job(document)
+        pool.submit(job.id)
+        assert _wait(lambda: _status(store, job.id) in FINAL_JOB_STATUSES, 120)
+    finally:
+        pool.shutdown()
+    done = store.get_job(job.id)
+    assert done is not None and done.status == "succeeded", done.error
+    written = capfd.readouterr()
+    assert "DenseVector" not in written.out + written.err
+    assert len(written.out + written.err) < 10_000
+    output = done.solver_output or ""
+    assert "DenseVector" in output and output.startswith("[")  # "[35037881 bytes, the last"
+    assert len(output.encode()) <= SOLVER_OUTPUT_BYTES + 100

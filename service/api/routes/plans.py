@@ -6,6 +6,7 @@ import logging
 from typing import Annotated
 
 from fastapi import APIRouter, Body, HTTPException, Response
+from fastapi.responses import PlainTextResponse
 
 from planner.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from service.api.deps import Authorized, JobDep, MetricsDep, PoolDep, StoreDep
@@ -48,6 +49,16 @@ def create_plan(
 def get_plan(job: JobDep, include_result: bool = True) -> JobView:
     """Return status, progress (legs and multi-starts done of total) and the plan document."""
     return JobView.of(job, include_result)
+
+
+@router.get("/{plan_id}/solver-output", response_class=PlainTextResponse)
+def get_solver_output(job: JobDep) -> PlainTextResponse:
+    """Return what the solver printed during the job (its last 64 KiB; empty while it runs).
+
+    IPOPT's own output (``solver.ipopt.print_level``) is kept with its job, never in the
+    service's log.
+    """
+    return PlainTextResponse(job.solver_output or "")
 
 
 @router.delete("/{plan_id}", response_model=JobView, dependencies=Authorized)

@@ -25,7 +25,7 @@ import numpy as np
 
 from planner.scenario import load_scenario
 
-TOKEN = "bench-token"
+TOKEN = "bench-token-0123456789"
 
 
 def _port() -> int:

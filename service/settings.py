@@ -12,6 +12,9 @@ from planner.settings import PlannerSettings
 from service.mavlink.connection import Connection
 from service.mavlink.link import signing_key
 
+#: The shortest bearer token the service accepts.
+MIN_TOKEN_CHARS = 16
+
 
 class Settings(PlannerSettings):
     """Everything lowobs reads from its environment: the planner's part, and the service's.
@@ -71,6 +74,18 @@ class Settings(PlannerSettings):
         """Return the MAVLink 2 signing key of :attr:`signing_passphrase` (None if unset)."""
         passphrase = self.signing_passphrase
         return signing_key(passphrase.get_secret_value()) if passphrase else None
+
+    @field_validator("api_token")
+    @classmethod
+    def _long_enough(cls, value: SecretStr | None) -> SecretStr | None:
+        # A one-character token was taken without a word; 16 is what a guess cannot reach.
+        if value is not None and len(value.get_secret_value()) < MIN_TOKEN_CHARS:
+            raise ValueError(
+                f"api_token: got {len(value.get_secret_value())} characters, expected at least "
+                f"{MIN_TOKEN_CHARS} (make one: python3 -c 'import secrets; "
+                "print(secrets.token_hex(16))')"
+            )
+        return value
 
     @field_validator("upload_allowlist", "cors_origins", mode="before")
     @classmethod

@@ -558,10 +558,18 @@ def test_solver_output_goes_with_its_job_not_into_the_service_log(
     finally:
         pool.shutdown()
     done = store.get_job(job.id)
-    assert done is not None and done.status == "succeeded", done.error
+    assert done is not None
+    assert done.status == "succeeded", done.error
     written = capfd.readouterr()
     assert "DenseVector" not in written.out + written.err
     assert len(written.out + written.err) < 10_000
     output = done.solver_output or ""
     assert "DenseVector" in output and output.startswith("[")  # "[35037881 bytes, the last"
     assert len(output.encode()) <= SOLVER_OUTPUT_BYTES + 100
+
+
+def test_a_short_token_is_refused_at_start_up() -> None:
+    """14: a one-character token was accepted without a word."""
+    with pytest.raises(ValidationError, match="api_token: got 1 characters, expected at least 16"):
+        Settings(api_token=SecretStr("x"))
+    assert Settings(api_token=SecretStr("x" * 16)).api_token is not None

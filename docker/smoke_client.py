@@ -27,11 +27,11 @@ def call(method: str, url: str, token: str | None = None, body: Any = None) -> t
         return error.code, json.loads(error.read() or b"null")
 
 
-def poll(url: str, done: set[str], timeout_s: float) -> dict[str, Any]:
+def poll(url: str, token: str, done: set[str], timeout_s: float) -> dict[str, Any]:
     """GET ``url`` until its status is in ``done``."""
     deadline = time.monotonic() + timeout_s
     while True:
-        _, body = call("GET", url)
+        _, body = call("GET", url, token)
         if body["status"] in done or time.monotonic() > deadline:
             return body
         time.sleep(0.5)
@@ -40,12 +40,13 @@ def poll(url: str, done: set[str], timeout_s: float) -> dict[str, Any]:
 def main() -> int:
     """Run the smoke sequence; exit 0 when every step passed."""
     base, token, connection = sys.argv[1:4]
-    status, scenario = call("GET", f"{base}/v1/scenarios/fig7")
+    assert call("GET", f"{base}/v1/scenarios/fig7")[0] == 401  # reads need a token too
+    status, scenario = call("GET", f"{base}/v1/scenarios/fig7", token)
     assert status == 200, status
     assert call("POST", f"{base}/v1/plans", None, scenario)[0] == 401
     status, created = call("POST", f"{base}/v1/plans", token, scenario)
     assert status == 202, (status, created)
-    job = poll(f"{base}/v1/plans/{created['id']}", {"succeeded", "failed"}, 300)
+    job = poll(f"{base}/v1/plans/{created['id']}", token, {"succeeded", "failed"}, 300)
     assert job["status"] == "succeeded", job
     status, upload = call(
         "POST", f"{base}/v1/plans/{created['id']}/uploads", token,
@@ -53,7 +54,10 @@ def main() -> int:
     )  # fmt: skip
     assert status == 202, (status, upload)
     result = poll(
-        f"{base}/v1/plans/{created['id']}/uploads/{upload['id']}", {"succeeded", "failed"}, 120
+        f"{base}/v1/plans/{created['id']}/uploads/{upload['id']}",
+        token,
+        {"succeeded", "failed"},
+        120,
     )
     assert result["status"] == "succeeded", result
     metrics = job["result"]["metrics"]

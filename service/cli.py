@@ -354,18 +354,18 @@ def _serve_banner(base: str, settings: Settings, demo_port: int | None) -> str:
     auth = '-H "Authorization: Bearer $LOWOBS_API_TOKEN"'
     lines = [
         f"lowobs serving on {base} (data in {settings.data_dir}); API docs: {base}/docs",
-        f"  built-in scenarios: curl {base}/v1/scenarios",
+        f"  built-in scenarios: curl {auth} {base}/v1/scenarios",
     ]
     if not settings.api_token:
         lines.append(
-            "  LOWOBS_API_TOKEN is not set: every POST will answer 401; set it and restart"
+            "  LOWOBS_API_TOKEN is not set: every /v1 request will answer 401; set it and restart"
         )
     lines += [
         "  plan fig7:",
-        f"    ID=$(curl -s {base}/v1/scenarios/fig7 | curl -s -X POST {auth}"
+        f"    ID=$(curl -s {auth} {base}/v1/scenarios/fig7 | curl -s -X POST {auth}"
         f" -H 'Content-Type: application/json' --data-binary @- {base}/v1/plans"
         " | python3 -c 'import json, sys; print(json.load(sys.stdin)[\"id\"])')",
-        f"    curl -s {base}/v1/plans/$ID?include_result=false",
+        f"    curl -s {auth} {base}/v1/plans/$ID?include_result=false",
     ]
     if demo_port is not None:
         lines += [

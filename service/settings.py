@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, ValidationInfo, field_validator
 from pydantic_settings import NoDecode, SettingsConfigDict
 
 from planner.settings import PlannerSettings
@@ -22,8 +22,12 @@ class Settings(PlannerSettings):
     Attributes
     ----------
     api_token
-        Bearer token that creating jobs and uploading need (``LOWOBS_API_TOKEN``). Without one,
-        every mutating endpoint answers 401: the service never runs open.
+        Bearer token of everything under ``/v1`` (``LOWOBS_API_TOKEN``), reads and writes, at
+        least 16 characters. Without one every ``/v1`` request answers 401 (reads pass with
+        :attr:`read_token`): the service never runs open.
+    read_token
+        A second bearer token that reads but changes nothing (``LOWOBS_READ_TOKEN``): for a
+        display or a log collector. Every ``/v1`` read needs one of the two tokens.
     upload_allowlist
         pymavlink connection strings an upload may target (``LOWOBS_UPLOAD_ALLOWLIST``,
         comma-separated); anything else is refused with 403 before any socket is opened.
@@ -57,6 +61,7 @@ class Settings(PlannerSettings):
     model_config = SettingsConfigDict(env_prefix="LOWOBS_", extra="ignore", populate_by_name=True)
 
     api_token: SecretStr | None = None
+    read_token: SecretStr | None = None
     upload_allowlist: Annotated[list[str], NoDecode] = Field(default_factory=list)
     data_dir: Path = Path("data")
     workers: Annotated[int, Field(ge=1, le=64)] = 2
@@ -75,13 +80,14 @@ class Settings(PlannerSettings):
         passphrase = self.signing_passphrase
         return signing_key(passphrase.get_secret_value()) if passphrase else None
 
-    @field_validator("api_token")
+    @field_validator("api_token", "read_token")
     @classmethod
-    def _long_enough(cls, value: SecretStr | None) -> SecretStr | None:
+    def _long_enough(cls, value: SecretStr | None, info: ValidationInfo) -> SecretStr | None:
         # A one-character token was taken without a word; 16 is what a guess cannot reach.
-        if value is not None and len(value.get_secret_value()) < MIN_TOKEN_CHARS:
+        size = len(value.get_secret_value()) if value is not None else MIN_TOKEN_CHARS
+        if size < MIN_TOKEN_CHARS:
             raise ValueError(
-                f"api_token: got {len(value.get_secret_value())} characters, expected at least "
+                f"{info.field_name}: got {size} characters, expected at least "
                 f"{MIN_TOKEN_CHARS} (make one: python3 -c 'import secrets; "
                 "print(secrets.token_hex(16))')"
             )

@@ -153,12 +153,13 @@ def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPla
 class InProcessClient:
     """A synchronous face on an ``httpx.AsyncClient`` bound to the app, in one event loop."""
 
-    def __init__(self, app: Any) -> None:
+    def __init__(self, app: Any, headers: dict[str, str] | None = None) -> None:
         self.runner = asyncio.Runner()
         self.app = app
         self.client = httpx.AsyncClient(
-            transport=httpx.ASGITransport(app=app), base_url="http://lowobs.test"
-        )
+            transport=httpx.ASGITransport(app=app), base_url="http://lowobs.test",
+            headers=headers,
+        )  # fmt: skip
         self._lifespan = app.router.lifespan_context(app)
         self.runner.run(self._lifespan.__aenter__())
 
@@ -172,3 +173,7 @@ class InProcessClient:
         self.runner.run(self._lifespan.__aexit__(None, None, None))
         self.runner.run(self.client.aclose())
         self.runner.close()
+
+
+#: An Authorization header that carries no token: overrides a client's default one.
+NO_AUTH = {"Authorization": ""}

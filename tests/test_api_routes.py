@@ -20,7 +20,7 @@ from planner.scenario import load_scenario
 from service.api.app import create_app
 from service.settings import Settings
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import InProcessClient, free_udp_port
+from tests.conftest import NO_AUTH, InProcessClient, free_udp_port
 
 TOKEN = "in-process-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -48,7 +48,7 @@ def api(
         upload_allowlist=["udpout:127.0.0.1:9", _connection(vehicle)], max_request_bytes=200_000,
         upload_heartbeat_timeout_s=1.0,
     )  # fmt: skip
-    client = InProcessClient(create_app(settings))
+    client = InProcessClient(create_app(settings), headers=AUTH)
     try:
         yield client
     finally:
@@ -98,7 +98,7 @@ def test_missions_and_exports_of_a_succeeded_plan(
 
 
 def test_authentication_comes_before_the_body(api: InProcessClient) -> None:
-    anonymous = api.request("POST", "/v1/plans", content=b"not json")
+    anonymous = api.request("POST", "/v1/plans", content=b"not json", headers=NO_AUTH)
     assert anonymous.status_code == 401 and anonymous.headers["www-authenticate"] == "Bearer"
     wrong = api.request("DELETE", "/v1/plans/x", headers={"Authorization": "Bearer nope"})
     assert wrong.status_code == 401
@@ -191,7 +191,8 @@ def test_a_vehicles_mission_is_read_set_and_cleared_through_the_api(
     assert state["mission_count"] == len(items) and state["age_s"] < 1.5
 
     body = {"connection": connection, "seq": 3}
-    assert api.request("PUT", "/v1/vehicle/mission/current", json=body).status_code == 401
+    unsigned = api.request("PUT", "/v1/vehicle/mission/current", json=body, headers=NO_AUTH)
+    assert unsigned.status_code == 401
     current = api.request("PUT", "/v1/vehicle/mission/current", json=body, headers=AUTH)
     assert current.json() == {**body, "mission_count": len(items)} and vehicle.current == 3
     beyond = {"connection": connection, "seq": len(items)}
@@ -201,7 +202,8 @@ def test_a_vehicles_mission_is_read_set_and_cleared_through_the_api(
     )
     assert vehicle.current == 3
 
-    assert api.request("DELETE", "/v1/vehicle/mission", params=query).status_code == 401
+    anonymous = api.request("DELETE", "/v1/vehicle/mission", params=query, headers=NO_AUTH)
+    assert anonymous.status_code == 401
     cleared = api.request("DELETE", "/v1/vehicle/mission", params=query, headers=AUTH)
     assert cleared.status_code == 204 and vehicle.mission == []
 
@@ -235,7 +237,9 @@ def test_a_route_file_becomes_a_scenario_ready_to_plan(api: InProcessClient) -> 
         "3\t0\t3\t16\t0\t0\t0\t0\t34.966\t-117.068\t100\t1\n"
     )
     body = {"format": "wpl", "text": wpl, "base": "sitl", "name": "from MAVProxy"}
-    assert api.request("POST", "/v1/scenarios/import", json=body).status_code == 401
+    assert (
+        api.request("POST", "/v1/scenarios/import", json=body, headers=NO_AUTH).status_code == 401
+    )
     imported = api.request("POST", "/v1/scenarios/import", json=body, headers=AUTH)
     assert imported.status_code == 200, imported.text
     scenario = imported.json()["scenario"]

@@ -43,7 +43,7 @@ from service.store import (
 from service.upload_jobs import UploadQueue, VehicleBusyError
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import InProcessClient, free_udp_port
+from tests.conftest import NO_AUTH, InProcessClient, free_udp_port
 
 
 def _program(folder: Path) -> tuple[Path, Path]:
@@ -376,16 +376,18 @@ def test_pictures_drawn_at_once_from_many_threads_all_come_out(
 
 
 TOKEN = "hardening-token-0123456789"
+READ_TOKEN = "hardening-read-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
 @pytest.fixture(scope="module")
 def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[InProcessClient]:
     settings = Settings(
-        api_token=SecretStr(TOKEN), data_dir=tmp_path_factory.mktemp("api"), workers=1,
-        queue_size=2, upload_allowlist=["udpout:127.0.0.1:9"],
+        api_token=SecretStr(TOKEN), read_token=SecretStr(READ_TOKEN),
+        data_dir=tmp_path_factory.mktemp("api"), workers=1, queue_size=2,
+        upload_allowlist=["udpout:127.0.0.1:9"],
     )  # fmt: skip
-    client = InProcessClient(create_app(settings))
+    client = InProcessClient(create_app(settings), headers=AUTH)
     try:
         yield client
     finally:
@@ -573,3 +575,26 @@ def test_a_short_token_is_refused_at_start_up() -> None:
     with pytest.raises(ValidationError, match="api_token: got 1 characters, expected at least 16"):
         Settings(api_token=SecretStr("x"))
     assert Settings(api_token=SecretStr("x" * 16)).api_token is not None
+
+
+def test_reads_need_a_token_and_a_read_token_changes_nothing(api: InProcessClient) -> None:
+    """8: anyone with a plan id read its origin, radars, route, items and the vehicles' links."""
+    scenario = load_scenario("fig7").model_dump(mode="json")
+    created = api.request("POST", "/v1/plans", json=scenario)
+    assert created.status_code == 202, created.text
+    location = created.headers["location"]
+    reader = {"Authorization": f"Bearer {READ_TOKEN}"}
+    reads = [location, f"{location}/uploads", f"{location}/solver-output", "/v1/scenarios",
+             "/v1/scenarios/fig7", "/v1/vehicle/state?connection=udpout:127.0.0.1:9"]  # fmt: skip
+    for path in reads:
+        anonymous = api.request("GET", path, headers=NO_AUTH)
+        assert anonymous.status_code == 401, (path, anonymous.status_code)
+        assert anonymous.headers["www-authenticate"] == "Bearer"
+    assert api.request("GET", location, headers=reader).status_code == 200
+    assert api.request("GET", "/v1/scenarios", headers=reader).status_code == 200
+    # The read token writes nothing: no plan, no cancel, no upload.
+    assert api.request("POST", "/v1/plans", json=scenario, headers=reader).status_code == 401
+    assert api.request("DELETE", location, headers=reader).status_code == 401
+    # The operational endpoints stay open for probes and scrapers.
+    for path in ("/healthz", "/metrics"):
+        assert api.request("GET", path, headers=NO_AUTH).status_code == 200

@@ -19,7 +19,7 @@ import pytest
 
 from planner.scenario import load_scenario
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import free_udp_port, stop_process
+from tests.conftest import NO_AUTH, free_udp_port, stop_process
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -48,7 +48,7 @@ def served(
         [sys.executable, "-m", "service.cli", "serve", "--port", str(port), *args],
         env=environment, stdout=log, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0, headers=AUTH)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -141,12 +141,15 @@ def test_a_job_survives_the_server_being_killed(tmp_path: Path) -> None:
 def test_auth_allowlist_and_bad_input(tmp_path: Path) -> None:
     scenario = load_scenario("fig7").model_dump(mode="json")
     with served(tmp_path, allowlist="udpout:127.0.0.1:9") as client:
-        assert client.post("/v1/plans", json=scenario).status_code == 401
+        assert client.post("/v1/plans", json=scenario, headers=NO_AUTH).status_code == 401
+        assert client.get("/v1/scenarios", headers=NO_AUTH).status_code == 401  # reads too
         wrong = {"Authorization": "Bearer nope"}
         assert client.post("/v1/plans", json=scenario, headers=wrong).status_code == 401
-        assert client.delete("/v1/plans/x").status_code == 401
+        assert client.delete("/v1/plans/x", headers=NO_AUTH).status_code == 401
         assert (
-            client.post("/v1/plans/x/uploads", json={"connection": "udpout:1.2.3.4:5"}).status_code
+            client.post(
+                "/v1/plans/x/uploads", json={"connection": "udpout:1.2.3.4:5"}, headers=NO_AUTH
+            ).status_code
             == 401
         )
         bad = client.post("/v1/plans", json={**scenario, "vehicle": {**scenario["vehicle"],

@@ -17,7 +17,7 @@ from fastapi import FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
-from service.api.deps import ServiceState, token_ok
+from service.api.deps import ServiceState, token_scope
 from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
 from service.api.routes import missions, operations, plans, scenarios, uploads, vehicle
 from service.jobs import PlanningPool, QueueFullError
@@ -75,7 +75,7 @@ def create_app(
             allow_headers=["Authorization", "Content-Type"],
         )  # fmt: skip
     app.middleware("http")(
-        request_context(metrics, lambda authorization: token_ok(settings, authorization))
+        request_context(metrics, lambda authorization: token_scope(settings, authorization))
     )
     for module in (plans, missions, uploads, vehicle, scenarios, operations):
         app.include_router(module.router)

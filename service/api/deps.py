@@ -5,10 +5,11 @@ from __future__ import annotations
 import secrets
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import SecretStr
 
 from planner.document import PlanDocument
 from service.api.observability import Metrics
@@ -18,20 +19,34 @@ from service.settings import Settings
 from service.store import JobRecord, Store
 from service.upload_jobs import UploadQueue
 
+TokenScope = Literal["write", "read"]
 
-def token_ok(settings: Settings, authorization: str | None) -> bool:
-    """Whether an Authorization header carries the service's bearer token.
+
+def _matches(given: str, secret: SecretStr | None) -> bool:
+    expected = secret.get_secret_value() if secret else ""
+    return bool(expected) and secrets.compare_digest(given.encode(), expected.encode())
+
+
+def token_scope(settings: Settings, authorization: str | None) -> TokenScope | None:
+    """Return what a bearer token grants: "write" (which reads too), "read", or None.
 
     Compared with :func:`secrets.compare_digest` (time independent of where the strings differ);
     with no token configured nothing passes.
     """
-    expected = settings.api_token.get_secret_value() if settings.api_token else ""
     scheme, _, given = (authorization or "").partition(" ")
-    return (
-        bool(expected)
-        and scheme.lower() == "bearer"
-        and secrets.compare_digest(given.strip().encode(), expected.encode())
-    )
+    if scheme.lower() != "bearer":
+        return None
+    given = given.strip()
+    if _matches(given, settings.api_token):
+        return "write"
+    if _matches(given, settings.read_token):
+        return "read"
+    return None
+
+
+def token_ok(settings: Settings, authorization: str | None) -> bool:
+    """Whether an Authorization header carries the service's (write) bearer token."""
+    return token_scope(settings, authorization) == "write"
 
 
 @dataclass(frozen=True)
@@ -91,6 +106,23 @@ async def require_token(
 
 
 Authorized = [Depends(require_token)]
+
+
+async def require_read_token(
+    settings: SettingsDep,
+    request: Request,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """Dependency of every ``/v1`` router: a read or the write token (declared in OpenAPI too)."""
+    if token_scope(settings, request.headers.get("authorization")) is None:
+        raise HTTPException(
+            401, "Authorization: a valid bearer token is required",
+            headers={"WWW-Authenticate": "Bearer"},
+        )  # fmt: skip
+
+
+#: Router-level: everything under /v1 needs a token (writes add :data:`Authorized`).
+Readable = [Depends(require_read_token)]
 
 
 def require_allowed(connection: str, settings: Settings) -> str:

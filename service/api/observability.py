@@ -84,9 +84,14 @@ CallNext = Callable[[Request], Awaitable[Response]]
 
 
 def request_context(
-    metrics: Metrics, token_ok: Callable[[str | None], bool]
+    metrics: Metrics, scope_of: Callable[[str | None], str | None]
 ) -> Callable[[Request, CallNext], Awaitable[Response]]:
-    """HTTP middleware: request id, authentication before the body is read, access log, metrics."""
+    """HTTP middleware: request id, authentication before the body is read, access log, metrics.
+
+    Under ``/v1`` a mutating request needs the write token and any other a read or the write
+    token (``scope_of`` says which an Authorization header carries). An exception no handler
+    took is a logged, counted 500, never a request missing from the log and the metrics.
+    """
 
     async def middleware(request: Request, call_next: CallNext) -> Response:
         rid = request.headers.get("x-request-id") or uuid.uuid4().hex[:16]
@@ -95,14 +100,16 @@ def request_context(
         try:
             # Authentication before anything reads the body: 401, never a 422 that would tell
             # an anonymous caller about the document's shape.
-            if (
-                request.method in _MUTATING
-                and request.url.path.startswith("/v1/")
-                and not token_ok(request.headers.get("authorization"))
-            ):
+            scope = scope_of(request.headers.get("authorization"))
+            needed = "write" if request.method in _MUTATING else "read"
+            if request.url.path.startswith("/v1/") and not (scope == "write" or scope == needed):
                 response: Response = unauthorized()
             else:
-                response = await call_next(request)
+                try:
+                    response = await call_next(request)
+                except Exception:  # no handler took it: a 500 that is logged and counted
+                    log.exception("unhandled error in %s %s", request.method, request.url.path)
+                    response = JSONResponse({"detail": "internal error"}, status_code=500)
             route_path = getattr(request.scope.get("route"), "path", "unmatched")
             metrics.requests.labels(request.method, route_path, str(response.status_code)).inc()
             response.headers["X-Request-ID"] = rid

@@ -8,14 +8,19 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Response
 
-from service.api.deps import PlanDep
+from service.api.deps import PlanDep, Readable
 from service.api.schemas import MissionView
 from service.api.strict_json import StrictJSONRoute
 from service.mavlink.conversion import ConversionOptions, convert_plan
 from service.mavlink.files import EXPORT_FORMATS, export_text
 from service.mavlink.items import Profile
 
-router = APIRouter(prefix="/v1/plans/{plan_id}", tags=["missions"], route_class=StrictJSONRoute)
+router = APIRouter(
+    prefix="/v1/plans/{plan_id}",
+    tags=["missions"],
+    route_class=StrictJSONRoute,
+    dependencies=Readable,
+)
 _MEDIA = {
     "wpl": "text/plain", "plan": "application/json", "geojson": "application/geo+json",
     "kml": "application/vnd.google-earth.kml+xml",

@@ -9,13 +9,15 @@ from fastapi import APIRouter, Body, HTTPException, Response
 from fastapi.responses import PlainTextResponse
 
 from planner.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
-from service.api.deps import Authorized, JobDep, MetricsDep, PoolDep, StoreDep
+from service.api.deps import Authorized, JobDep, MetricsDep, PoolDep, Readable, StoreDep
 from service.api.schemas import JobCreated, JobView
 from service.api.strict_json import StrictJSONRoute
 from service.store import FINAL_JOB_STATUSES
 
 log = logging.getLogger("lowobs.api")
-router = APIRouter(prefix="/v1/plans", tags=["plans"], route_class=StrictJSONRoute)
+router = APIRouter(
+    prefix="/v1/plans", tags=["plans"], route_class=StrictJSONRoute, dependencies=Readable
+)
 
 _EXAMPLES = {
     name: {"summary": f"the paper's {name} experiment", "value": load_scenario(name).model_dump()}

@@ -5,12 +5,14 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException
 
 from planner.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
-from service.api.deps import Authorized
+from service.api.deps import Authorized, Readable
 from service.api.schemas import ScenarioImportIn, ScenarioImportView
 from service.api.strict_json import StrictJSONRoute
 from service.mavlink.route_import import RouteImportError, import_scenario
 
-router = APIRouter(prefix="/v1/scenarios", tags=["scenarios"], route_class=StrictJSONRoute)
+router = APIRouter(
+    prefix="/v1/scenarios", tags=["scenarios"], route_class=StrictJSONRoute, dependencies=Readable
+)
 
 
 def _builtin(name: str, field: str = "name") -> Scenario:

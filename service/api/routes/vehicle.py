@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Response
 
-from service.api.deps import AllowedConnection, Authorized, SettingsDep, require_allowed
+from service.api.deps import AllowedConnection, Authorized, Readable, SettingsDep, require_allowed
 from service.api.schemas import CurrentItemIn, CurrentItemView, VehicleMissionView
 from service.api.strict_json import StrictJSONRoute
 from service.mavlink.files import to_wpl
@@ -30,7 +30,9 @@ from service.mavlink.vehicle import (
     vehicle_state,
 )
 
-router = APIRouter(prefix="/v1/vehicle", tags=["vehicle"], route_class=StrictJSONRoute)
+router = APIRouter(
+    prefix="/v1/vehicle", tags=["vehicle"], route_class=StrictJSONRoute, dependencies=Readable
+)
 MissionType = Literal["mission", "fence", "rally"]
 _ERRORS: dict[int | str, dict[str, Any]] = {
     502: {"description": "the vehicle refused or answered out of protocol"},

@@ -347,7 +347,16 @@ class PlanningPool:
                 )
             return
         self._recent_s.append(time.monotonic() - worker.started)
-        if kind == "succeeded":
+        if kind == "succeeded" and not payload.get("succeeded", True):
+            # A plan with a leg that did not converge is kept for inspection, but the job says
+            # what its result says: it failed (and a mission is never made of it).
+            failed = [
+                f"leg {i + 1}: {leg.get('status')} ({leg.get('ipopt_status')})"
+                for i, leg in enumerate(payload.get("legs", []))
+                if leg.get("status") not in ("succeeded", "straight_line")
+            ]
+            self._finish(job_id, "failed", result=payload, error="; ".join(failed) or "failed")
+        elif kind == "succeeded":
             self._finish(job_id, "succeeded", result=payload)
         else:
             if kind == "cancelled" and worker.stop_requested is not None:

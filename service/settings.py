@@ -41,6 +41,8 @@ class Settings(PlannerSettings):
         Wall-time limit of one planning job.
     max_request_bytes
         Largest request body accepted (413 beyond).
+    request_body_timeout_s
+        A request's whole body must arrive within this (``LOWOBS_REQUEST_BODY_TIMEOUT_S``): 408.
     cors_origins
         Origins allowed by CORS (comma-separated); empty: CORS off.
     upload_heartbeat_timeout_s
@@ -68,6 +70,7 @@ class Settings(PlannerSettings):
     queue_size: Annotated[int, Field(ge=0, le=10_000)] = 64
     job_time_limit_s: Annotated[float, Field(gt=0)] = 600.0
     max_request_bytes: Annotated[int, Field(ge=1024)] = 1_048_576
+    request_body_timeout_s: Annotated[float, Field(gt=0, le=3600)] = 30.0
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     upload_heartbeat_timeout_s: Annotated[float, Field(gt=0)] = 10.0
     port: Annotated[int, Field(ge=1, le=65535)] = 8080

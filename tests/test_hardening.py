@@ -28,8 +28,14 @@ from service.jobs import SOLVER_OUTPUT_BYTES, PlanningPool, QueueFullError
 from service.mavlink.connection import Connection, ConnectionStringError
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
+from service.mavlink.items import straight_line_items
 from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
-from service.mavlink.protocol import VerificationError, compare_missions
+from service.mavlink.protocol import (
+    MissionClient,
+    MissionTimeoutError,
+    VerificationError,
+    compare_missions,
+)
 from service.mavlink.upload import MissionActiveError, UploadRequest, upload_plan
 from service.settings import Settings
 from service.store import (
@@ -598,3 +604,44 @@ def test_reads_need_a_token_and_a_read_token_changes_nothing(api: InProcessClien
     # The operational endpoints stay open for probes and scrapers.
     for path in ("/healthz", "/metrics"):
         assert api.request("GET", path, headers=NO_AUTH).status_code == 200
+
+
+def test_a_plan_with_failed_legs_is_a_failed_job_with_its_result_kept(
+    pool_store: tuple[PlanningPool, Store],
+) -> None:
+    """14: a job said 'succeeded' while its result said ``succeeded: false``."""
+    pool, store = pool_store
+    document = load_scenario("fig7").model_dump(mode="json")
+    document["solver"].update({"max_iterations": 2, "multistart": False})
+    job = store.create_job(document)
+    pool.submit(job.id)
+    assert _wait(lambda: _status(store, job.id) in FINAL_JOB_STATUSES, 60)
+    done = store.get_job(job.id)
+    assert done is not None and done.status == "failed", done
+    assert done.result is not None and done.result["succeeded"] is False
+    assert done.error is not None and done.error.startswith("leg 1: failed (")
+
+
+def test_a_vehicle_silent_mid_upload_fails_when_the_readme_says() -> None:
+    """14: it failed after 3.5 s where the README said 9 s; both are now stated and measured.
+
+    Spec timeouts: 1.5 s of silence makes it silent, then 5 retries of the 250 ms item timeout.
+    """
+    vehicle_port = free_udp_port()
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", VehicleConfig()),
+        LossyRelay(vehicle_port, LossModel(0.0, 0.0, 0.0)) as relay,
+        MavlinkLink(f"udpout:127.0.0.1:{relay.listen_port}") as link,
+    ):
+        link.wait_heartbeat(5.0)
+        cut_at: list[float] = []
+
+        def cut(done: int, total: int) -> None:
+            if done == 50 and not cut_at:
+                relay.model = LossModel(loss=0.999999, duplicate=0.0, reorder=0.0)
+                cut_at.append(time.monotonic())
+
+        with pytest.raises(MissionTimeoutError, match=r"silent through 5 retries of 0\.25 s"):
+            MissionClient(link).upload(straight_line_items(200), progress=cut)
+        silent_s = time.monotonic() - cut_at[0]
+    assert 2.5 < silent_s < 4.5, silent_s

@@ -255,3 +255,29 @@ def test_the_demo_vehicle_lets_a_new_user_plan_and_upload_at_once(tmp_path: Path
         )  # fmt: skip
         assert result["status"] == "succeeded", result
         assert result["outcome"]["verified"] and result["outcome"]["started"]
+
+
+def test_a_client_that_trickles_its_body_is_cut_off(tmp_path: Path) -> None:
+    """Issue 12, 14: no read timeout held a request open for as long as its client trickled."""
+    with served(tmp_path, LOWOBS_REQUEST_BODY_TIMEOUT_S="2") as client:
+        port = int(str(client.base_url).rsplit(":", 1)[1].strip("/"))
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+            sock.sendall(
+                b"POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                + f"Authorization: Bearer {TOKEN}\r\n".encode()
+                + b"Content-Length: 1000\r\n\r\n{"
+            )
+            started = time.monotonic()
+            answer = b""
+            sock.settimeout(0.5)
+            while time.monotonic() - started < 8 and b"\r\n\r\n" not in answer:
+                try:
+                    sock.sendall(b" ")  # one byte every half second
+                    answer += sock.recv(4096)
+                except TimeoutError:
+                    continue
+                except OSError:
+                    break
+            took_s = time.monotonic() - started
+        assert answer.startswith(b"HTTP/1.1 408"), answer[:200]
+        assert 1.5 < took_s < 4.0, took_s

@@ -68,7 +68,9 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.lowobs = ServiceState(settings, store, pool, upload_queue, metrics)
-    app.add_middleware(BodySizeLimit, limit=settings.max_request_bytes)
+    app.add_middleware(
+        BodySizeLimit, limit=settings.max_request_bytes, timeout_s=settings.request_body_timeout_s
+    )
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],

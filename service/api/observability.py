@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextvars
 import json
 import logging
@@ -126,27 +127,40 @@ def request_context(
 
 
 class BodySizeLimit:
-    """ASGI middleware: 413 for bodies over ``limit`` bytes (declared or streamed)."""
+    """ASGI middleware: 413 for bodies over ``limit`` bytes, 408 for one not in by ``timeout_s``.
 
-    def __init__(self, app: ASGIApp, limit: int) -> None:
-        self.app, self.limit = app, limit
+    A client that trickles its body (a byte every few seconds) held a connection and a request
+    slot for as long as it liked; the whole body must now arrive within ``timeout_s`` of the
+    request's start.
+    """
+
+    def __init__(self, app: ASGIApp, limit: int, timeout_s: float = 30.0) -> None:
+        self.app, self.limit, self.timeout_s = app, limit, timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        """Count the body as it arrives and refuse it past the limit."""
+        """Count the body as it arrives and refuse it past the limit or the deadline."""
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         declared = dict(scope.get("headers", [])).get(b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.limit:
-            await self._refuse(send)
+            await self._refuse(send, 413, f"larger than {self.limit} bytes, expected at most that")
             return
         seen = 0
+        complete = False
+        deadline = time.monotonic() + self.timeout_s
 
         async def counted() -> Message:
-            nonlocal seen
-            message = await receive()
+            nonlocal seen, complete
+            if complete:  # after the body: a wait for the disconnect, no deadline
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), max(deadline - time.monotonic(), 0))
+            except TimeoutError:
+                raise _TooSlowError from None
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
+                complete = not message.get("more_body", False)
                 if seen > self.limit:
                     raise _TooLargeError
             return message
@@ -154,15 +168,19 @@ class BodySizeLimit:
         try:
             await self.app(scope, counted, send)
         except _TooLargeError:
-            await self._refuse(send)
+            await self._refuse(send, 413, f"larger than {self.limit} bytes, expected at most that")
+        except _TooSlowError:
+            await self._refuse(send, 408, f"not received within {self.timeout_s:g} s")
 
-    async def _refuse(self, send: Send) -> None:
-        body = json.dumps(
-            {"detail": f"request body: larger than {self.limit} bytes, expected at most that"}
-        ).encode()
-        await send({"type": "http.response.start", "status": 413,
+    async def _refuse(self, send: Send, status: int, why: str) -> None:
+        body = json.dumps({"detail": f"request body: {why}"}).encode()
+        await send({"type": "http.response.start", "status": status,
                     "headers": [(b"content-type", b"application/json")]})  # fmt: skip
         await send({"type": "http.response.body", "body": body})
+
+
+class _TooSlowError(Exception):
+    pass
 
 
 class _TooLargeError(Exception):

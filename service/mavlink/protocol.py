@@ -222,7 +222,12 @@ class MissionClient:
                     ) from None
                 resends += 1
                 budget_s = (self.timeouts.retries + 1) * spec_s
-                if resends > MAX_RESENDS_PER_MESSAGE and time.monotonic() - started > budget_s:
+                heard = self.link.silent_for_s() < self.timeouts.reply_s
+                if (
+                    heard
+                    and resends > MAX_RESENDS_PER_MESSAGE
+                    and time.monotonic() - started > budget_s
+                ):
                     raise MissionTimeoutError(
                         f"{operation}: no {'/'.join(awaited)} from system {self._target[0]} "
                         f"after {MAX_RESENDS_PER_MESSAGE} re-sends (the vehicle is heard but "

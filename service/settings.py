@@ -53,6 +53,10 @@ class Settings(PlannerSettings):
         MAVLink 2 signing passphrase of every link to a vehicle: the API's uploads and vehicle
         verbs, ``lowobs upload``, ``lowobs mission ...`` and ``lowobs mock-vehicle``
         (``LOWOBS_SIGNING_PASSPHRASE``; a command-line option wins).
+    vehicle_signing_passphrases
+        A passphrase per vehicle, by connection (``LOWOBS_VEHICLE_SIGNING_PASSPHRASES``, a JSON
+        object such as ``{"udpout:10.0.0.2:14550": "..."}``); it wins over
+        :attr:`signing_passphrase` for that vehicle. Keys are never part of any answer.
     new_store
         Start an empty store although the data directory's marker says one lived there
         (``LOWOBS_NEW_STORE``): without it a deleted or emptied database stops the start-up.
@@ -75,13 +79,34 @@ class Settings(PlannerSettings):
     upload_heartbeat_timeout_s: Annotated[float, Field(gt=0)] = 10.0
     port: Annotated[int, Field(ge=1, le=65535)] = 8080
     signing_passphrase: SecretStr | None = None
+    vehicle_signing_passphrases: dict[str, SecretStr] = Field(default_factory=dict)
     log_level: str = "INFO"
     new_store: bool = False
 
-    def signing_key(self) -> bytes | None:
-        """Return the MAVLink 2 signing key of :attr:`signing_passphrase` (None if unset)."""
+    def signing_key(self, connection: str | None = None) -> bytes | None:
+        """Return the MAVLink 2 signing key for ``connection`` (None: unsigned).
+
+        The vehicle's own passphrase (:attr:`vehicle_signing_passphrases`, matched in the
+        connection's normal form) if it has one, else :attr:`signing_passphrase`.
+        """
         passphrase = self.signing_passphrase
+        if connection is not None:
+            passphrase = self.vehicle_signing_passphrases.get(
+                str(Connection.parse(connection)), passphrase
+            )
         return signing_key(passphrase.get_secret_value()) if passphrase else None
+
+    @field_validator("vehicle_signing_passphrases")
+    @classmethod
+    def _vehicles(cls, value: dict[str, SecretStr]) -> dict[str, SecretStr]:
+        normal = {str(Connection.parse(connection)): secret for connection, secret in value.items()}
+        for connection, secret in normal.items():
+            if not secret.get_secret_value():
+                raise ValueError(
+                    f"vehicle_signing_passphrases[{connection!r}]: got an empty passphrase, "
+                    "expected a shared secret"
+                )
+        return normal
 
     @field_validator("api_token", "read_token")
     @classmethod

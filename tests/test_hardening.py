@@ -29,7 +29,7 @@ from service.mavlink.connection import Connection, ConnectionStringError
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
 from service.mavlink.items import straight_line_items
-from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
+from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink, signing_key
 from service.mavlink.protocol import (
     MissionClient,
     MissionTimeoutError,
@@ -645,3 +645,32 @@ def test_a_vehicle_silent_mid_upload_fails_when_the_readme_says() -> None:
             MissionClient(link).upload(straight_line_items(200), progress=cut)
         silent_s = time.monotonic() - cut_at[0]
     assert 2.5 < silent_s < 4.5, silent_s
+
+
+def test_each_vehicle_is_reached_with_its_own_signing_key(tmp_path: Path) -> None:
+    """2: the API never signed. Now every link it opens is signed with the vehicle's passphrase.
+
+    Two signed mock vehicles: the one whose passphrase the service holds answers; the other,
+    configured with a wrong one, is never believed (its signed messages fail the check): 504.
+    """
+    right, wrong = free_udp_port(), free_udp_port()
+    connections = [f"udpout:127.0.0.1:{right}", f"udpout:127.0.0.1:{wrong}"]
+    settings = Settings(
+        api_token=SecretStr(TOKEN), data_dir=tmp_path, workers=1, upload_allowlist=connections,
+        upload_heartbeat_timeout_s=1.5,
+        vehicle_signing_passphrases={connections[0]: SecretStr("vehicle-one-secret"),
+                                     connections[1]: SecretStr("not-its-secret")},
+    )  # fmt: skip
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{right}", key=signing_key("vehicle-one-secret")),
+        MockVehicle(f"udpin:127.0.0.1:{wrong}", key=signing_key("vehicle-two-secret")),
+    ):
+        client = InProcessClient(create_app(settings), headers=AUTH)
+        try:
+            good = client.request("GET", "/v1/vehicle/state", params={"connection": connections[0]})
+            bad = client.request("GET", "/v1/vehicle/state", params={"connection": connections[1]})
+        finally:
+            client.close()
+    assert good.status_code == 200 and good.json()["mode"] == "MANUAL", good.text
+    assert bad.status_code == 504 and "no HEARTBEAT" in bad.json()["detail"]
+    assert "secret" not in good.text + bad.text

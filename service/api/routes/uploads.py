@@ -50,7 +50,8 @@ def create_upload(
     """Upload the plan's mission to a vehicle on the allowlist (a job; poll its status)."""
     request = UploadRequest(
         body.connection, body.profile, body.tolerance_m, body.verify, body.start,
-        heartbeat_timeout_s=settings.upload_heartbeat_timeout_s, key=settings.signing_key(),
+        heartbeat_timeout_s=settings.upload_heartbeat_timeout_s,
+        key=settings.signing_key(body.connection),
         check_envelope=body.check_envelope, arm=body.arm, geofence=body.geofence, wind=body.wind,
         restore_on_failure=body.restore_on_failure, restart=body.restart,
     )  # fmt: skip

@@ -44,7 +44,7 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 def _target(connection: str, settings: SettingsDep) -> VehicleTarget:
     return VehicleTarget(
         connection,
-        key=settings.signing_key(),
+        key=settings.signing_key(connection),
         heartbeat_timeout_s=settings.upload_heartbeat_timeout_s,
     )
 

@@ -674,3 +674,23 @@ def test_each_vehicle_is_reached_with_its_own_signing_key(tmp_path: Path) -> Non
     assert good.status_code == 200 and good.json()["mode"] == "MANUAL", good.text
     assert bad.status_code == 504 and "no HEARTBEAT" in bad.json()["detail"]
     assert "secret" not in good.text + bad.text
+
+
+def test_a_listening_link_hears_only_the_vehicle_once_it_has_heard_it() -> None:
+    """2, udpin: a ground station that listens took datagrams from anyone who sent to its port.
+
+    The vehicle dials in (udpout to the ground station's udpin); after its heartbeat a forger
+    on the same host sends a STATUSTEXT as the same system: it never reaches the link.
+    """
+    port = free_udp_port()
+    with MavlinkLink(f"udpin:127.0.0.1:{port}") as link:
+        with MockVehicle(f"udpout:127.0.0.1:{port}", VehicleConfig()):
+            link.wait_heartbeat(5.0)
+            with MavlinkLink(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1,
+                             heartbeat=None) as forger:  # fmt: skip
+                for _ in range(10):
+                    forger.send("statustext", mavlink.MAV_SEVERITY_CRITICAL, b"forged: land now")
+                    time.sleep(0.02)
+                with pytest.raises(LinkTimeoutError):
+                    link.recv(["STATUSTEXT"], 1.0)
+                assert link.recv(["HEARTBEAT"], 3.0).get_srcSystem() == 1  # the vehicle's own

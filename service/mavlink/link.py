@@ -108,6 +108,8 @@ class MavlinkLink:
         heartbeat: Heartbeat | None = Heartbeat(),
     ) -> None:
         parsed = Connection.parse(connection).require_device()
+        self._parsed = parsed
+        self._pinned = False
         self.connection = str(parsed)
         # pymavlink gets only what was rebuilt from the parsed form, never the caller's string.
         self._conn: Any = mavutil.mavlink_connection(
@@ -227,7 +229,28 @@ class MavlinkLink:
             if msg.get_srcSystem() != own:
                 self.target_system = msg.get_srcSystem()
                 self.target_component = msg.get_srcComponent()
+                self._pin_peer()
                 return msg
+
+    def _pin_peer(self) -> None:
+        """On a ground station's ``udpin`` link, from now on hear only the vehicle's address.
+
+        A listening UDP socket takes datagrams from anyone; once the vehicle has been heard it
+        is connected to that one peer, so a host that sends to the port later is dropped by the
+        kernel. Two peers already heard leave no way to tell the vehicle: that is an error.
+        """
+        if self._parsed.kind != "udpin" or self._heartbeat is None:
+            return
+        if self._heartbeat.mav_type != mavlink.MAV_TYPE_GCS or self._pinned:
+            return  # the mock vehicle's udpin serves every ground station
+        peers = list(self._conn.clients)
+        if len(peers) != 1:
+            raise MavlinkError(
+                f"connection: {len(peers)} peers sent to {self.connection} before the vehicle's "
+                f"heartbeat ({sorted(peers)[:4]}); expected only the vehicle's"
+            )
+        self._conn.port.connect(peers[0])
+        self._pinned = True
 
     def close(self) -> None:
         """Stop the heartbeat and close the connection."""

@@ -566,8 +566,9 @@ def test_solver_output_goes_with_its_job_not_into_the_service_log(
     finally:
         pool.shutdown()
     done = store.get_job(job.id)
-    assert done is not None
-    assert done.status == "succeeded", done.error
+    # At print level 12 a slow machine may run out of IPOPT's wall time: the output is kept
+    # either way, which is what this is about.
+    assert done is not None and done.status in ("succeeded", "failed"), done
     written = capfd.readouterr()
     assert "DenseVector" not in written.out + written.err
     assert len(written.out + written.err) < 10_000

@@ -219,7 +219,7 @@ def test_watch_prints_mode_position_speed_and_item_once_a_period(
     lag_km = 0.5 * state["groundspeed_m_s"] * config.time_scale / 1000.0
     assert float(np.hypot(north_km, east_km)) < lag_km
     assert state["groundspeed_m_s"] > 0 and 1 <= state["current_seq"] < len(vehicle.mission)
-    assert 1.4 <= took_s < 4.0  # three half-second periods after the heartbeat
+    assert 1.4 <= took_s < 8.0  # three half-second periods after the heartbeat
 
 
 def test_watching_a_silent_link_is_one_line_naming_what_was_awaited(

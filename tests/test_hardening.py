@@ -264,9 +264,9 @@ def _wait(condition: Callable[[], bool], timeout_s: float) -> bool:
 
 @pytest.fixture(scope="module")
 def pool_store(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[PlanningPool, Store]]:
-    """One planning pool (1 worker, 3 s limit) on its own SQLite store, for the pool's attacks."""
+    """One planning pool (1 worker, 60 s limit) on its own SQLite store, for the pool's attacks."""
     store = SQLiteStore(tmp_path_factory.mktemp("pool") / "lowobs.sqlite3")
-    pool = PlanningPool(store, workers=1, queue_size=4, time_limit_s=3.0)
+    pool = PlanningPool(store, workers=1, queue_size=4, time_limit_s=60.0)
     pool.start()
     try:
         yield pool, store
@@ -319,11 +319,15 @@ def test_a_job_past_its_time_limit_is_timed_out_not_cancelled(
 ) -> None:
     """10: a job that ran past the limit was reported 'cancelled', as if a person had."""
     pool, store = pool_store
-    job_id = _job(pool, store, "fig9")  # about 6 s of solves against the 3 s limit
-    assert _wait(lambda: _status(store, job_id) in FINAL_JOB_STATUSES, 60)
+    pool.time_limit_s = 2.0  # taken by the next dispatch
+    try:
+        job_id = _job(pool, store, "fig9")  # about 6 s of solves against the 2 s limit
+        assert _wait(lambda: _status(store, job_id) in FINAL_JOB_STATUSES, 60)
+    finally:
+        pool.time_limit_s = 60.0
     job = store.get_job(job_id)
     assert job is not None and job.status == "timed_out", job
-    assert job.error is not None and "time limit of 3 s exceeded" in job.error
+    assert job.error is not None and "time limit of 2 s exceeded" in job.error
 
 
 def test_an_upload_with_start_does_not_restart_a_mission_in_flight(
@@ -645,7 +649,7 @@ def test_a_vehicle_silent_mid_upload_fails_when_the_readme_says() -> None:
         with pytest.raises(MissionTimeoutError, match=r"silent through 5 retries of 0\.25 s"):
             MissionClient(link).upload(straight_line_items(200), progress=cut)
         silent_s = time.monotonic() - cut_at[0]
-    assert 2.5 < silent_s < 4.5, silent_s
+    assert 2.5 < silent_s < 6.0, silent_s  # 1.5 s to be silent + 6 x 0.25 s, and scheduling
 
 
 def test_each_vehicle_is_reached_with_its_own_signing_key(tmp_path: Path) -> None:

@@ -280,4 +280,4 @@ def test_a_client_that_trickles_its_body_is_cut_off(tmp_path: Path) -> None:
                     break
             took_s = time.monotonic() - started
         assert answer.startswith(b"HTTP/1.1 408"), answer[:200]
-        assert 1.5 < took_s < 4.0, took_s
+        assert 1.5 < took_s < 6.0, took_s

@@ -43,6 +43,7 @@ def main() -> None:
                 "--checks", "all", "--max-examples", str(args.max_examples),
                 "--seed", str(args.seed), "--phases", "examples,coverage,fuzzing",
                 "--header", f"Authorization: Bearer {TOKEN}", "--request-timeout", "30",
+                "--continue-on-failure", "--no-shrink",
                 "--report", "har", "--report-har-path", str(report / "run.har"),
             ],
             capture_output=True, text=True, cwd=report,

@@ -13,7 +13,6 @@ from service.mavlink.conversion import (
     convert_plan,
     require_flyable,
 )
-from service.mavlink.dialect import mavlink, mavutil
 from service.mavlink.envelope import read_envelope
 from service.mavlink.geofence import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY
 from service.mavlink.items import MissionItem, Profile, profile_of_autopilot
@@ -28,6 +27,7 @@ from service.mavlink.protocol import (
     verify,
 )
 from service.mavlink.speeds import STILL_AIR, read_wind
+from service.mavlink.vehicle_state import VehicleState
 
 
 class ProfileMismatchError(MavlinkError):
@@ -39,10 +39,6 @@ class ProfileMismatchError(MavlinkError):
             f"({detected!r}); expected profile {detected!r} for this vehicle"
         )
         self.profile, self.detected = profile, detected
-
-
-#: pymavlink's names of the modes in which a vehicle flies its mission (ArduPilot, PX4).
-MISSION_MODES = frozenset({"AUTO", "MISSION"})
 
 
 class MissionActiveError(MavlinkError):
@@ -185,10 +181,9 @@ def upload_plan(
         detected = profile_of_autopilot(heartbeat.autopilot)
         if detected is not None and detected != request.profile:
             raise ProfileMismatchError(request.profile, detected, int(heartbeat.autopilot))
-        mode = mavutil.mode_string_v10(heartbeat)
-        armed = bool(heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        if request.start and not request.restart and armed and mode in MISSION_MODES:
-            raise MissionActiveError(mode)
+        state = VehicleState().updated(heartbeat)
+        if request.start and not request.restart and state.flying_mission:
+            raise MissionActiveError(state.mode or "?")
         wind = read_wind(link, request.profile) if request.wind else STILL_AIR
         conversion = convert_plan(
             plan,

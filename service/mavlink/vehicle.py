@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 from service.mavlink.dialect import mavlink
 from service.mavlink.items import MissionItem
@@ -63,11 +64,17 @@ class VehicleTarget:
 
 
 @contextmanager
+def _connected(target: VehicleTarget) -> Iterator[tuple[MavlinkLink, Any]]:
+    """Open the link and wait for the vehicle's heartbeat: every verb starts here."""
+    with MavlinkLink(target.connection, key=target.key) as link:
+        yield link, link.wait_heartbeat(target.heartbeat_timeout_s)
+
+
+@contextmanager
 def _client(
     target: VehicleTarget, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
 ) -> Iterator[MissionClient]:
-    with MavlinkLink(target.connection, key=target.key) as link:
-        link.wait_heartbeat(target.heartbeat_timeout_s)
+    with _connected(target) as (link, _):
         yield MissionClient(link, mission_type=mission_type)
 
 
@@ -106,11 +113,8 @@ def watch_vehicle(
     target: VehicleTarget, rate_hz: float = 4.0, silent_timeout_s: float = 5.0
 ) -> Iterator[VehicleStateWatcher]:
     """Open the link and return a watcher whose ``states()`` yields snapshots."""
-    with MavlinkLink(target.connection, key=target.key) as link:
-        heartbeat = link.wait_heartbeat(target.heartbeat_timeout_s)
-        watcher = VehicleStateWatcher(link, rate_hz, silent_timeout_s)
-        watcher.state = watcher.state.updated(heartbeat)
-        yield watcher
+    with _connected(target) as (link, heartbeat):
+        yield VehicleStateWatcher(link, rate_hz, silent_timeout_s, heartbeat)
 
 
 def vehicle_state(target: VehicleTarget, listen_s: float = 1.5) -> VehicleState:

@@ -15,7 +15,10 @@ from typing import Any
 from service.mavlink.dialect import mavlink, mavutil
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
 
-__all__ = ["STATE_MESSAGES", "VehicleState", "VehicleStateWatcher"]
+__all__ = ["MISSION_MODES", "STATE_MESSAGES", "VehicleState", "VehicleStateWatcher"]
+
+#: pymavlink's names of the modes in which a vehicle flies its mission (ArduPilot, PX4).
+MISSION_MODES = frozenset({"AUTO", "MISSION"})
 
 #: The messages a state is folded from.
 STATE_MESSAGES = ("HEARTBEAT", "GLOBAL_POSITION_INT", "VFR_HUD", "MISSION_CURRENT")
@@ -85,6 +88,11 @@ class VehicleState:
             return replace(self, current_seq=int(msg.seq), mission_count=count)
         return self
 
+    @property
+    def flying_mission(self) -> bool:
+        """Armed and in the mode that flies the mission (a start would restart it)."""
+        return bool(self.armed) and self.mode in MISSION_MODES
+
     def line(self) -> str:
         """One line for a terminal: ``AUTO armed  -35.36283 149.16523  100 m  18.4 m/s ...``."""
 
@@ -122,14 +130,20 @@ class VehicleStateWatcher:
         MAV_CMD_SET_MESSAGE_INTERVAL for PX4 and newer ArduPilot); 0 asks for nothing.
     silent_timeout_s
         A vehicle silent this long ends the watch with :class:`LinkTimeoutError`.
+    heartbeat
+        The HEARTBEAT the link was opened on, folded in first (mode and armed from the start).
     """
 
     def __init__(
-        self, link: MavlinkLink, rate_hz: float = 4.0, silent_timeout_s: float = 5.0
+        self,
+        link: MavlinkLink,
+        rate_hz: float = 4.0,
+        silent_timeout_s: float = 5.0,
+        heartbeat: Any = None,
     ) -> None:
         self.link = link
         self.silent_timeout_s = silent_timeout_s
-        self.state = VehicleState()
+        self.state = VehicleState() if heartbeat is None else VehicleState().updated(heartbeat)
         if rate_hz > 0:
             self._request_streams(rate_hz)
 

@@ -112,18 +112,17 @@ def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
                 raise _StopError("cancelled")
 
         output: list[str] = []
+        outcome: tuple[str, str, Any]
         try:
             scenario = Scenario.model_validate(document)
             with _solver_output(output):
-                planned = plan_mission(scenario, progress).to_json()
-            conn.send(("solver_output", job_id, output[0]))
-            conn.send(("succeeded", job_id, planned))
+                outcome = ("succeeded", job_id, plan_mission(scenario, progress).to_json())
         except _StopError as stop:
-            conn.send(("solver_output", job_id, output[0] if output else ""))
-            conn.send(("cancelled" if str(stop) == "cancelled" else "timed_out", job_id, str(stop)))
+            outcome = ("cancelled" if str(stop) == "cancelled" else "timed_out", job_id, str(stop))
         except Exception as exc:  # reported as the job's error, the worker lives on
-            conn.send(("solver_output", job_id, output[0] if output else ""))
-            conn.send(("failed", job_id, f"{type(exc).__name__}: {exc}"))
+            outcome = ("failed", job_id, f"{type(exc).__name__}: {exc}")
+        conn.send(("solver_output", job_id, output[0] if output else ""))
+        conn.send(outcome)
 
 
 @dataclass

@@ -99,6 +99,7 @@ def test_a_regular_file_under_dev_is_not_a_serial_port(tmp_path: Path) -> None:
         ("udp:127.0.0.1:14550", "udpin:127.0.0.1:14550"),
         ("udpout:127.0.0.1:014550", "udpout:127.0.0.1:14550"),
         ("tcp:Vehicle-1.Local:5760", "tcp:vehicle-1.local:5760"),
+        ("tcp:x:5760", "tcp:x:5760"),  # a one-letter host name is a name, not a number
         ("/dev/ttyUSB0", "/dev/ttyUSB0,57600"),
         ("/dev/./ttyUSB0,115200", "/dev/ttyUSB0,115200"),
     ],
@@ -112,6 +113,7 @@ def test_connections_have_one_normal_form(given: str, normal: str) -> None:
     [
         "udpout:127.1:14550",  # inet_aton's short form of 127.0.0.1: one address, one spelling
         "udpout:2130706433:14550",
+        "udpout:0x7f.1:14550",
         "udpbcast:255.255.255.255:14550",  # a mission broadcast to anyone
         "udpout:127.0.0.1:0",
         "udpout:127.0.0.1:65536",
@@ -397,11 +399,8 @@ def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[InProcessClient]:
         data_dir=tmp_path_factory.mktemp("api"), workers=1, queue_size=2,
         upload_allowlist=["udpout:127.0.0.1:9"],
     )  # fmt: skip
-    client = InProcessClient(create_app(settings), headers=AUTH)
-    try:
+    with InProcessClient(create_app(settings), headers=AUTH) as client:
         yield client
-    finally:
-        client.close()
 
 
 @pytest.mark.parametrize("number", ["NaN", "Infinity", "-Infinity", "1e400"])
@@ -670,12 +669,9 @@ def test_each_vehicle_is_reached_with_its_own_signing_key(tmp_path: Path) -> Non
         MockVehicle(f"udpin:127.0.0.1:{right}", key=signing_key("vehicle-one-secret")),
         MockVehicle(f"udpin:127.0.0.1:{wrong}", key=signing_key("vehicle-two-secret")),
     ):
-        client = InProcessClient(create_app(settings), headers=AUTH)
-        try:
+        with InProcessClient(create_app(settings), headers=AUTH) as client:
             good = client.request("GET", "/v1/vehicle/state", params={"connection": connections[0]})
             bad = client.request("GET", "/v1/vehicle/state", params={"connection": connections[1]})
-        finally:
-            client.close()
     assert good.status_code == 200 and good.json()["mode"] == "MANUAL", good.text
     assert bad.status_code == 504 and "no HEARTBEAT" in bad.json()["detail"]
     assert "secret" not in good.text + bad.text

@@ -60,9 +60,8 @@ def _host(text: str, whole: str) -> str:
     labels = name.split(".")
     # "127.1", "0x7f.1" and "2130706433" resolve to 127.0.0.1 through inet_aton: numeric forms
     # other than the dotted quad are refused, so one address has one spelling.
-    if len(name) > 253 or not all(_HOST_LABEL.match(label) for label in labels) or re.fullmatch(
-        r"[0-9x.]+", name
-    ):  # fmt: skip
+    numeric = all(re.fullmatch(r"\d+|0x[0-9a-f]*", label) for label in labels)
+    if len(name) > 253 or numeric or not all(_HOST_LABEL.match(label) for label in labels):
         raise ConnectionStringError(
             f"connection: got host {shown(text)} in {shown(whole)}, expected a dotted-quad IPv4 "
             "address or a host name"

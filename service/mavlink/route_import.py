@@ -167,7 +167,9 @@ def _read_plan(text: str) -> ImportedRoute:
         )
     mission = document.get("mission") or {}
     home_field = mission.get("plannedHomePosition")
-    home = tuple(float(v) for v in home_field[:3]) if home_field else None
+    home = (
+        (float(home_field[0]), float(home_field[1]), float(home_field[2])) if home_field else None
+    )
     items: list[_Item] = []
     for i, raw in enumerate(mission.get("items", [])):
         kind = raw.get("type")
@@ -182,7 +184,7 @@ def _read_plan(text: str) -> ImportedRoute:
             _Item(int(raw["command"]), int(raw.get("frame", 3)), (params[0], params[1],
                   params[2], params[3]), params[4], params[5], params[6])
         )  # fmt: skip
-    route = _route_of_items(items, home, "QGroundControl .plan")  # type: ignore[arg-type]
+    route = _route_of_items(items, home, "QGroundControl .plan")
     circles = (document.get("geoFence") or {}).get("circles") or []
     if circles:
         route.notes.append(

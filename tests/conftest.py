@@ -168,6 +168,12 @@ class InProcessClient:
         response: httpx.Response = self.runner.run(self.client.request(method, path, **kwargs))
         return response
 
+    def __enter__(self) -> InProcessClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         """Run the lifespan's shutdown and close the loop."""
         self.runner.run(self._lifespan.__aexit__(None, None, None))

@@ -48,11 +48,8 @@ def api(
         upload_allowlist=["udpout:127.0.0.1:9", _connection(vehicle)], max_request_bytes=200_000,
         upload_heartbeat_timeout_s=1.0,
     )  # fmt: skip
-    client = InProcessClient(create_app(settings), headers=AUTH)
-    try:
+    with InProcessClient(create_app(settings), headers=AUTH) as client:
         yield client
-    finally:
-        client.close()
 
 
 @pytest.fixture(scope="module")

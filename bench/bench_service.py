@@ -35,11 +35,14 @@ def _port() -> int:
         return port
 
 
-def serve(workers: int, queue: int) -> tuple[subprocess.Popen[str], str]:
-    """Start the service and wait until it is ready."""
+def serve(
+    workers: int, queue: int, data_dir: str | None = None
+) -> tuple[subprocess.Popen[str], str]:
+    """Start the service (on a fresh data directory unless one is given) and wait until ready."""
     port = _port()
     env = {
-        **os.environ, "LOWOBS_API_TOKEN": TOKEN, "LOWOBS_DATA_DIR": tempfile.mkdtemp(),
+        **os.environ, "LOWOBS_API_TOKEN": TOKEN,
+        "LOWOBS_DATA_DIR": data_dir or tempfile.mkdtemp(),
         "LOWOBS_WORKERS": str(workers), "LOWOBS_QUEUE_SIZE": str(queue),
         "LOWOBS_LOG_LEVEL": "WARNING",
     }  # fmt: skip

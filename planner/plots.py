@@ -16,7 +16,7 @@ from matplotlib.patches import Circle
 
 from planner.evaluation import FlightMetrics, detection_profile, score_track
 from planner.mission import MissionPlan
-from planner.rendering import rendered
+from planner.rendering import literal, rendered
 from planner.scenario import Scenario
 from planner.track import TrackSamples, resample_polyline
 
@@ -36,7 +36,7 @@ def draw_scenario(ax: Any, scenario: Scenario) -> None:
         )
         ax.plot(radar.east_km, radar.north_km, "^", color="firebrick", ms=9)
         ax.annotate(
-            radar.name or f"R{k + 1}",
+            literal(radar.name or f"R{k + 1}"),
             (radar.east_km, radar.north_km),
             textcoords="offset points",
             xytext=(6, -12),
@@ -47,7 +47,7 @@ def draw_scenario(ax: Any, scenario: Scenario) -> None:
     for p in scenario.route:
         ax.plot(p.east_km, p.north_km, "ks", ms=5)
         ax.annotate(
-            p.name,
+            literal(p.name),
             (p.east_km, p.north_km),
             textcoords="offset points",
             xytext=(5, 5),
@@ -90,7 +90,7 @@ def plot_flight(
     ax.set(xlabel="east (km)", ylabel="north (km)")
     m, s = metrics, straight_line_metrics
     ax.set_title(
-        f"{scenario.name} ({scenario.guidance}): P(detect) {m.detection_probability:.3g} "
+        f"{literal(scenario.name)} ({scenario.guidance}): P(detect) {m.detection_probability:.3g} "
         f"(straight {s.detection_probability:.3g}), {m.mission_time_s:.0f} s, "
         f"{m.path_length_km:.0f} km"
     )

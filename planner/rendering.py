@@ -3,7 +3,9 @@ r"""One figure at a time, with labels taken as written: how every PNG of lowobs 
 Matplotlib is not thread-safe (pyplot's figure manager and rcParams are global): the API drew
 PNG exports from its thread pool and 6 of 12 concurrent ones failed. And a label with ``$`` in
 it (a radar named ``$\frac$``) is parsed as mathtext and raises. :func:`rendering` holds one
-process-wide lock for the whole of a drawing and turns mathtext parsing off inside it.
+process-wide lock for the whole of a drawing, and every text a user wrote goes through
+:func:`literal`. (Turning mathtext off instead also printed log axes' tick labels as their
+source, ``$\mathdefault{10^{-3}}$``.)
 """
 
 from __future__ import annotations
@@ -23,9 +25,14 @@ R = TypeVar("R")
 
 @contextmanager
 def rendering() -> Iterator[None]:
-    """Draw inside this: one drawing at a time in the process, and no mathtext in labels."""
-    with _LOCK, matplotlib.rc_context({"text.parse_math": False}):
+    """Draw inside this: one drawing at a time in the process, rcParams its own."""
+    with _LOCK, matplotlib.rc_context():
         yield
+
+
+def literal(text: str) -> str:
+    """Return ``text`` (a name a user chose) escaped so that matplotlib draws it as written."""
+    return text.replace("$", r"\$")
 
 
 def rendered(draw: Callable[P, R]) -> Callable[P, R]:

@@ -387,6 +387,31 @@ def test_pictures_drawn_at_once_from_many_threads_all_come_out(
         assert image.shape[0] > 500 and image.shape[1] > 500
 
 
+def test_names_are_drawn_as_written_and_log_axes_as_powers_of_ten() -> None:
+    """6, the fix's own regression: turning mathtext off drew a radar named ``$\\frac$``, but
+    it also drew every log axis's tick labels as their source (``$\\mathdefault{10^{-3}}$``,
+    seen on the PND/signature panel). Names are escaped instead: the name is as wide as its
+    characters drawn without mathtext, and a decade's label is a short power of ten.
+    """
+    import matplotlib.pyplot as plt
+
+    from planner.rendering import literal, rendering
+
+    with rendering():
+        fig, ax = plt.subplots(figsize=(4, 3), dpi=100)
+        ax.semilogy([0, 1], [1e-5, 1.0])
+        name = ax.annotate(literal("$\\frac$"), (0.5, 1e-2))
+        plain = ax.annotate("$\\frac$", (0.5, 1e-3), parse_math=False)
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        widths = [t.get_window_extent(renderer).width for t in ax.get_yticklabels() if t.get_text()]
+        drawn = name.get_window_extent(renderer).width
+        expected = plain.get_window_extent(renderer).width
+        plt.close(fig)
+    assert widths and max(widths) < 40, widths  # "10^-3" as math; its source is ~150 px
+    assert drawn == pytest.approx(expected, rel=0.2)
+
+
 TOKEN = "hardening-token-0123456789"
 READ_TOKEN = "hardening-read-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

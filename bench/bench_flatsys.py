@@ -201,7 +201,9 @@ def main() -> None:
         ("lowobs (IPOPT)", ours_samples, ours_s),
         ("flatsys (SLSQP)", theirs_samples, theirs_s),
     ):
-        metrics = evaluate_track(samples, scenario.radars, vehicle.altitude_km, radius)
+        metrics = evaluate_track(
+            samples, scenario.radars, vehicle.model_copy(update={"min_turn_radius_km": radius})
+        )
         rows.append((name, seconds, reference_cost(scenario, metrics, samples), metrics))
     print(f"fixed-final-time fig7 leg, T = {final_time:.1f} s, {p} coefficients per output")
     print(f"flatsys' start is the guess to within {gap_km:.2e} km")

@@ -21,7 +21,8 @@ from planner.arrays import FloatArray
 from planner.detection import PD_CAP, engagement_masked_pd
 from planner.geometry import radar_geometry
 from planner.guidance import load_guidance
-from planner.scenario import Radar, Scenario
+from planner.limits import LimitMargins, limit_margins
+from planner.scenario import Radar, Scenario, Vehicle
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples, curvature_per_km, time_integral
 
 _STRICT = ConfigDict(extra="forbid")
@@ -54,6 +55,9 @@ class FlightMetrics:
     max_curvature_per_km: float
     curvature_limit_per_km: float
     radars: list[RadarMetrics]
+    #: Worst margins against the vehicle's limits (:mod:`planner.limits`); None in documents
+    #: written before they were recorded.
+    limits: LimitMargins | None = None
 
     def to_json(self) -> dict[str, Any]:
         """Plain-dict form."""
@@ -61,9 +65,8 @@ class FlightMetrics:
 
 
 def score_track(samples: TrackSamples, scenario: Scenario) -> FlightMetrics:
-    """:func:`evaluate_track` with the scenario's radars, altitude and turn limit."""
-    vehicle = scenario.vehicle
-    return evaluate_track(samples, scenario.radars, vehicle.altitude_km, vehicle.min_turn_radius_km)
+    """:func:`evaluate_track` with the scenario's radars and vehicle."""
+    return evaluate_track(samples, scenario.radars, scenario.vehicle)
 
 
 @dataclass(frozen=True)
@@ -104,10 +107,8 @@ def detection_profile(
     return DetectionProfile(signature, pd, horizontal)
 
 
-def evaluate_track(
-    samples: TrackSamples, radars: list[Radar], altitude_km: float, min_turn_radius_km: float
-) -> FlightMetrics:
-    """Score a sampled flight with the reference evaluator.
+def evaluate_track(samples: TrackSamples, radars: list[Radar], vehicle: Vehicle) -> FlightMetrics:
+    """Score a sampled flight with the reference evaluator, and check the vehicle's limits.
 
     Raises
     ------
@@ -120,7 +121,7 @@ def evaluate_track(
             f"samples.t_s: got spacing up to {float(np.max(np.diff(t))):.3f} s, expected at most "
             f"{MAX_SAMPLE_SPACING_S} s"
         )
-    profile = detection_profile(samples, radars, altitude_km)
+    profile = detection_profile(samples, radars, vehicle.altitude_km)
     hazard_total = np.zeros(t.size)
     in_any = np.zeros(t.size, dtype=bool)
     per_radar = []
@@ -142,6 +143,7 @@ def evaluate_track(
     pnd = profile.pnd
     expected = time_integral(hazard_total, t)
     speed = samples.speed_km_s
+    curvature = curvature_per_km(samples)
     return FlightMetrics(
         mission_time_s=float(t[-1] - t[0]) if t.size else 0.0,
         path_length_km=float(np.sum(np.hypot(np.diff(samples.north_km), np.diff(samples.east_km)))),
@@ -152,7 +154,8 @@ def evaluate_track(
         time_in_zones_s=time_integral(in_any.astype(float), t),
         speed_min_km_s=float(np.min(speed)),
         speed_max_km_s=float(np.max(speed)),
-        max_curvature_per_km=float(np.max(curvature_per_km(samples))),
-        curvature_limit_per_km=1.0 / min_turn_radius_km,
+        max_curvature_per_km=float(np.max(curvature)),
+        curvature_limit_per_km=1.0 / vehicle.min_turn_radius_km,
         radars=per_radar,
+        limits=limit_margins(samples, vehicle, curvature),
     )

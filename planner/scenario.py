@@ -150,6 +150,10 @@ class SolverOptions(StrictModel):
     smoothness: Annotated[int, Field(ge=1, le=7)] = 4
     collocation_points: Annotated[int, Field(ge=10, le=1000)] = 50
     constraint_points: Annotated[int, Field(ge=10, le=2000)] = 100
+    #: Limit points the solver may add where the flown samples (<= 1 s apart) break a limit,
+    #: and how many rounds of adding and re-solving it may take (README: Limits).
+    added_limit_points: Annotated[int, Field(ge=0, le=200)] = 24
+    limit_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     corridor_km: Annotated[float, Field(gt=0, le=10_000)] = 80.0
     final_radius_km: Annotated[float, Field(gt=0, le=1000)] = 0.5
     final_heading_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 60.0

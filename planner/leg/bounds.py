@@ -48,6 +48,8 @@ def row_bounds(problem: LegProblem) -> dict[Row, tuple[float, float]]:
     return {
         Row.SPEED: (ratio_sq, 1.0),
         Row.CURVATURE: (-1.0, 1.0),
+        Row.ADDED_SPEED: (ratio_sq, 1.0),
+        Row.ADDED_CURVATURE: (-1.0, 1.0),
         Row.CORRIDOR: (-1.0, 1.0),
         Row.FINAL_POSITION: (-np.inf, 1.0),
         Row.FINAL_HEADING: (math.cos(math.radians(solver.final_heading_tolerance_deg)), np.inf),
@@ -66,6 +68,10 @@ def leg_bounds(nlp: LegNlp, problem: LegProblem) -> Bounds:
     table = row_bounds(problem)
     lower = [np.full(size, table[row][0]) for row, size in nlp.rows]
     upper = [np.full(size, table[row][1]) for row, size in nlp.rows]
+    used = len(problem.added_limit_tau)
+    for (row, _), low, up in zip(nlp.rows, lower, upper, strict=True):
+        if row in (Row.ADDED_SPEED, Row.ADDED_CURVATURE):
+            low[used:], up[used:] = -np.inf, np.inf  # slots not placed in this solve
     if problem.boundary.imposed_heading_rad is not None:
         # The first point's position and heading are the previous leg's end, not unknowns:
         # a limit there is met or not whatever the leg does (a leg starting at a target

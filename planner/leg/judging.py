@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from planner.evaluation import FlightMetrics, score_track
 from planner.leg.problem import LegBoundary
 from planner.leg.results import LegStatus
+from planner.limits import LimitMargins
 from planner.scenario import Scenario
 from planner.track import TrackSamples, resample_polyline, time_integral, turn_then_straight
 
@@ -41,6 +42,12 @@ class ScoredFlight:
     samples: TrackSamples
     metrics: FlightMetrics
     cost: float
+
+    @property
+    def limits(self) -> LimitMargins:
+        """The flight's worst margins against the vehicle's limits."""
+        assert self.metrics.limits is not None  # score_track always checks them
+        return self.metrics.limits
 
     @classmethod
     def of(cls, samples: TrackSamples, scenario: Scenario) -> ScoredFlight:

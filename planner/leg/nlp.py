@@ -37,6 +37,8 @@ class Row(enum.Enum):
 
     SPEED = "speed"
     CURVATURE = "curvature"
+    ADDED_SPEED = "added_speed"
+    ADDED_CURVATURE = "added_curvature"
     CORRIDOR = "corridor"
     FINAL_POSITION = "final_position"
     FINAL_HEADING = "final_heading"
@@ -127,6 +129,18 @@ class LegNlp:
         """Number of constraint rows."""
         return int(self.nlp["g"].numel())
 
+    def added_basis(self, tau: tuple[float, ...]) -> FloatArray:
+        """Basis rows ``(3, slots, p)`` (value, first, second derivative) at added limit points.
+
+        Slots past ``tau`` repeat the middle of the leg; their rows are left unbounded
+        (:func:`planner.leg.bounds.leg_bounds`), so they constrain nothing.
+        """
+        slots = self.parameters.added_limit_points
+        if len(tau) > slots:
+            raise ValueError(f"added_limit_tau: got {len(tau)} points, expected <= {slots}")
+        at = np.concatenate([np.asarray(tau, dtype=float), np.full(slots - len(tau), 0.5)])
+        return np.stack([self.basis.matrix(at, d) for d in range(3)])
+
 
 def build_leg_nlp(shape: LegShape) -> LegNlp:
     """Build the NLP of ``shape`` (about 0.01 s; compiling it is :mod:`planner.leg.compiled`)."""
@@ -144,7 +158,9 @@ class _LegNlpBuilder:
         # a spline can overshoot a bound between points (seen: 2 % in speed at 16 s spacing;
         # 100 points keep fig7-9 within 0.1 %).
         self.tau_limits = np.linspace(0.0, 1.0, shape.constraint_points)
-        self.parameters = ParameterLayout(shape.n_radars)
+        self.parameters = ParameterLayout(
+            shape.n_radars, shape.added_limit_points, self.basis.n_coefficients
+        )
         self.g: list[Any] = []
         self.rows: list[tuple[Row, int]] = []
 
@@ -224,9 +240,19 @@ class _LegNlpBuilder:
         un, ue = (end_n - self.start_n) / self.length, (end_e - self.start_e) / self.length
         vmax_sq = self._p("speed_max") ** 2
         self._add(Row.SPEED, speed_sq / vmax_sq)
-        self._add(
-            Row.CURVATURE, (dn * dde - de * ddn) * self._p("turn_radius") / (dn**2 + de**2) ** 1.5
-        )
+        self._add(Row.CURVATURE, self._curvature(dn, de, ddn, dde))
+        if self.shape.added_limit_points:
+            # Limit points placed per solve where the flown samples broke a limit: the basis
+            # rows are parameters, so the same compiled NLP takes any placement.
+            layout = self.parameters
+            d1, d2 = (layout.added_basis(self.par, d) for d in (1, 2))
+            a_dn, a_de = ca.mtimes(d1, self.xi_n).T, ca.mtimes(d1, self.xi_e).T
+            a_ddn, a_dde = ca.mtimes(d2, self.xi_n).T, ca.mtimes(d2, self.xi_e).T
+            self._add(
+                Row.ADDED_SPEED,
+                (a_dn**2 + a_de**2) * self.length**2 / self.final_time**2 / vmax_sq,
+            )
+            self._add(Row.ADDED_CURVATURE, self._curvature(a_dn, a_de, a_ddn, a_dde) / self.length)
         # Corridor on the control polygon: a B-spline lies in the convex hull of its
         # coefficients, so bounding the coefficients' offset bounds the whole curve's (p rows
         # instead of one per point, and no overshoot between points).
@@ -247,6 +273,10 @@ class _LegNlpBuilder:
         self._add(Row.INITIAL_HEADING_CROSS, (dn[0] * h_e - de[0] * h_n) / speed_start)
         self._add(Row.INITIAL_HEADING_ALONG, (dn[0] * h_n + de[0] * h_e) / speed_start)
         self._add(Row.INITIAL_SPEED, speed_sq[0] / vmax_sq)
+
+    def _curvature(self, dn: Any, de: Any, ddn: Any, dde: Any) -> Any:
+        """Signed curvature times the minimum turn radius (|.| <= 1 holds the limit)."""
+        return (dn * dde - de * ddn) * self._p("turn_radius") / (dn**2 + de**2) ** 1.5
 
     # -- step 3 ------------------------------------------------------------------------------
     def lift(self) -> None:

@@ -3,7 +3,9 @@
 One transcription serves every leg of its shape because endpoints, limits, weights and radars
 are parameters, not constants. :data:`LEG_PARAMETERS` names the scalars in their order;
 :func:`parameter_values` gives their values for a leg, and :class:`ParameterLayout` places both
-(and the radars' blocks) in one vector, symbolic or numeric.
+(and the radars' blocks) in one vector, symbolic or numeric. The added limit points (placed per
+solve where the flown samples broke a limit, :mod:`planner.leg.refinement`) are parameters too:
+the basis functions' values and derivatives at each point.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from planner.arrays import FloatArray
@@ -68,14 +71,29 @@ def parameter_values(problem: LegProblem) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class ParameterLayout:
-    """Where each parameter sits: the scalars of :data:`LEG_PARAMETERS`, then the radars."""
+    """Where each parameter sits: the scalars, the radars, then the added limit points.
+
+    Attributes
+    ----------
+    n_radars
+        Radars modelled.
+    added_limit_points, n_coefficients
+        Slots for limit points added per solve, and the basis size: each slot holds the
+        basis functions' values and first and second derivatives there (3 x p numbers).
+    """
 
     n_radars: int
+    added_limit_points: int = 0
+    n_coefficients: int = 0
+
+    @property
+    def _added_start(self) -> int:
+        return len(LEG_PARAMETERS) + len(RADAR_FIELDS) * self.n_radars
 
     @property
     def size(self) -> int:
         """Length of the parameter vector."""
-        return len(LEG_PARAMETERS) + len(RADAR_FIELDS) * self.n_radars
+        return self._added_start + 3 * self.added_limit_points * self.n_coefficients
 
     def scalar(self, vector: Any, name: str) -> Any:
         """Return the entry ``name`` of a (symbolic) parameter vector."""
@@ -86,16 +104,34 @@ class ParameterLayout:
         start = len(LEG_PARAMETERS) + len(RADAR_FIELDS) * k
         return vector[start : start + len(RADAR_FIELDS)]
 
-    def pack(self, problem: LegProblem) -> FloatArray:
-        """Return the numeric parameter vector of a leg."""
+    def added_basis(self, vector: Any, derivative: int) -> Any:
+        """Return the basis rows (``added_limit_points`` x p) of one derivative at the points."""
+        size = self.added_limit_points * self.n_coefficients
+        start = self._added_start + derivative * size
+        # Row-major in the vector; CasADi reshapes column-major, hence the transpose.
+        return ca.reshape(vector[start : start + size], self.n_coefficients, -1).T
+
+    def pack(self, problem: LegProblem, added_basis: FloatArray | None = None) -> FloatArray:
+        """Return the numeric parameter vector of a leg.
+
+        ``added_basis`` is ``(3, added_limit_points, p)``: the basis rows at the added limit
+        points (:meth:`planner.leg.nlp.LegNlp.added_basis`).
+        """
         if len(problem.radars) != self.n_radars:
             raise ValueError(
                 f"radars: got {len(problem.radars)}, expected {self.n_radars} for this "
                 "transcription"
             )
+        expected = (3, self.added_limit_points, self.n_coefficients)
+        rows = np.zeros(expected) if added_basis is None else np.asarray(added_basis, float)
+        if rows.shape != expected:
+            raise ValueError(f"added_basis: got shape {rows.shape}, expected {expected}")
         values = parameter_values(problem)
         radars = [value for radar in problem.radars for value in _radar_values(radar)]
-        return np.array([values[name] for name in LEG_PARAMETERS] + radars, dtype=float)
+        return np.concatenate(
+            [np.array([values[name] for name in LEG_PARAMETERS] + radars, dtype=float),
+             rows.ravel()]
+        )  # fmt: skip
 
 
 def _radar_values(radar: Radar) -> list[float]:

@@ -34,12 +34,18 @@ class Candidate:
     flight: ScoredFlight
 
     @property
+    def within_limits(self) -> bool:
+        """Whether the flown samples keep speed within 1 % and turns within 2 % of the limits."""
+        return self.flight.limits.holds()
+
+    @property
     def attempt(self) -> Attempt:
         """The attempt as the plan records it."""
         s = self.solution
         return Attempt(
-            self.offset_km, s.ipopt_status, s.iterations, s.solve_time_s, self.flight.cost
-        )
+            self.offset_km, s.ipopt_status, s.iterations, s.solve_time_s, self.flight.cost,
+            s.limit_rounds,
+        )  # fmt: skip
 
 
 def plan_leg(
@@ -61,9 +67,14 @@ def plan_leg(
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
-        candidates = _solve_starts(scenario, boundary, t0_s, indices, references, starts_done)
+        candidates, repair = _solve_starts(
+            scenario, boundary, t0_s, indices, references, starts_done
+        )
         converged = [c for c in candidates if c.solution.success]
-        chosen = min(converged or candidates, key=lambda c: c.flight.cost)
+        chosen = min(candidates, key=lambda c: c.flight.cost)
+        if converged:
+            chosen, repaired = _choose_within_limits(converged, repair)
+            candidates = [repaired.get(id(c), c) for c in candidates]
         if indices == every or not _near_omitted(scenario, chosen, indices):
             break
         indices = every
@@ -95,6 +106,33 @@ def plan_leg(
     )
 
 
+def _choose_within_limits(
+    converged: list[Candidate], repair: Callable[[Candidate], Candidate]
+) -> tuple[Candidate, dict[int, Candidate]]:
+    """Return the cheapest converged candidate whose limits hold on the flown samples.
+
+    Candidates are repaired cheapest first (:func:`planner.leg.refinement.repair_limits`: a
+    no-op for one within its limits); a repair only adds constraints, so once the best repaired
+    cost is below the next candidate's unrepaired cost, nothing later can beat it. A repaired
+    candidate beats one whose repair failed, whatever their costs. Returns the choice and the
+    repaired candidates by the ``id`` of the originals.
+    """
+    repaired: dict[int, Candidate] = {}
+    best: Candidate | None = None
+    for candidate in sorted(converged, key=lambda c: c.flight.cost):
+        if best is not None and best.within_limits and best.flight.cost <= candidate.flight.cost:
+            break
+        fixed = repair(candidate)
+        repaired[id(candidate)] = fixed
+        if best is None or (fixed.within_limits, -fixed.flight.cost) > (
+            best.within_limits,
+            -best.flight.cost,
+        ):
+            best = fixed
+    assert best is not None  # converged is not empty
+    return best, repaired
+
+
 def _near_omitted(scenario: Scenario, chosen: Candidate, modelled: list[int]) -> bool:
     """Whether the chosen track came near the zone of a radar the NLP left out."""
     return any(
@@ -112,12 +150,13 @@ def _solve_starts(
     indices: list[int],
     references: LegReferences,
     starts_done: StartsDone | None,
-) -> list[Candidate]:
+) -> tuple[list[Candidate], Callable[[Candidate], Candidate]]:
     """Solve the leg from every start (in threads), in start order, until one reaches the floor.
 
     All starts are queued at once, so a slow start does not hold a whole batch back; results are
     taken in the order of the starts, and once one reaches the floor the rest are dropped: the
-    chosen plan does not depend on which thread finished first.
+    chosen plan does not depend on which thread finished first. Also returns how to repair a
+    candidate's limits (:func:`planner.leg.refinement.repair_limits`).
     """
     radars = [scenario.radars[k] for k in indices]
     shape = LegShape.of(
@@ -135,12 +174,20 @@ def _solve_starts(
     )
     offsets = lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
 
-    def attempt(offset_km: float) -> Candidate:
-        solution = strategy.solve(offset_km)
+    def candidate(offset_km: float, solution: LegSolution) -> Candidate:
         trajectory = transcription.trajectory(solution, t0_s)
         return Candidate(
             offset_km, solution, trajectory, ScoredFlight.of(trajectory.sample(), scenario)
         )
+
+    def attempt(offset_km: float) -> Candidate:
+        return candidate(offset_km, strategy.solve(offset_km))
+
+    def repair(unrepaired: Candidate) -> Candidate:
+        solution = strategy.repair(unrepaired.solution)
+        if solution is unrepaired.solution:
+            return unrepaired
+        return candidate(unrepaired.offset_km, solution)
 
     candidates: list[Candidate] = []
     width = max(1, min(scenario.solver.parallel_starts, len(offsets)))
@@ -157,4 +204,4 @@ def _solve_starts(
         finally:
             for future in futures:
                 future.cancel()  # those not started yet
-    return candidates
+    return candidates, repair

@@ -22,6 +22,8 @@ class LegShape:
     guidance: str
     objective: str
     temporal_events: int = 0
+    #: Slots for limit points the solver adds where the flown samples broke a limit.
+    added_limit_points: int = 0
 
     @property
     def identifier(self) -> str:
@@ -29,7 +31,7 @@ class LegShape:
         fields = (
             f"r{self.n_radars}", f"l{self.intervals}", f"k{self.order}", f"m{self.smoothness}",
             f"c{self.collocation_points}", f"q{self.constraint_points}", self.guidance,
-            self.objective, f"ev{self.temporal_events}",
+            self.objective, f"ev{self.temporal_events}", f"a{self.added_limit_points}",
         )  # fmt: skip
         return "leg_" + "_".join(re.sub(r"\W", "_", f) for f in fields)
 
@@ -108,3 +110,6 @@ class LegProblem:
     objective: Objective
     solver: SolverOptions
     temporal: Temporal = field(default_factory=Temporal)
+    #: Where (tau in [0, 1]) limit points were added for this solve; at most the shape's
+    #: ``added_limit_points``.
+    added_limit_tau: tuple[float, ...] = ()

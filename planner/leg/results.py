@@ -27,6 +27,8 @@ class Attempt:
     iterations: int
     solve_time_s: float
     reference_cost: float | None
+    #: Rounds of limit points added where the flown samples broke a limit (0: none needed).
+    limit_rounds: int = 0
 
 
 @dataclass

@@ -41,6 +41,9 @@ class LegSolution:
         even indices, low-PND ones at odd indices (empty without temporal constraints).
     x, lam_g, lam_x
         Raw primal and dual solution (for warm starts).
+    limit_rounds, added_limit_tau
+        Rounds of limit points added where the flown samples broke a limit, and where (tau)
+        they sit (:mod:`planner.leg.refinement`).
     """
 
     success: bool
@@ -55,6 +58,8 @@ class LegSolution:
     x: FloatArray = field(repr=False)
     lam_g: FloatArray = field(repr=False)
     lam_x: FloatArray = field(repr=False)
+    limit_rounds: int = 0
+    added_limit_tau: tuple[float, ...] = ()
 
 
 def ipopt_options(solver: SolverOptions, warm: bool) -> dict[str, Any]:

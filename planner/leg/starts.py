@@ -19,6 +19,7 @@ from planner.evaluation import detection_profile
 from planner.leg import guesses
 from planner.leg.nlp import EVENT_EDGE_WIDTH_TAU
 from planner.leg.problem import LegBoundary, LegProblem
+from planner.leg.refinement import repair_limits
 from planner.leg.solver import LegSolution
 from planner.leg.transcription import LegTranscription, transcription_for
 from planner.scenario import Radar, Scenario, Temporal
@@ -188,6 +189,10 @@ class StartStrategy:
             tau=elapsed / elapsed[-1],
             theta=float(elapsed[-1]) * self.problem.vehicle.speed_max_km_s / boundary.length_km,
         )
+
+    def repair(self, solution: LegSolution) -> LegSolution:
+        """Re-solve a start's solution where its flown samples break a limit (or return it)."""
+        return repair_limits(self.transcription, self.problem, solution)
 
     def solve(self, offset_km: float) -> LegSolution:
         """Solve the leg from the start bowed by ``offset_km`` (0: the straight start)."""

@@ -68,7 +68,9 @@ class LegTranscription:
 
     def parameters(self, problem: LegProblem) -> FloatArray:
         """Return the parameter vector of a leg."""
-        return self.leg_nlp.parameters.pack(problem)
+        return self.leg_nlp.parameters.pack(
+            problem, self.leg_nlp.added_basis(problem.added_limit_tau)
+        )
 
     def bounds(self, problem: LegProblem) -> Bounds:
         """Return ``lbx, ubx, lbg, ubg`` of a leg."""

@@ -1,0 +1,82 @@
+"""Limits that hold on the flown samples: check a solve every half second, add points, re-solve.
+
+The NLP bounds speed and curvature at its fixed limit points (100 per leg: one every 15 s on a
+long leg); a turn that lasts less than that can overshoot between them (seen: a 150-degree
+reversal flown 19 % tighter than the minimum radius). A converged solve is checked on a grid
+at most :data:`CHECK_SPACING_S` apart; the worst separate breaches become limit points of a
+re-solve from the solution, in the same shape with ``solver.added_limit_points`` slots for them
+(:data:`planner.leg.nlp.Row.ADDED_SPEED`), for at most ``solver.limit_rounds`` rounds.
+
+The starts are solved without the slots (unbounded rows still change IPOPT's path: on fig9 the
+16 starts took 1,350 iterations with them and 2 ended infeasible, 1,029 and none without), and
+only the candidates a leg may choose are repaired (:func:`planner.leg.planning.plan_leg`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from planner.arrays import FloatArray
+from planner.leg.problem import LegProblem
+from planner.leg.solver import LegSolution
+from planner.leg.transcription import LegTranscription, transcription_for
+from planner.limits import limit_breaches
+
+#: Spacing (s) of the check: half the evaluator's 1 s, so a peak between 1 s samples is seen.
+CHECK_SPACING_S = 0.5
+
+
+def breach_tau(
+    transcription: LegTranscription, solution: LegSolution, problem: LegProblem, most: int
+) -> FloatArray:
+    """Return tau of the worst (at most ``most``) breaches of the solved leg's limits."""
+    if most <= 0:
+        return np.zeros(0)
+    final_time = solution.final_time_s
+    steps = max(2, math.ceil(final_time / CHECK_SPACING_S) + 1)
+    tau = np.linspace(0.0, 1.0, steps)
+    state = transcription.trajectory(solution, 0.0).eval(tau * final_time)
+    found = limit_breaches(state.speed_km_s, state.curvature_per_km, problem.vehicle, most)
+    # The first point is fixed by the previous leg (position, heading, speed): not repairable.
+    out: FloatArray = tau[found[found > 0]] if found.size else np.zeros(0)
+    return out
+
+
+def repair_limits(
+    transcription: LegTranscription, problem: LegProblem, solution: LegSolution
+) -> LegSolution:
+    """Re-solve a converged leg with limit points where its flown samples break a limit.
+
+    Returns ``solution`` itself when nothing is broken (or repairs are off); otherwise the last
+    converged repair (its ``limit_rounds`` and ``added_limit_tau`` say what was added), with
+    ``solve_time_s`` and ``iterations`` counting the original solve and every round. A round
+    that does not converge ends the repair and the previous solve is kept: its breaches are
+    reported by the leg's limit margins, never hidden.
+    """
+    slots = problem.solver.added_limit_points
+    if not solution.success or not slots or not problem.solver.limit_rounds:
+        return solution
+    tau = breach_tau(transcription, solution, problem, slots)
+    if not tau.size:
+        return solution
+    repairer = transcription_for(dataclasses.replace(transcription.shape, added_limit_points=slots))
+    best, spent_s, iterations = solution, solution.solve_time_s, solution.iterations
+    for round_no in range(problem.solver.limit_rounds):
+        problem = dataclasses.replace(
+            problem, added_limit_tau=problem.added_limit_tau + tuple(float(t) for t in tau)
+        )
+        again = repairer.solve(problem, best.x)
+        spent_s += again.solve_time_s
+        iterations += again.iterations
+        if not again.success:
+            break
+        best = dataclasses.replace(
+            again, limit_rounds=round_no + 1, added_limit_tau=problem.added_limit_tau
+        )
+        tau = breach_tau(repairer, best, problem, slots - len(problem.added_limit_tau))
+        if not tau.size:
+            break
+    return dataclasses.replace(best, solve_time_s=spent_s, iterations=iterations)

@@ -1,0 +1,182 @@
+"""Limits on the flown samples: the check against flights worked out by hand, and every plan.
+
+The plans are checked with an independent reference: speed from the sampled velocities, and the
+turn radius as the circumradius of three consecutive sampled positions (not the heading
+gradient :func:`planner.track.curvature_per_km` that the planner's own check uses).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.arrays import FloatArray
+from planner.leg.problem import LegProblem, LegShape
+from planner.leg.starts import StartStrategy, relevant_radars
+from planner.leg.transcription import transcription_for
+from planner.limits import limit_breaches, limit_margins
+from planner.mission import MissionPlan, leg_boundary, plan_mission
+from planner.scenario import Radar, RoutePoint, Scenario, SolverOptions, Vehicle
+from planner.track import TrackSamples
+
+REVERSAL_VEHICLE = Vehicle(
+    altitude_km=3.0, speed_min_km_s=0.09, speed_max_km_s=0.21, min_turn_radius_km=2.0
+)
+
+
+def _circle(
+    radius_km: float, speed_km_s: float, seconds: float, spacing_s: float = 1.0
+) -> TrackSamples:
+    t = np.arange(0.0, seconds + 1e-9, spacing_s)
+    angle = speed_km_s * t / radius_km
+    return TrackSamples(
+        t,
+        radius_km * np.sin(angle),
+        radius_km * (1 - np.cos(angle)),
+        speed_km_s * np.cos(angle),
+        speed_km_s * np.sin(angle),
+    )
+
+
+def test_margins_of_circles_flown_by_hand() -> None:
+    """A 1.65 km circle at 0.2 km/s against a 2 km radius and 0.09-0.21 km/s (worked out)."""
+    tight = limit_margins(_circle(1.65, 0.2, 120.0), REVERSAL_VEHICLE)
+    assert tight.curvature_ratio == pytest.approx(2.0 / 1.65, rel=1e-3)
+    assert tight.turn_radius_ratio == pytest.approx(1.65 / 2.0, rel=1e-3)
+    assert tight.speed_max_ratio == pytest.approx(0.2 / 0.21, rel=1e-9)
+    assert tight.speed_min_ratio == pytest.approx(0.2 / 0.09, rel=1e-9)
+    assert not tight.holds()
+    # 1.97 km is 98.5 % of the minimum radius, 0.2115 km/s 0.7 % over the top speed: within the
+    # reported tolerances (2 %, 1 %); 0.2142 km/s (2 % over) is not.
+    assert limit_margins(_circle(1.97, 0.2115, 120.0), REVERSAL_VEHICLE).holds()
+    assert not limit_margins(_circle(3.0, 0.2142, 120.0), REVERSAL_VEHICLE).holds()
+    assert not limit_margins(_circle(3.0, 0.088, 120.0), REVERSAL_VEHICLE).holds()  # 2 % slow
+    with pytest.raises(ValueError, match=r"samples: got spacing up to 2 s, expected <= 1"):
+        limit_margins(_circle(3.0, 0.2, 120.0, spacing_s=2.0), REVERSAL_VEHICLE)
+
+
+def test_breaches_are_separate_peaks_worst_first() -> None:
+    """Two speed bumps (1 % and 3 % over), a 5 % tight turn, a 0.1 % bump (below tolerance)."""
+    n = 200
+    speed = np.full(n, 0.2)
+    curvature = np.full(n, 0.1)  # radius 10 km: no breach
+    speed[20], speed[100], speed[150] = 0.21 * 1.01, 0.21 * 1.03, 0.21 * 1.001
+    curvature[60] = 1.05 / 2.0
+    assert limit_breaches(speed, curvature, REVERSAL_VEHICLE, most=5).tolist() == [20, 60, 100]
+    assert limit_breaches(speed, curvature, REVERSAL_VEHICLE, most=2).tolist() == [60, 100]
+    assert limit_breaches(speed, curvature, REVERSAL_VEHICLE, most=0).tolist() == []
+    speed[0] = 0.05  # under the minimum at the very first sample: a peak at the end counts
+    assert 0 in limit_breaches(speed, curvature, REVERSAL_VEHICLE, most=5).tolist()
+
+
+def _circumradius_km(samples: TrackSamples) -> FloatArray:
+    """Radius of the circle through each three consecutive positions (inf where collinear)."""
+    p = np.column_stack([samples.north_km, samples.east_km])
+    a, b, c = p[:-2], p[1:-1], p[2:]
+    ab, bc, ca = (np.linalg.norm(u - v, axis=1) for u, v in ((a, b), (b, c), (c, a)))
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        radius: FloatArray = np.where(cross > 1e-12, ab * bc * ca / (2 * cross), np.inf)
+    return radius
+
+
+def reversal_scenario(radars: list[Radar], limit_rounds: int = 3) -> Scenario:
+    """A route that turns back by 150 degrees at W (2 km turn radius, 0.09-0.21 km/s)."""
+    back = math.radians(150.0)
+    w = (60.0, 0.0)
+    c = (w[0] + 60.0 * math.cos(back), w[1] + 60.0 * math.sin(back))
+    return Scenario(
+        name="reversal",
+        origin={"lat_deg": 35.0, "lon_deg": -117.0},  # type: ignore[arg-type]
+        vehicle=REVERSAL_VEHICLE,
+        radars=radars,
+        route=[
+            RoutePoint(name="A", north_km=0.0, east_km=0.0),
+            RoutePoint(name="W", north_km=w[0], east_km=w[1]),
+            RoutePoint(name="C", north_km=c[0], east_km=c[1]),
+        ],
+        solver=SolverOptions(limit_rounds=limit_rounds),
+    )
+
+
+REVERSAL_RADARS = {
+    "one radar": [Radar(name="R", north_km=70.0, east_km=30.0)],
+    "two radars": [
+        Radar(name="R1", north_km=20.0, east_km=-30.0),
+        Radar(name="R2", north_km=40.0, east_km=50.0),
+    ],
+}
+
+
+@pytest.fixture(scope="module", params=sorted(REVERSAL_RADARS))
+def reversal_plan(request: pytest.FixtureRequest) -> MissionPlan:
+    return plan_mission(reversal_scenario(REVERSAL_RADARS[request.param]))
+
+
+def _assert_within_limits(plan: MissionPlan) -> None:
+    vehicle = plan.scenario.vehicle
+    for leg in plan.legs:
+        samples = leg.samples
+        assert float(np.max(np.diff(samples.t_s))) <= 1.0 + 1e-9
+        speed = np.hypot(samples.velocity_north_km_s, samples.velocity_east_km_s)
+        assert speed.max() <= vehicle.speed_max_km_s * 1.01, (leg.index, speed.max())
+        assert speed.min() >= vehicle.speed_min_km_s * 0.99, (leg.index, speed.min())
+        radius = _circumradius_km(samples)
+        assert radius.min() >= 0.98 * vehicle.min_turn_radius_km, (leg.index, radius.min())
+        # The leg's recorded margins agree with the independent reference: speed exactly; the
+        # tightest turn within 3 % (a peak of curvature seen through two different 3-point
+        # stencils: 1.7 % apart on fig8's first leg).
+        assert leg.metrics.limits is not None and leg.metrics.limits.holds()
+        assert leg.metrics.limits.speed_max_ratio == pytest.approx(
+            speed.max() / vehicle.speed_max_km_s, rel=1e-9
+        )
+        if radius.min() < 2 * vehicle.min_turn_radius_km:  # near the limit
+            assert 1.0 / leg.metrics.limits.curvature_ratio == pytest.approx(
+                radius.min() / vehicle.min_turn_radius_km, rel=0.03
+            )
+    assert plan.metrics.limits is not None and plan.metrics.limits.holds()
+
+
+def test_paper_figures_keep_their_limits_between_limit_points(
+    fig7_plan: MissionPlan, fig8_plan: MissionPlan, fig9_plan: MissionPlan
+) -> None:
+    """fig9 broke them before: 0.2511 km/s of 0.25, curvature 0.2036 /km of 0.2 (and 2 % tight)."""
+    for plan in (fig7_plan, fig8_plan, fig9_plan):
+        _assert_within_limits(plan)
+
+
+def test_a_reversal_keeps_its_limits_on_the_flown_samples(reversal_plan: MissionPlan) -> None:
+    """The 150-degree reversal: the turn lasts less than the 15 s between fixed limit points."""
+    _assert_within_limits(reversal_plan)
+    repaired = [leg for leg in reversal_plan.legs if leg.solution and leg.solution.limit_rounds]
+    assert repaired, "no leg needed limit points added: the test no longer tests the repair"
+
+
+def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> None:
+    """The reversal's first leg from its straight start: 4 % too tight between the fixed points.
+
+    Repaired (points added where the 0.5 s check found the breach, re-solved from the solution)
+    it keeps 98 % of the minimum radius on the 1 s samples, at no more than 1 % more cost.
+    """
+    scenario = reversal_scenario(REVERSAL_RADARS["two radars"])
+    boundary = leg_boundary(scenario, 0, None)
+    indices = relevant_radars(scenario, boundary)
+    radars = [scenario.radars[k] for k in indices]
+    transcription = transcription_for(
+        LegShape.of(len(radars), scenario.solver, scenario.guidance, scenario.objective)
+    )
+    problem = LegProblem(boundary, scenario.vehicle, radars, scenario.objective, scenario.solver)
+    strategy = StartStrategy(scenario, problem, transcription, None)
+    radius_km = scenario.vehicle.min_turn_radius_km
+
+    unrepaired = strategy.solve(0.0)
+    before = _circumradius_km(transcription.trajectory(unrepaired, 0.0).sample()).min()
+    assert unrepaired.success and before < 0.98 * radius_km, before
+    repaired = strategy.repair(unrepaired)
+    after = _circumradius_km(transcription.trajectory(repaired, 0.0).sample()).min()
+    assert repaired.success and repaired.limit_rounds >= 1 and repaired.added_limit_tau
+    assert after >= 0.98 * radius_km, after
+    assert repaired.cost <= unrepaired.cost * 1.01
+    assert repaired.iterations > unrepaired.iterations  # the rounds are counted

@@ -6,6 +6,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+from planner.detour import DetourReport, detour_report, straightened_samples
 from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.results import Attempt, LegResult
@@ -20,6 +21,12 @@ from planner.trajectory import LegTrajectory
 #: contribution is below e^-20.
 OMITTED_RADAR_MARGIN_KM = 5.0
 
+#: A leg whose zone-free pieces are flown more than this times their shortest zone-free path
+#: gets one more start from its track with those pieces replaced by that path.
+WASTE_LIMIT = 1.25
+#: The straightened start's spline has this many times the scenario's pieces.
+STRAIGHTENED_INTERVALS_FACTOR = 2
+
 #: Called after each start of a leg with (starts done, starts of the leg).
 StartsDone = Callable[[int, int], None]
 
@@ -32,6 +39,9 @@ class Candidate:
     solution: LegSolution
     trajectory: LegTrajectory
     flight: ScoredFlight
+    #: How the start was made: ``bowed`` (a lateral bow; 0 is the straight start) or
+    #: ``straightened`` (a chosen track with its wasted flight outside the zones cut out).
+    start: str = "bowed"
 
     @property
     def within_limits(self) -> bool:
@@ -44,7 +54,7 @@ class Candidate:
         s = self.solution
         return Attempt(
             self.offset_km, s.ipopt_status, s.iterations, s.solve_time_s, self.flight.cost,
-            s.limit_rounds,
+            s.limit_rounds, self.start,
         )  # fmt: skip
 
 
@@ -67,17 +77,30 @@ def plan_leg(
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
-        candidates, repair = _solve_starts(
-            scenario, boundary, t0_s, indices, references, starts_done
-        )
+        starts = _LegStarts(scenario, boundary, t0_s, indices, references)
+        candidates = starts.solve_all(starts_done)
         converged = [c for c in candidates if c.solution.success]
         chosen = min(candidates, key=lambda c: c.flight.cost)
         if converged:
-            chosen, repaired = _choose_within_limits(converged, repair)
+            chosen, repaired = _choose_within_limits(converged, starts.repair)
             candidates = [repaired.get(id(c), c) for c in candidates]
         if indices == every or not _near_omitted(scenario, chosen, indices):
             break
         indices = every
+    detour = detour_report(chosen.flight.samples, scenario.radars)
+    if converged and detour.worst_ratio > WASTE_LIMIT:
+        # A poor local optimum: flight outside the zones that the shortest zone-free path
+        # between the same ends does not need. One more start, from the chosen track with those
+        # pieces replaced by that path.
+        retry = starts.straightened(chosen, detour)
+        if retry is not None:
+            candidates.append(retry)
+            if retry.solution.success and (retry.within_limits, -retry.flight.cost) > (
+                chosen.within_limits,
+                -chosen.flight.cost,
+            ):
+                chosen = retry
+                detour = detour_report(chosen.flight.samples, scenario.radars)
     status = judge(
         chosen.flight if converged else None, references, bool(scenario.temporal.enabled)
     )
@@ -103,6 +126,9 @@ def plan_leg(
         attempts=attempts,
         modelled_radars=indices,
         solution=chosen.solution,
+        detour=detour
+        if status != "straight_line"
+        else detour_report(flown.samples, scenario.radars),
     )
 
 
@@ -143,65 +169,101 @@ def _near_omitted(scenario: Scenario, chosen: Candidate, modelled: list[int]) ->
     )
 
 
-def _solve_starts(
-    scenario: Scenario,
-    boundary: LegBoundary,
-    t0_s: float,
-    indices: list[int],
-    references: LegReferences,
-    starts_done: StartsDone | None,
-) -> tuple[list[Candidate], Callable[[Candidate], Candidate]]:
-    """Solve the leg from every start (in threads), in start order, until one reaches the floor.
+class _LegStarts:
+    """The starts of one leg with one set of modelled radars: solve, repair, straighten.
 
-    All starts are queued at once, so a slow start does not hold a whole batch back; results are
-    taken in the order of the starts, and once one reaches the floor the rest are dropped: the
-    chosen plan does not depend on which thread finished first. Also returns how to repair a
-    candidate's limits (:func:`planner.leg.refinement.repair_limits`).
+    ``intervals`` overrides the scenario's spline pieces (the straightened start uses twice as
+    many: a 14-coefficient spline over a 150 km leg cannot fly a 5 km-radius turn onto a nose-in
+    entry, and loops wide instead).
     """
-    radars = [scenario.radars[k] for k in indices]
-    shape = LegShape.of(
-        len(radars), scenario.solver, scenario.guidance, scenario.objective, scenario.temporal
-    )
-    transcription = transcription_for(shape)
-    problem = LegProblem(
-        boundary, scenario.vehicle, radars, scenario.objective, scenario.solver, scenario.temporal
-    )
-    strategy = StartStrategy(
-        scenario,
-        problem,
-        transcription,
-        references.flyable.samples if references.flyable_differs else None,
-    )
-    offsets = lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
 
-    def candidate(offset_km: float, solution: LegSolution) -> Candidate:
-        trajectory = transcription.trajectory(solution, t0_s)
-        return Candidate(
-            offset_km, solution, trajectory, ScoredFlight.of(trajectory.sample(), scenario)
+    def __init__(
+        self,
+        scenario: Scenario,
+        boundary: LegBoundary,
+        t0_s: float,
+        indices: list[int],
+        references: LegReferences,
+        intervals: int | None = None,
+    ) -> None:
+        self.scenario, self.boundary, self.t0_s = scenario, boundary, t0_s
+        self.indices, self.references = indices, references
+        radars = [scenario.radars[k] for k in indices]
+        solver = scenario.solver
+        if intervals is not None:
+            solver = solver.model_copy(update={"intervals": intervals})
+        shape = LegShape.of(
+            len(radars), solver, scenario.guidance, scenario.objective, scenario.temporal
+        )
+        self.transcription = transcription_for(shape)
+        problem = LegProblem(
+            boundary, scenario.vehicle, radars, scenario.objective, solver, scenario.temporal
+        )
+        self.strategy = StartStrategy(
+            scenario,
+            problem,
+            self.transcription,
+            references.flyable.samples if references.flyable_differs else None,
+        )
+        self.offsets = (
+            lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
         )
 
-    def attempt(offset_km: float) -> Candidate:
-        return candidate(offset_km, strategy.solve(offset_km))
+    def candidate(self, offset_km: float, solution: LegSolution, start: str = "bowed") -> Candidate:
+        """Score one solve on the reference evaluator."""
+        trajectory = self.transcription.trajectory(solution, self.t0_s)
+        return Candidate(
+            offset_km, solution, trajectory, ScoredFlight.of(trajectory.sample(), self.scenario),
+            start,
+        )  # fmt: skip
 
-    def repair(unrepaired: Candidate) -> Candidate:
-        solution = strategy.repair(unrepaired.solution)
+    def repair(self, unrepaired: Candidate) -> Candidate:
+        """Return the candidate re-solved where its flown samples break a limit (or itself)."""
+        solution = self.strategy.repair(unrepaired.solution)
         if solution is unrepaired.solution:
             return unrepaired
-        return candidate(unrepaired.offset_km, solution)
+        return self.candidate(unrepaired.offset_km, solution, unrepaired.start)
 
-    candidates: list[Candidate] = []
-    width = max(1, min(scenario.solver.parallel_starts, len(offsets)))
-    with ThreadPoolExecutor(width) as pool:
-        futures = [pool.submit(attempt, offset) for offset in offsets]
-        try:
-            for future in futures:
-                candidates.append(future.result())
-                if starts_done:
-                    starts_done(len(candidates), len(offsets))
-                if any(c.solution.success and references.reaches_floor(c.flight.cost)
-                       for c in candidates):  # fmt: skip
-                    break  # nothing can beat this one
-        finally:
-            for future in futures:
-                future.cancel()  # those not started yet
-    return candidates, repair
+    def straightened(self, chosen: Candidate, detour: DetourReport) -> Candidate | None:
+        """One more start: ``chosen`` with its wasteful zone-free pieces made shortest."""
+        path = straightened_samples(
+            chosen.flight.samples, detour, self.scenario.radars, WASTE_LIMIT,
+            self.scenario.vehicle.speed_max_km_s, 2 * self.scenario.vehicle.min_turn_radius_km,
+        )  # fmt: skip
+        if path is None:
+            return None
+        finer = _LegStarts(
+            self.scenario, self.boundary, self.t0_s, self.indices, self.references,
+            intervals=STRAIGHTENED_INTERVALS_FACTOR * self.scenario.solver.intervals,
+        )  # fmt: skip
+        retry = finer.candidate(0.0, finer.strategy.solve_path(path), "straightened")
+        return finer.repair(retry) if retry.solution.success else retry
+
+    def solve_all(self, starts_done: StartsDone | None) -> list[Candidate]:
+        """Solve the leg from every start (in threads), in start order, until one reaches the floor.
+
+        All starts are queued at once, so a slow start does not hold a whole batch back; results
+        are taken in the order of the starts, and once one reaches the floor the rest are
+        dropped: the chosen plan does not depend on which thread finished first.
+        """
+        offsets = self.offsets
+
+        def attempt(offset_km: float) -> Candidate:
+            return self.candidate(offset_km, self.strategy.solve(offset_km))
+
+        candidates: list[Candidate] = []
+        width = max(1, min(self.scenario.solver.parallel_starts, len(offsets)))
+        with ThreadPoolExecutor(width) as pool:
+            futures = [pool.submit(attempt, offset) for offset in offsets]
+            try:
+                for future in futures:
+                    candidates.append(future.result())
+                    if starts_done:
+                        starts_done(len(candidates), len(offsets))
+                    if any(c.solution.success and self.references.reaches_floor(c.flight.cost)
+                           for c in candidates):  # fmt: skip
+                        break  # nothing can beat this one
+            finally:
+                for future in futures:
+                    future.cancel()  # those not started yet
+        return candidates

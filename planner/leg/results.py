@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import ConfigDict
 from pydantic.dataclasses import dataclass as pydantic_dataclass
 
+from planner.detour import DetourReport
 from planner.evaluation import FlightMetrics
 from planner.track import TrackSamples
 from planner.trajectory import LegTrajectory
@@ -29,6 +30,9 @@ class Attempt:
     reference_cost: float | None
     #: Rounds of limit points added where the flown samples broke a limit (0: none needed).
     limit_rounds: int = 0
+    #: ``bowed`` (a lateral bow, 0: straight) or ``straightened`` (a chosen track whose wasted
+    #: flight outside the zones was cut out, :data:`planner.leg.planning.WASTE_LIMIT`).
+    start: str = "bowed"
 
 
 @dataclass
@@ -67,6 +71,8 @@ class LegResult:
     #: Indices of the radars the leg's NLP modelled (all are scored).
     modelled_radars: list[int] = field(default_factory=list)
     solution: LegSolution | None = field(default=None, repr=False)
+    #: The flown track's zone-free pieces against the shortest zone-free paths.
+    detour: DetourReport | None = None
 
     @property
     def event_times_s(self) -> list[float]:

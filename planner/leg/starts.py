@@ -173,22 +173,30 @@ class StartStrategy:
         )
         self.relaxed_problem = dataclasses.replace(problem, temporal=Temporal())
 
-    def initial_guess(self, offset_km: float) -> FloatArray:
-        """Unknowns of the first NLP solved from this start."""
-        first = self.relaxed if self.relaxed is not None else self.transcription
-        boundary, flyable = self.problem.boundary, self.flyable
-        if offset_km != 0.0 or flyable is None:
-            return first.guess(boundary, offset_km)
-        # The straight start, flown as the aircraft can from its initial heading.
-        elapsed = flyable.t_s - flyable.t_s[0]
+    @property
+    def _first(self) -> LegTranscription:
+        """The transcription a start is solved in first (without events when there are any)."""
+        return self.relaxed if self.relaxed is not None else self.transcription
+
+    def _through(self, path: TrackSamples) -> FloatArray:
+        """Unknowns of the first NLP closest to a sampled path (timed as sampled)."""
+        elapsed = path.t_s - path.t_s[0]
+        boundary = self.problem.boundary
         return guesses.initial_point(
-            first.leg_nlp,
+            self._first.leg_nlp,
             boundary,
-            north_km=flyable.north_km,
-            east_km=flyable.east_km,
+            north_km=path.north_km,
+            east_km=path.east_km,
             tau=elapsed / elapsed[-1],
             theta=float(elapsed[-1]) * self.problem.vehicle.speed_max_km_s / boundary.length_km,
         )
+
+    def initial_guess(self, offset_km: float) -> FloatArray:
+        """Unknowns of the first NLP solved from this start."""
+        if offset_km != 0.0 or self.flyable is None:
+            return self._first.guess(self.problem.boundary, offset_km)
+        # The straight start, flown as the aircraft can from its initial heading.
+        return self._through(self.flyable)
 
     def repair(self, solution: LegSolution) -> LegSolution:
         """Re-solve a start's solution where its flown samples break a limit (or return it)."""
@@ -196,7 +204,13 @@ class StartStrategy:
 
     def solve(self, offset_km: float) -> LegSolution:
         """Solve the leg from the start bowed by ``offset_km`` (0: the straight start)."""
-        guess = self.initial_guess(offset_km)
+        return self._solve_from(self.initial_guess(offset_km))
+
+    def solve_path(self, path: TrackSamples) -> LegSolution:
+        """Solve the leg from a sampled path (its spline fit, timed as sampled)."""
+        return self._solve_from(self._through(path))
+
+    def _solve_from(self, guess: FloatArray) -> LegSolution:
         if self.relaxed is None:
             return self.transcription.solve(self.problem, guess)
         path = self.relaxed.solve(self.relaxed_problem, guess)

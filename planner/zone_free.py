@@ -1,0 +1,191 @@
+"""The shortest path between two points that enters no engagement zone (circles in the plane).
+
+The exact geometric answer, as a tangent visibility graph: a shortest path around disks is made of
+straight segments tangent to the circles (from an end to a circle, or between two circles) and
+arcs of the circles between tangent points. Every such segment that crosses no disk and every
+arc that stays out of the other disks is an edge; Dijkstra (``scipy.sparse.csgraph``) finds the
+path. Used to measure a track's wasted flight outside the zones (:mod:`planner.detour`) and as
+an initial guess that already goes around the zones.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_array
+from scipy.sparse.csgraph import dijkstra
+
+from planner.arrays import FloatArray
+
+#: Slack (km) below which a segment grazing a circle still counts as outside it.
+TOUCH_KM = 1e-6
+#: Points per radian when an arc of the path is sampled.
+ARC_POINTS_PER_RAD = 16
+
+
+@dataclass(frozen=True)
+class Disk:
+    """One zone: centre (north, east) in km and radius in km."""
+
+    north_km: float
+    east_km: float
+    radius_km: float
+
+    @property
+    def centre(self) -> FloatArray:
+        """(north, east) as an array."""
+        return np.array([self.north_km, self.east_km])
+
+
+@dataclass(frozen=True)
+class ZoneFreePath:
+    """The shortest zone-free path: its length and its corners sampled (km)."""
+
+    length_km: float
+    points_km: FloatArray  # (m, 2): the ends, tangent points and sampled arcs, in order
+
+
+def _inside_any(points: FloatArray, disks: list[Disk], slack_km: float = TOUCH_KM) -> FloatArray:
+    """Whether each point lies strictly inside some disk."""
+    if not disks:
+        return np.zeros(len(points), dtype=bool)
+    centres = np.array([d.centre for d in disks])
+    radii = np.array([d.radius_km for d in disks])
+    distance = np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2)
+    out: FloatArray = np.any(distance < radii[None, :] - slack_km, axis=1)
+    return out
+
+
+def _segment_clear(a: FloatArray, b: FloatArray, disks: list[Disk]) -> bool:
+    """Whether the segment ab stays out of every disk's interior."""
+    ab = b - a
+    span = float(ab @ ab)
+    for disk in disks:
+        c = disk.centre
+        t = 0.0 if span == 0 else min(max(float((c - a) @ ab) / span, 0.0), 1.0)
+        if np.linalg.norm(a + t * ab - c) < disk.radius_km - TOUCH_KM:
+            return False
+    return True
+
+
+def _point_tangents(p: FloatArray, disk: Disk) -> list[float]:
+    """Angles (about the disk's centre) of the tangent points of the lines from ``p``."""
+    d = p - disk.centre
+    distance = float(np.hypot(*d))
+    if distance <= disk.radius_km:
+        return []
+    phi, beta = math.atan2(d[1], d[0]), math.acos(disk.radius_km / distance)
+    return [phi + beta, phi - beta]
+
+
+def _bitangents(a: Disk, b: Disk) -> list[tuple[float, float]]:
+    """Angles of the tangent points (on a, on b) of the circles' common tangents."""
+    d = b.centre - a.centre
+    distance = float(np.hypot(*d))
+    phi = math.atan2(d[1], d[0])
+    out: list[tuple[float, float]] = []
+    if distance > abs(a.radius_km - b.radius_km):  # outer tangents: neither circle inside
+        beta = math.acos((a.radius_km - b.radius_km) / distance)
+        out += [(phi + beta, phi + beta), (phi - beta, phi - beta)]
+    if distance > a.radius_km + b.radius_km:  # inner tangents: the circles apart
+        beta = math.acos((a.radius_km + b.radius_km) / distance)
+        out += [(phi + beta, phi + beta + math.pi), (phi - beta, phi - beta + math.pi)]
+    return out
+
+
+def _on(disk: Disk, angle: float) -> FloatArray:
+    return disk.centre + disk.radius_km * np.array([math.cos(angle), math.sin(angle)])
+
+
+def _arc(disk: Disk, start: float, sweep: float) -> FloatArray:
+    """Points along an arc (excluding its start) from angle ``start`` by ``sweep`` radians.
+
+    The polyline through them is the arc's circumscribed one: corners at the middle of each step
+    on radius r / cos(step / 2), so each piece is tangent to the circle and none cuts into the
+    disk (a polyline of points on the circle would cut in by r (1 - cos(step / 2))).
+    """
+    steps = max(2, math.ceil(abs(sweep) * ARC_POINTS_PER_RAD))
+    step = sweep / steps
+    angles = start + step * (np.arange(steps) + 0.5)
+    corners = disk.centre + disk.radius_km / math.cos(step / 2) * np.column_stack(
+        [np.cos(angles), np.sin(angles)]
+    )
+    return np.vstack([corners, _on(disk, start + sweep)])
+
+
+def shortest_zone_free_path(
+    start_km: tuple[float, float], end_km: tuple[float, float], disks: list[Disk]
+) -> ZoneFreePath | None:
+    """Return the shortest path from ``start_km`` to ``end_km`` that enters no disk.
+
+    None when an end lies inside a disk (no zone-free path exists) or the disks wall it off.
+    """
+    p, q = np.asarray(start_km, dtype=float), np.asarray(end_km, dtype=float)
+    if _inside_any(np.array([p, q]), disks).any():
+        return None
+    if _segment_clear(p, q, disks):
+        return ZoneFreePath(float(np.hypot(*(q - p))), np.array([p, q]))
+    # Nodes: 0 = start, 1 = end, then tangent points (disk index, angle).
+    positions: list[FloatArray] = [p, q]
+    on_disk: list[tuple[int, float] | None] = [None, None]
+    edges: list[tuple[int, int, float]] = []
+
+    def node(k: int, angle: float) -> int:
+        positions.append(_on(disks[k], angle))
+        on_disk.append((k, angle % (2 * math.pi)))
+        return len(positions) - 1
+
+    def link(i: int, j: int) -> None:
+        if _segment_clear(positions[i], positions[j], disks):
+            edges.append((i, j, float(np.hypot(*(positions[j] - positions[i])))))
+
+    for k, disk in enumerate(disks):
+        for end in (0, 1):
+            for angle in _point_tangents(positions[end], disk):
+                link(end, node(k, angle))
+    for (ka, a), (kb, b) in itertools.combinations(enumerate(disks), 2):
+        for angle_a, angle_b in _bitangents(a, b):
+            link(node(ka, angle_a), node(kb, angle_b))
+    # Arcs between consecutive tangent points of each circle that stay out of the other disks.
+    for k, disk in enumerate(disks):
+        here = sorted(
+            (found[1], i) for i, found in enumerate(on_disk) if found is not None and found[0] == k
+        )
+        others = [d for m, d in enumerate(disks) if m != k]
+        for (angle_a, i), (angle_b, j) in zip(here, here[1:] + here[:1], strict=True):
+            sweep = (angle_b - angle_a) % (2 * math.pi)
+            if len(here) > 1 and not _inside_any(_arc(disk, angle_a, sweep), others).any():
+                edges.append((i, j, disk.radius_km * sweep))
+    n = len(positions)
+    if not edges:
+        return None
+    rows, cols, weights = (np.array(v) for v in zip(*edges, strict=True))
+    # csgraph reads a stored 0 as "no edge": coincident tangent points get a hair of length.
+    graph = coo_array((weights + 1e-12, (rows, cols)), shape=(n, n)).tocsr()
+    distances, predecessors = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    if not np.isfinite(distances[1]):
+        return None
+    order = [1]
+    while order[-1] != 0:
+        order.append(int(predecessors[order[-1]]))
+    order.reverse()
+    points = [positions[0]]
+    for i, j in itertools.pairwise(order):
+        at_i, at_j = on_disk[i], on_disk[j]
+        if at_i is not None and at_j is not None and at_i[0] == at_j[0]:  # along one circle
+            sweep = (at_j[1] - at_i[1]) % (2 * math.pi)
+            disk = disks[at_i[0]]
+            # Dijkstra took the arc that exists; it was stored one way round.
+            if not math.isclose(disk.radius_km * sweep, _edge_weight(edges, i, j), rel_tol=1e-9):
+                sweep -= 2 * math.pi
+            points.extend(_arc(disk, at_i[1], sweep))
+        else:
+            points.append(positions[j])
+    return ZoneFreePath(float(distances[1]), np.array(points))
+
+
+def _edge_weight(edges: list[tuple[int, int, float]], i: int, j: int) -> float:
+    return min(w for a, b, w in edges if {a, b} == {i, j})

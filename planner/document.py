@@ -13,6 +13,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import Field, model_validator
 
+from planner.detour import DetourReport
 from planner.evaluation import FlightMetrics
 from planner.leg.results import Attempt, LegResult, LegStatus
 from planner.scenario import Scenario, StrictModel
@@ -102,6 +103,8 @@ class LegDocument(StrictModel):
     metrics: FlightMetrics
     trajectory: TrajectoryDocument | None = None
     modelled_radars: list[int] = Field(default_factory=list)
+    #: Zone-free pieces against the shortest zone-free paths (None in older documents).
+    detour: DetourReport | None = None
 
     @classmethod
     def of(cls, leg: LegResult) -> LegDocument:
@@ -123,6 +126,7 @@ class LegDocument(StrictModel):
             metrics=leg.metrics,
             trajectory=TrajectoryDocument.of(leg.trajectory),
             modelled_radars=leg.modelled_radars,
+            detour=leg.detour,
         )
 
     def track(self) -> TrackSamples:

@@ -103,7 +103,7 @@ def detour_report(
 
 
 def _heading(samples: TrackSamples, i: int) -> FloatArray:
-    """Unit direction of flight at sample ``i``."""
+    """Return the unit direction of flight at sample ``i``."""
     v = np.array([samples.velocity_north_km_s[i], samples.velocity_east_km_s[i]])
     out: FloatArray = v / max(float(np.hypot(*v)), 1e-12)
     return out

@@ -80,15 +80,21 @@ def plan_leg(
         starts = _LegStarts(scenario, boundary, t0_s, indices, references)
         candidates = starts.solve_all(starts_done)
         converged = [c for c in candidates if c.solution.success]
-        chosen = min(candidates, key=lambda c: c.flight.cost)
-        if converged:
+        chosen = min(converged or candidates, key=lambda c: c.flight.cost)
+        # A repair only adds constraints: when even the unrepaired best loses to flying the leg
+        # straight (judge), the leg flies that, and repairing would be time spent for nothing.
+        loses = bool(converged) and judge(
+            min(converged, key=lambda c: c.flight.cost).flight, references,
+            bool(scenario.temporal.enabled),
+        ) == "straight_line"  # fmt: skip
+        if converged and not loses:
             chosen, repaired = _choose_within_limits(converged, starts.repair)
             candidates = [repaired.get(id(c), c) for c in candidates]
         if indices == every or not _near_omitted(scenario, chosen, indices):
             break
         indices = every
     detour = detour_report(chosen.flight.samples, scenario.radars)
-    if converged and detour.worst_ratio > WASTE_LIMIT:
+    if converged and not loses and detour.worst_ratio > WASTE_LIMIT:
         # A poor local optimum: flight outside the zones that the shortest zone-free path
         # between the same ends does not need. One more start, from the chosen track with those
         # pieces replaced by that path.

@@ -39,6 +39,30 @@ def test_geodesy_round_trip_better_than_1_cm_at_500_km() -> None:
     assert np.all(geo.alt_m == pytest.approx(ORIGIN.alt_m + 12_000.0))
 
 
+def test_geodesy_at_500_km_against_an_independent_inverse() -> None:
+    """The frame is azimuthal equidistant: distance and bearing from the origin are geodesic.
+
+    Reference: Karney's geodesic inverse (geographiclib, a separate algorithm from the Vincenty
+    solutions the frame is built on), on the ellipsoid: within 1 mm and 1e-9 rad at 500 km.
+    """
+    from geographiclib.geodesic import Geodesic
+
+    origin = Origin(lat_deg=35.0, lon_deg=-117.0, alt_m=0.0)
+    bearings = np.radians(np.arange(0.0, 360.0, 22.5))
+    north, east = 500.0 * np.cos(bearings), 500.0 * np.sin(bearings)
+    geo = local_to_geodetic(origin, north, east)
+    for k in range(bearings.size):
+        inverse = Geodesic.WGS84.Inverse(35.0, -117.0, float(geo.lat_deg[k]), float(geo.lon_deg[k]))
+        assert inverse["s12"] / 1000.0 == pytest.approx(500.0, abs=1e-6)
+        bearing = math.radians(inverse["azi1"]) % (2 * math.pi)
+        assert abs((bearing - bearings[k] + math.pi) % (2 * math.pi) - math.pi) < 1e-9
+    # And the other way: points placed by Karney's direct problem land at their (n, e).
+    for k in range(bearings.size):
+        direct = Geodesic.WGS84.Direct(35.0, -117.0, math.degrees(bearings[k]), 500_000.0)
+        n, e, _ = geodetic_to_local(origin, [direct["lat2"]], [direct["lon2"]])
+        assert math.hypot(float(n[0]) - north[k], float(e[0]) - east[k]) * 1000.0 < 1e-3
+
+
 def test_geodesy_agrees_with_the_tangent_plane_near_the_origin() -> None:
     """An independent reference: within 2 km, NED (pymap3d) and our frame differ by < 1 mm.
 

@@ -10,10 +10,9 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.evaluation import detection_profile, score_track
+from planner.evaluation import detection_profile
 from planner.geometry import radar_geometry
 from planner.leg.detection_cost import ZONE_EDGE_WIDTH_KM
-from planner.leg.judging import reference_cost
 from planner.leg.nlp import EVENT_EDGE_WIDTH_TAU
 from planner.leg.problem import LegProblem, LegShape
 from planner.leg.transcription import LegTranscription
@@ -182,8 +181,14 @@ def test_no_leg_scores_worse_than_flying_it_straight(
     plan: MissionPlan = request.getfixturevalue(name)
     for leg in plan.legs:
         assert leg.reference_cost <= leg.turn_then_straight_reference_cost * (1 + 1e-9)
+        # The risk objective written out (not recomputed with the planner's own function):
+        # W_t T + W_r x the evaluator's expected detecting scans (tests/test_evaluator.py).
+        objective = plan.scenario.objective
+        assert objective.kind == "risk"
+        duration = float(leg.samples.t_s[-1] - leg.samples.t_s[0])
         assert leg.reference_cost == pytest.approx(
-            reference_cost(plan.scenario, score_track(leg.samples, plan.scenario), leg.samples),
+            objective.time_weight * duration
+            + objective.risk_weight * leg.metrics.expected_detections,
             rel=1e-9,
         )
         assert leg.final_time_s == pytest.approx(leg.samples.t_s[-1] - leg.samples.t_s[0])

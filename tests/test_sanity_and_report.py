@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,15 +20,39 @@ def report() -> dict[str, Any]:
     return build_report()
 
 
-def test_report_json_shape(report: dict[str, Any]) -> None:
+def test_report_figures_are_the_models_own(report: dict[str, Any]) -> None:
+    """Every figure of the report, recomputed here from the tables and the model itself."""
+    from planner.tables import load_detection_table, load_signature_table
+
+    elev, azim, s_table = load_signature_table().samples()
+    sig, rng_km, pd_table = load_detection_table().samples()
     assert set(report["models"]) == set(GUIDANCE_NAMES)
-    for entry in report["models"].values():
-        assert isinstance(entry["signature"]["params"], int)
-        for key in ("rmse_log10", "max_abs_log10"):
-            assert isinstance(entry["signature"][key], float)
-        assert isinstance(entry["pd"]["params"], int)
-        for key in ("rmse", "max_abs"):
-            assert isinstance(entry["pd"][key], float)
+    for name, entry in report["models"].items():
+        model = load_guidance(name)
+        assert entry["signature"]["params"] == model.signature_params
+        assert entry["pd"]["params"] == model.pd_params
+        s = model.signature(np.radians(elev), np.radians(azim))
+        err = np.log10(np.clip(s, 1e-6, 1.0)) - np.log10(s_table)
+        assert entry["signature"]["samples"] == s_table.size == 77
+        assert entry["signature"]["rmse_log10"] == pytest.approx(
+            float(np.sqrt(np.mean(err**2))), rel=1e-9, abs=1e-15
+        )
+        assert entry["signature"]["max_abs_log10"] == pytest.approx(
+            float(np.max(np.abs(err))), rel=1e-9, abs=1e-15
+        )
+        pd_err = model.pd(sig, rng_km) - pd_table
+        assert entry["pd"]["samples"] == pd_table.size == 28
+        assert entry["pd"]["rmse"] == pytest.approx(
+            float(np.sqrt(np.mean(pd_err**2))), rel=1e-9, abs=1e-15
+        )
+        assert entry["pd"]["max_abs"] == pytest.approx(
+            float(np.max(np.abs(pd_err))), rel=1e-9, abs=1e-15
+        )
+    # The paper's parameter counts (FACTS 9: 67 and 37 with output biases; 99 and 210 B-spline).
+    assert report["models"]["ann"]["signature"]["params"] == 67
+    assert report["models"]["ann"]["pd"]["params"] == 37
+    assert report["models"]["bspline"]["signature"]["params"] == 99
+    assert report["models"]["bspline"]["pd"]["params"] == 210
 
 
 def test_reference_model_is_exact_and_sane(report: dict[str, Any]) -> None:
@@ -44,7 +69,9 @@ def test_physics_model_is_sane_by_construction(name: str, report: dict[str, Any]
 
 @pytest.mark.parametrize("name", GUIDANCE_NAMES)
 def test_report_does_not_miss_violations_off_its_grid(name: str, report: dict[str, Any]) -> None:
-    """Where the report says a property holds, it must also hold on a shifted, finer random grid."""
+    """Where the report says a property holds, it holds on a shifted, finer random grid too;
+    where it says one is broken, the model breaks it by the reported amount at the reported point
+    (the paper's ``ann`` breaks every one, so this is what its case checks)."""
     model = load_guidance(name)
     gen = np.random.default_rng(7)
     claims = report["models"][name]["sanity"]
@@ -66,6 +93,26 @@ def test_report_does_not_miss_violations_off_its_grid(name: str, report: dict[st
         np.testing.assert_allclose(
             model.signature(elev, azim), model.signature(elev, -azim), atol=tol
         )
+    # Each broken claim that names a single point: its worst amount, there.
+    pointwise: dict[str, Callable[[dict[str, float]], Any]] = {
+        "pd_below_0": lambda at: -model.pd(at["signature"], at["range_km"]),
+        "pd_above_1": lambda at: model.pd(at["signature"], at["range_km"]) - 1.0,
+        "signature_nonpositive": lambda at: (
+            -model.signature(np.radians(at["elevation_deg"]), np.radians(at["azimuth_deg"]))
+        ),
+        "signature_asymmetry_abs": lambda at: abs(
+            model.signature(np.radians(at["elevation_deg"]), np.radians(at["azimuth_deg"]))
+            - model.signature(np.radians(at["elevation_deg"]), -np.radians(at["azimuth_deg"]))
+        ),
+    }
+    for claim, amount in pointwise.items():
+        if claims[claim]["violated"]:
+            assert float(amount(claims[claim]["at"])) == pytest.approx(
+                claims[claim]["worst"], rel=1e-9
+            ), claim
+            assert claims[claim]["count"] >= 1
+    if name == "ann":
+        assert all(claims[claim]["violated"] for claim in pointwise)
 
 
 def test_report_locates_a_known_violation() -> None:

@@ -201,7 +201,7 @@ class Scenario(StrictModel):
     name: Annotated[str, Field(max_length=200)] = "scenario"
     origin: Origin
     vehicle: Vehicle
-    radars: Annotated[list[Radar], Field(max_length=50)] = Field(default_factory=list)
+    radars: Annotated[list[Radar], Field(max_length=200)] = Field(default_factory=list)
     route: Annotated[list[RoutePoint], Field(min_length=2, max_length=200)]
     objective: Objective = Field(default_factory=Objective)
     temporal: Temporal = Field(default_factory=Temporal)

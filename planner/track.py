@@ -205,7 +205,10 @@ def _turn_angle_to_face(
     if abs(misalignment(0.0)) <= 1e-9 * max(float(np.hypot(*(end - p0))), 1.0) and facing(0.0):
         return 0.0
     grid = np.linspace(0.0, 2 * np.pi, 721)
-    values = [misalignment(a) for a in grid]
+    # The grid in one array operation (721 Python calls took 0.18 s of a fig9 plan).
+    psi = heading_rad + side * grid
+    to_end = end[:, None] - _on_turn(p0, heading_rad, radius, side, grid)
+    values = (np.cos(psi) * to_end[1] - np.sin(psi) * to_end[0]).tolist()
     for a, b, fa, fb in zip(grid[:-1], grid[1:], values[:-1], values[1:], strict=True):
         if fa == 0.0 and facing(a):
             return float(a)

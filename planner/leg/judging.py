@@ -9,12 +9,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from planner.detour import zone_disks
 from planner.evaluation import FlightMetrics, score_track
 from planner.leg.problem import LegBoundary
 from planner.leg.results import LegStatus
 from planner.limits import LimitMargins
 from planner.scenario import Scenario
 from planner.track import TrackSamples, resample_polyline, time_integral, turn_then_straight
+from planner.zone_free import shortest_zone_free_path
+
+#: A start within this fraction of the shortest zone-free flight's cost ends a leg's starts.
+UNSEEN_FLOOR_TOLERANCE = 0.02
 
 
 def reference_cost(scenario: Scenario, metrics: FlightMetrics, samples: TrackSamples) -> float:
@@ -70,11 +75,15 @@ class LegReferences:
         status is judged against this, which the aircraft can actually fly.
     floor_cost
         A reference cost no track of the leg can beat (top speed, unseen).
+    unseen_floor_cost
+        With the risk objective, the cost of the shortest zone-free path at top speed (None when
+        an end is inside a zone, or with the paper's objective): no unseen track beats it.
     """
 
     straight: ScoredFlight
     flyable: ScoredFlight
     floor_cost: float
+    unseen_floor_cost: float | None = None
 
     @classmethod
     def of(cls, scenario: Scenario, boundary: LegBoundary, t0_s: float) -> LegReferences:
@@ -98,7 +107,10 @@ class LegReferences:
             if heading is not None
             else straight
         )
-        return cls(straight, flyable, _lower_bound_cost(scenario, boundary))
+        return cls(
+            straight, flyable, _lower_bound_cost(scenario, boundary),
+            _unseen_lower_bound_cost(scenario, boundary),
+        )  # fmt: skip
 
     @property
     def flyable_differs(self) -> bool:
@@ -106,8 +118,27 @@ class LegReferences:
         return self.flyable is not self.straight
 
     def reaches_floor(self, cost: float) -> bool:
-        """Whether ``cost`` is the floor: nothing can beat it, so the other starts can stop."""
-        return cost <= self.floor_cost * (1 + 1e-3)
+        """Whether ``cost`` is at a floor, so the other starts can stop.
+
+        The floor (nothing beats it), or within :data:`UNSEEN_FLOOR_TOLERANCE` of the shortest
+        zone-free flight (no unseen track beats that; a seen one would have to save more time
+        than its detections cost, which a start bowed around the zones does not find).
+        """
+        if cost <= self.floor_cost * (1 + 1e-3):
+            return True
+        unseen = self.unseen_floor_cost
+        return unseen is not None and cost <= unseen * (1 + UNSEEN_FLOOR_TOLERANCE)
+
+
+def _unseen_lower_bound_cost(scenario: Scenario, boundary: LegBoundary) -> float | None:
+    """Return the risk objective's cost of the shortest zone-free path at top speed, or None."""
+    if scenario.objective.kind != "risk":
+        return None
+    path = shortest_zone_free_path(boundary.start_km, boundary.end_km, zone_disks(scenario.radars))
+    if path is None:
+        return None
+    reach_km = max(path.length_km - scenario.solver.final_radius_km, 0.0)
+    return scenario.objective.time_weight * reach_km / scenario.vehicle.speed_max_km_s
 
 
 def _lower_bound_cost(scenario: Scenario, boundary: LegBoundary) -> float:

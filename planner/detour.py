@@ -4,7 +4,7 @@ Outside every engagement zone PD is 0, so only time counts there: a track's piec
 zones should be the shortest zone-free path between the piece's ends
 (:func:`planner.zone_free.shortest_zone_free_path`). :func:`detour_report` measures each piece
 (a maximal run of samples outside every zone) whose ends are at least ``min_span_km`` apart; a
-ratio well over 1 is a poor local optimum of the solver (fig9's leg T1 -> W2 meandered at 1.51x).
+ratio well over 1 is a poor local optimum of the solver (fig9's leg T1 -> W2 meandered at 1.47x).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pydantic.dataclasses import dataclass as pydantic_dataclass
 from planner.arrays import FloatArray
 from planner.scenario import Radar
 from planner.track import TrackSamples, resample_polyline
-from planner.zone_free import Disk, ZoneFreePath, shortest_zone_free_path
+from planner.zone_free import Disk, ZoneFreePath, inside_any, shortest_zone_free_path
 
 #: Pieces whose ends are closer than this (km) are not judged: a short piece between two zones
 #: is shaped by the entries and exits, not by the time it takes.
@@ -77,13 +77,7 @@ def detour_report(
     """Measure every zone-free piece of ``samples`` with ends ``min_span_km`` or more apart."""
     points = np.column_stack([samples.north_km, samples.east_km])
     disks = zone_disks(radars)
-    if disks:
-        centres = np.array([d.centre for d in disks])
-        radii = np.array([d.radius_km for d in disks])
-        distance = np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2)
-        outside = np.all(distance > radii[None, :], axis=1)
-    else:
-        outside = np.ones(len(points), dtype=bool)
+    outside = ~inside_any(points, disks, slack_km=0.0)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], outside.astype(int), [0]])))
     pieces: list[DetourPiece] = []
     for first, stop in zip(edges[::2], edges[1::2], strict=True):
@@ -115,7 +109,7 @@ def _lead(
     """Return the point ``lead_km`` along ``direction``, the lead halved until outside the zones."""
     for _ in range(6):
         ahead = point + lead_km * direction
-        if lead_km <= 0 or not any(np.hypot(*(ahead - d.centre)) < d.radius_km for d in disks):
+        if lead_km <= 0 or not inside_any(ahead[None, :], disks, slack_km=0.0)[0]:
             return ahead if lead_km > 0 else point
         lead_km /= 2
     return point

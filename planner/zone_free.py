@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
@@ -48,14 +49,16 @@ class ZoneFreePath:
     points_km: FloatArray  # (m, 2): the ends, tangent points and sampled arcs, in order
 
 
-def _inside_any(points: FloatArray, disks: list[Disk], slack_km: float = TOUCH_KM) -> FloatArray:
-    """Whether each point lies strictly inside some disk."""
+def inside_any(
+    points: FloatArray, disks: list[Disk], slack_km: float = TOUCH_KM
+) -> NDArray[np.bool_]:
+    """Return whether each point of ``(m, 2)`` lies more than ``slack_km`` inside some disk."""
     if not disks:
         return np.zeros(len(points), dtype=bool)
     centres = np.array([d.centre for d in disks])
     radii = np.array([d.radius_km for d in disks])
     distance = np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2)
-    out: FloatArray = np.any(distance < radii[None, :] - slack_km, axis=1)
+    out: NDArray[np.bool_] = np.any(distance < radii[None, :] - slack_km, axis=1)
     return out
 
 
@@ -124,7 +127,7 @@ def shortest_zone_free_path(
     None when an end lies inside a disk (no zone-free path exists) or the disks wall it off.
     """
     p, q = np.asarray(start_km, dtype=float), np.asarray(end_km, dtype=float)
-    if _inside_any(np.array([p, q]), disks).any():
+    if inside_any(np.array([p, q]), disks).any():
         return None
     if _segment_clear(p, q, disks):
         return ZoneFreePath(float(np.hypot(*(q - p))), np.array([p, q]))
@@ -157,7 +160,7 @@ def shortest_zone_free_path(
         others = [d for m, d in enumerate(disks) if m != k]
         for (angle_a, i), (angle_b, j) in zip(here, here[1:] + here[:1], strict=True):
             sweep = (angle_b - angle_a) % (2 * math.pi)
-            if len(here) > 1 and not _inside_any(_arc(disk, angle_a, sweep), others).any():
+            if len(here) > 1 and not inside_any(_arc(disk, angle_a, sweep), others).any():
                 edges.append((i, j, disk.radius_km * sweep))
     n = len(positions)
     if not edges:

@@ -121,8 +121,9 @@ class LegReferences:
         """Whether ``cost`` is at a floor, so the other starts can stop.
 
         The floor (nothing beats it), or within :data:`UNSEEN_FLOOR_TOLERANCE` of the shortest
-        zone-free flight (no unseen track beats that; a seen one would have to save more time
-        than its detections cost, which a start bowed around the zones does not find).
+        zone-free flight: no unseen track beats that, and a seen one would have to save more
+        time than its detections cost (a heuristic, not a bound: fig7 stops one start early
+        on it, with the same plan).
         """
         if cost <= self.floor_cost * (1 + 1e-3):
             return True

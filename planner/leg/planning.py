@@ -49,6 +49,11 @@ class Candidate:
         return self.flight.limits.holds()
 
     @property
+    def preference(self) -> tuple[bool, float]:
+        """Order of choice (larger is better): within its limits first, then the cheaper."""
+        return self.within_limits, -self.flight.cost
+
+    @property
     def attempt(self) -> Attempt:
         """The attempt as the plan records it."""
         s = self.solution
@@ -74,6 +79,7 @@ def plan_leg(
     rest are skipped.
     """
     references = LegReferences.of(scenario, boundary, t0_s)
+    temporal = bool(scenario.temporal.enabled)
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
@@ -83,37 +89,34 @@ def plan_leg(
         chosen = min(converged or candidates, key=lambda c: c.flight.cost)
         # A repair only adds constraints: when even the unrepaired best loses to flying the leg
         # straight (judge), the leg flies that, and repairing would be time spent for nothing.
-        loses = bool(converged) and judge(
-            min(converged, key=lambda c: c.flight.cost).flight, references,
-            bool(scenario.temporal.enabled),
-        ) == "straight_line"  # fmt: skip
+        loses = bool(converged) and judge(chosen.flight, references, temporal) == "straight_line"
         if converged and not loses:
             chosen, repaired = _choose_within_limits(converged, starts.repair)
             candidates = [repaired.get(id(c), c) for c in candidates]
         if indices == every or not _near_omitted(scenario, chosen, indices):
             break
         indices = every
-    detour = detour_report(chosen.flight.samples, scenario.radars)
-    if converged and not loses and detour.worst_ratio > WASTE_LIMIT:
+    waste: DetourReport | None = None  # the chosen flight's, once measured
+    if converged and not loses:
+        waste = detour_report(chosen.flight.samples, scenario.radars)
         # A poor local optimum: flight outside the zones that the shortest zone-free path
         # between the same ends does not need. One more start, from the chosen track with those
         # pieces replaced by that path.
-        retry = starts.straightened(chosen, detour)
+        retry = starts.straightened(chosen, waste) if waste.worst_ratio > WASTE_LIMIT else None
         if retry is not None:
             candidates.append(retry)
-            if retry.solution.success and (retry.within_limits, -retry.flight.cost) > (
-                chosen.within_limits,
-                -chosen.flight.cost,
-            ):
-                chosen = retry
-                detour = detour_report(chosen.flight.samples, scenario.radars)
-    status = judge(
-        chosen.flight if converged else None, references, bool(scenario.temporal.enabled)
-    )
+            if retry.solution.success and retry.preference > chosen.preference:
+                chosen, waste = retry, None
+    status = judge(chosen.flight if converged else None, references, temporal)
     flown, trajectory = chosen.flight, chosen.trajectory
     if status == "straight_line":
         flown = references.flyable
         trajectory = LegTrajectory.through_samples(flown.samples)
+    detour = (
+        waste
+        if waste is not None and flown is chosen.flight
+        else detour_report(flown.samples, scenario.radars)
+    )
     attempts = [c.attempt for c in candidates]
     return LegResult(
         index=index,
@@ -132,9 +135,7 @@ def plan_leg(
         attempts=attempts,
         modelled_radars=indices,
         solution=chosen.solution,
-        detour=detour
-        if status != "straight_line"
-        else detour_report(flown.samples, scenario.radars),
+        detour=detour,
     )
 
 
@@ -156,10 +157,7 @@ def _choose_within_limits(
             break
         fixed = repair(candidate)
         repaired[id(candidate)] = fixed
-        if best is None or (fixed.within_limits, -fixed.flight.cost) > (
-            best.within_limits,
-            -best.flight.cost,
-        ):
+        if best is None or fixed.preference > best.preference:
             best = fixed
     assert best is not None  # converged is not empty
     return best, repaired

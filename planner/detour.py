@@ -173,3 +173,39 @@ def straightened_samples(
         return None
     parts.append(_piece(samples, cursor, t.size, shift))
     return TrackSamples.concatenate([p for p in parts if p.t_s.size])
+
+
+def zone_free_flight(
+    start_km: tuple[float, float],
+    heading: tuple[float, float] | None,
+    end_km: tuple[float, float],
+    radars: list[Radar],
+    speed_km_s: float,
+    lead_km: float,
+    t0_s: float = 0.0,
+    clearance_km: float = 0.0,
+) -> TrackSamples | None:
+    """Return the shortest zone-free flight from ``start_km`` to ``end_km`` at ``speed_km_s``.
+
+    The zones are widened by ``clearance_km`` (where that leaves the ends outside them).
+
+    With an initial ``heading`` (a unit vector) the flight first leads ``lead_km`` along it (as
+    :func:`straightened_samples` does), so a spline fitted to it leaves the start the way the
+    aircraft flies. None when the straight line already enters no zone (the straight start is
+    this flight) or no zone-free flight exists (an end inside a zone, or a wall of zones).
+    """
+    a, b = np.asarray(start_km, dtype=float), np.asarray(end_km, dtype=float)
+    disks = zone_disks(radars)
+    wide = [Disk(d.north_km, d.east_km, d.radius_km + clearance_km) for d in disks]
+    if not inside_any(np.array([a, b]), wide, slack_km=0.0).any():
+        disks = wide
+    straight = shortest_zone_free_path(start_km, end_km, disks)
+    if straight is None or straight.points_km.shape[0] == 2:
+        return None
+    lead = a if heading is None else _lead(a, np.asarray(heading, dtype=float), lead_km, disks)
+    path = shortest_zone_free_path((float(lead[0]), float(lead[1])), end_km, disks)
+    if path is None:
+        return None
+    corners = np.array([a, *path.points_km, b])
+    distinct = np.concatenate([[True], np.hypot(*np.diff(corners, axis=0).T) > 1e-9])
+    return resample_polyline([(float(n), float(e)) for n, e in corners[distinct]], speed_km_s, t0_s)

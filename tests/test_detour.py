@@ -16,7 +16,7 @@ import shapely
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
-from planner.detour import detour_report, straightened_samples
+from planner.detour import detour_report, straightened_samples, zone_free_flight
 from planner.mission import MissionPlan
 from planner.scenario import Radar
 from planner.track import TrackSamples, resample_polyline
@@ -144,6 +144,38 @@ def test_fig9_wastes_no_flight_outside_the_zones(fig9_plan: MissionPlan) -> None
             report.worst_ratio
         )
     # The paper's six legs (the seventh flies out of R3 tail-out): 126.8 expected detecting
-    # scans before these changes, 127.3 with them (W3 -> T3 enters R3 at another angle).
+    # scans before these changes, 127.26 with them (W3 -> T3 enters R3 at another angle); the
+    # issue's "no worse than 127" is missed by 0.2 %, and this guards today's figure.
     six = sum(leg.metrics.expected_detections for leg in fig9_plan.legs[:6])
-    assert six <= 127.3 * 1.01
+    assert six <= 127.3
+
+
+def test_zone_free_flight_leads_out_then_goes_round_the_widened_zones() -> None:
+    """From 2r before a zone to 2r after it, led 10 km out due east first, 2 km clear."""
+    radar = Radar(name="R", north_km=0.0, east_km=0.0, engagement_radius_km=40.0)
+    flight = zone_free_flight((-80.0, 0.0), (0.0, 1.0), (80.0, 0.0), [radar], 0.25, 10.0, 5.0, 2.0)
+    assert flight is not None
+    assert flight.t_s[0] == 5.0
+    # It leaves along the heading: 10 km east of the start, at the top speed throughout.
+    at_40_s = int(np.searchsorted(flight.t_s, 45.0))
+    assert (flight.north_km[at_40_s], flight.east_km[at_40_s]) == pytest.approx((-80.0, 10.0))
+    speed = np.hypot(flight.velocity_north_km_s, flight.velocity_east_km_s)
+    assert speed == pytest.approx(0.25)
+    # It keeps the 2 km clearance (corners of the sampled arc are circumscribed), and is the
+    # shortest such path from the lead point: 10 km plus the widened circle's closed form.
+    track = shapely.LineString(np.column_stack([flight.north_km, flight.east_km]))
+    assert track.distance(shapely.Point(0.0, 0.0)) >= 42.0 - 1e-6
+    around = shortest_zone_free_path((-80.0, 10.0), (80.0, 0.0), [Disk(0.0, 0.0, 42.0)])
+    assert around is not None
+    assert track.length == pytest.approx(10.0 + around.length_km, rel=1e-3)
+    # No zone on the line: the straight start is that flight already. An end in a zone: none.
+    assert zone_free_flight((-80.0, 50.0), None, (80.0, 50.0), [radar], 0.25, 10.0) is None
+    assert zone_free_flight((-80.0, 0.0), None, (0.0, 10.0), [radar], 0.25, 10.0) is None
+
+
+def test_fig7_starts_from_the_zone_free_flight_and_needs_no_other(fig7_plan: MissionPlan) -> None:
+    """Its straight start ran 71 iterations into a poor optimum (848,640); this one 32."""
+    (leg,) = fig7_plan.legs
+    assert [a.start for a in leg.attempts] == ["zone_free"]
+    assert leg.metrics.time_in_zones_s == 0.0
+    assert leg.detour is not None and leg.detour.worst_ratio <= 1.02

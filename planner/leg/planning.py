@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-from planner.detour import DetourReport, detour_report, straightened_samples
+from planner.detour import DetourReport, detour_report, straightened_samples, zone_free_flight
 from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.results import Attempt, LegResult
@@ -27,6 +28,11 @@ WASTE_LIMIT = 1.25
 #: The straightened start's spline has this many times the scenario's pieces.
 STRAIGHTENED_INTERVALS_FACTOR = 2
 
+#: The zone-free start keeps this far (km) outside the zones: the NLP's zone edge is a tanh
+#: 0.5 km wide, and from a start on the edge IPOPT stopped at a longer track (fig7, tol 1e-4:
+#: 1249.2 against 1240.3 at 2 km; 4 km took 39 iterations against 25).
+ZONE_FREE_CLEARANCE_KM = 2.0
+
 #: Called after each start of a leg with (starts done, starts of the leg).
 StartsDone = Callable[[int, int], None]
 
@@ -39,8 +45,9 @@ class Candidate:
     solution: LegSolution
     trajectory: LegTrajectory
     flight: ScoredFlight
-    #: How the start was made: ``bowed`` (a lateral bow; 0 is the straight start) or
-    #: ``straightened`` (a chosen track with its wasted flight outside the zones cut out).
+    #: How the start was made: ``bowed`` (a lateral bow; 0 is the straight start),
+    #: ``zone_free`` (the shortest zone-free flight) or ``straightened`` (a chosen track with
+    #: its wasted flight outside the zones cut out).
     start: str = "bowed"
 
     @property
@@ -163,6 +170,12 @@ def _choose_within_limits(
     return best, repaired
 
 
+def _initial_direction(boundary: LegBoundary) -> tuple[float, float] | None:
+    """Return the unit (north, east) direction the leg must start in, or None when it is free."""
+    heading = boundary.imposed_heading_rad
+    return None if heading is None else (math.cos(heading), math.sin(heading))
+
+
 def _near_omitted(scenario: Scenario, chosen: Candidate, modelled: list[int]) -> bool:
     """Whether the chosen track came near the zone of a radar the NLP left out."""
     return any(
@@ -212,6 +225,18 @@ class _LegStarts:
         self.offsets = (
             lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
         )
+        # Where a zone-free flight exists and the straight line crosses a zone, that flight is
+        # the first start: it usually converges at the unseen floor, which ends the starts
+        # (fig7: 32 iterations, against 71 for the straight start into a poor optimum).
+        self.zone_free = (
+            zone_free_flight(
+                boundary.start_km, _initial_direction(boundary), boundary.end_km,
+                scenario.radars, scenario.vehicle.speed_max_km_s,
+                2 * scenario.vehicle.min_turn_radius_km, t0_s, ZONE_FREE_CLEARANCE_KM,
+            )
+            if references.unseen_floor_cost is not None and scenario.solver.multistart
+            else None
+        )  # fmt: skip
 
     def candidate(self, offset_km: float, solution: LegSolution, start: str = "bowed") -> Candidate:
         """Score one solve on the reference evaluator."""
@@ -246,26 +271,37 @@ class _LegStarts:
     def solve_all(self, starts_done: StartsDone | None) -> list[Candidate]:
         """Solve the leg from every start (in threads), in start order, until one reaches the floor.
 
-        All starts are queued at once, so a slow start does not hold a whole batch back; results
-        are taken in the order of the starts, and once one reaches the floor the rest are
-        dropped: the chosen plan does not depend on which thread finished first.
+        The zone-free start, where there is one, is solved first and alone: it usually reaches
+        the floor, and a bow solved beside it would hold the leg until it ended. The bows are
+        then queued at once, so a slow start does not hold a whole batch back; results are
+        taken in the order of the starts, and once one reaches the floor the rest are dropped:
+        the chosen plan does not depend on which thread finished first.
         """
-        offsets = self.offsets
+        total = len(self.offsets) + (1 if self.zone_free is not None else 0)
+        candidates: list[Candidate] = []
+
+        def done(candidate: Candidate) -> bool:
+            candidates.append(candidate)
+            if starts_done:
+                starts_done(len(candidates), total)
+            return candidate.solution.success and self.references.reaches_floor(
+                candidate.flight.cost
+            )
+
+        if self.zone_free is not None and done(
+            self.candidate(0.0, self.strategy.solve_path(self.zone_free), "zone_free")
+        ):
+            return candidates
 
         def attempt(offset_km: float) -> Candidate:
             return self.candidate(offset_km, self.strategy.solve(offset_km))
 
-        candidates: list[Candidate] = []
-        width = max(1, min(self.scenario.solver.parallel_starts, len(offsets)))
+        width = max(1, min(self.scenario.solver.parallel_starts, len(self.offsets)))
         with ThreadPoolExecutor(width) as pool:
-            futures = [pool.submit(attempt, offset) for offset in offsets]
+            futures = [pool.submit(attempt, offset) for offset in self.offsets]
             try:
                 for future in futures:
-                    candidates.append(future.result())
-                    if starts_done:
-                        starts_done(len(candidates), len(offsets))
-                    if any(c.solution.success and self.references.reaches_floor(c.flight.cost)
-                           for c in candidates):  # fmt: skip
+                    if done(future.result()):
                         break  # nothing can beat this one
             finally:
                 for future in futures:

@@ -30,8 +30,9 @@ class Attempt:
     reference_cost: float | None
     #: Rounds of limit points added where the flown samples broke a limit (0: none needed).
     limit_rounds: int = 0
-    #: ``bowed`` (a lateral bow, 0: straight) or ``straightened`` (a chosen track whose wasted
-    #: flight outside the zones was cut out, :data:`planner.leg.planning.WASTE_LIMIT`).
+    #: ``bowed`` (a lateral bow, 0: straight), ``zone_free`` (the shortest zone-free flight) or
+    #: ``straightened`` (a chosen track whose wasted flight outside the zones was cut out,
+    #: :data:`planner.leg.planning.WASTE_LIMIT`).
     start: str = "bowed"
 
 

@@ -117,6 +117,7 @@ def reversal_plan(request: pytest.FixtureRequest) -> MissionPlan:
 
 def _assert_within_limits(plan: MissionPlan) -> None:
     vehicle = plan.scenario.vehicle
+    radius_km = vehicle.min_turn_radius_km
     for leg in plan.legs:
         samples = leg.samples
         assert float(np.max(np.diff(samples.t_s))) <= 1.0 + 1e-9
@@ -124,18 +125,20 @@ def _assert_within_limits(plan: MissionPlan) -> None:
         assert speed.max() <= vehicle.speed_max_km_s * 1.01, (leg.index, speed.max())
         assert speed.min() >= vehicle.speed_min_km_s * 0.99, (leg.index, speed.min())
         radius = _circumradius_km(samples)
-        assert radius.min() >= 0.98 * vehicle.min_turn_radius_km, (leg.index, radius.min())
-        # The leg's recorded margins agree with the independent reference: speed exactly; the
-        # tightest turn within 3 % (a peak of curvature seen through two different 3-point
-        # stencils: 1.7 % apart on fig8's first leg).
+        assert radius.min() >= 0.98 * radius_km, (leg.index, radius.min())
         assert leg.metrics.limits is not None and leg.metrics.limits.holds()
         assert leg.metrics.limits.speed_max_ratio == pytest.approx(
             speed.max() / vehicle.speed_max_km_s, rel=1e-9
         )
-        if radius.min() < 2 * vehicle.min_turn_radius_km:  # near the limit
-            assert 1.0 / leg.metrics.limits.curvature_ratio == pytest.approx(
-                radius.min() / vehicle.min_turn_radius_km, rel=0.03
-            )
+        if leg.status != "succeeded" or radius.min() >= 2 * radius_km:
+            continue  # a straight_line leg's trajectory is only an interpolant of its samples
+        # The tightest turn of the solved spline itself, through 0.05 s samples (converged: a
+        # peak a few seconds long is 5 % wider through 1 s samples, seen on the reversal's second
+        # leg): it keeps 98 % of the minimum radius too, and the leg's recorded margin (heading
+        # differences on the 1 s samples) agrees with it within 2 % (1.5 % apart there).
+        fine = _circumradius_km(leg.trajectory.sample(0.05)).min()
+        assert fine >= 0.98 * radius_km, (leg.index, fine)
+        assert radius_km / leg.metrics.limits.curvature_ratio == pytest.approx(fine, rel=0.02)
     assert plan.metrics.limits is not None and plan.metrics.limits.holds()
 
 
@@ -150,18 +153,17 @@ def test_paper_figures_keep_their_limits_between_limit_points(
 def test_a_reversal_keeps_its_limits_on_the_flown_samples(reversal_plan: MissionPlan) -> None:
     """The 150-degree reversal: the turn lasts less than the 15 s between fixed limit points."""
     _assert_within_limits(reversal_plan)
-    repaired = [leg for leg in reversal_plan.legs if leg.solution and leg.solution.limit_rounds]
-    assert repaired, "no leg needed limit points added: the test no longer tests the repair"
 
 
 def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> None:
-    """The reversal's first leg from its straight start: 4 % too tight between the fixed points.
+    """The one-radar reversal's second leg (W -> C) from its bow at -76 km: 3 % too tight.
 
     Repaired (points added where the 0.5 s check found the breach, re-solved from the solution)
     it keeps 98 % of the minimum radius on the 1 s samples, at no more than 1 % more cost.
     """
-    scenario = reversal_scenario(REVERSAL_RADARS["two radars"])
-    boundary = leg_boundary(scenario, 0, None)
+    scenario = reversal_scenario(REVERSAL_RADARS["one radar"])
+    first = plan_mission(scenario).legs[0]
+    boundary = leg_boundary(scenario, 1, first)
     indices = relevant_radars(scenario, boundary)
     radars = [scenario.radars[k] for k in indices]
     transcription = transcription_for(
@@ -171,7 +173,7 @@ def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> Non
     strategy = StartStrategy(scenario, problem, transcription, None)
     radius_km = scenario.vehicle.min_turn_radius_km
 
-    unrepaired = strategy.solve(0.0)
+    unrepaired = strategy.solve(-76.0)
     before = _circumradius_km(transcription.trajectory(unrepaired, 0.0).sample()).min()
     assert unrepaired.success and before < 0.98 * radius_km, before
     repaired = strategy.repair(unrepaired)

@@ -82,6 +82,9 @@ def ipopt_options(solver: SolverOptions, warm: bool) -> dict[str, Any]:
         "sb": "yes",
         "max_iter": solver.max_iterations,
         "max_wall_time": solver.max_wall_time_s,
+        # 1e-4 was measured too: fig9 (ann_log) 1,153 -> 911 iterations, fig8 453 -> 246, at
+        # reference costs within 0.2 %; but with the bspline model fig9's legs 2 and 4 then
+        # ran out of iterations from every start (1e-5 failed four legs), so it is not taken.
         "tol": 1e-6,
         "acceptable_tol": 1e-4,
         # Measured on fig9's 16 starts (compiled functions): adaptive 1,075 iterations / 3.3 s,

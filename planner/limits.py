@@ -19,10 +19,9 @@ from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples, curvature_per_km
 #: Breaches the leg solver repairs (fractions): speed more than 0.5 % outside its bounds, or a
 #: curvature more than 1 % above the minimum radius's. That is half of the acceptance bounds
 #: reported to users (1 % and 2 %, :meth:`LimitMargins.holds`), so a leg left unrepaired keeps
-#: half its room. Measured on fig9 (with IPOPT tol 1e-4): repairing from 0.2 % / 0.5 %
-#: re-solved five candidates for breaches all but one of which the acceptance bounds already
-#: allowed, at 1.4 s of solves and a higher cost on every one; at the default tol the change
-#: cut fig9's iterations from 1,305 to 1,153.
+#: half its room. Measured on fig9: repairing from 0.2 % / 0.5 % re-solved five candidates for
+#: breaches all but one of which the acceptance bounds already allowed, at 1.4 s of solves and
+#: a higher cost on every one; the change cut fig9's IPOPT iterations from 1,079 to 911.
 SPEED_REPAIR_TOLERANCE = 5e-3
 TURN_RADIUS_REPAIR_TOLERANCE = 1e-2
 

@@ -144,10 +144,9 @@ def test_fig9_wastes_no_flight_outside_the_zones(fig9_plan: MissionPlan) -> None
             report.worst_ratio
         )
     # The paper's six legs (the seventh flies out of R3 tail-out): 126.8 expected detecting
-    # scans before these changes, 127.26 with them (W3 -> T3 enters R3 at another angle); the
-    # issue's "no worse than 127" is missed by 0.2 %, and this guards today's figure.
+    # scans before these changes, 126.6 with them; the issue asks for no worse than 127.
     six = sum(leg.metrics.expected_detections for leg in fig9_plan.legs[:6])
-    assert six <= 127.3
+    assert six <= 127.0
 
 
 def test_zone_free_flight_leads_out_then_goes_round_the_widened_zones() -> None:
@@ -174,7 +173,7 @@ def test_zone_free_flight_leads_out_then_goes_round_the_widened_zones() -> None:
 
 
 def test_fig7_starts_from_the_zone_free_flight_and_needs_no_other(fig7_plan: MissionPlan) -> None:
-    """Its straight start ran 71 iterations into a poor optimum (848,640); this one 32."""
+    """Its straight start ran 71 iterations into a poor optimum (848,640); this one 25."""
     (leg,) = fig7_plan.legs
     assert [a.start for a in leg.attempts] == ["zone_free"]
     assert leg.metrics.time_in_zones_s == 0.0

@@ -28,7 +28,7 @@ from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port
 
 TOLERANCE_M = 100.0
-README_MAX_DEVIATION_M = 86.0
+README_MAX_DEVIATION_M = 97.0
 
 
 def _flown_samples(plan: MissionPlan, vehicle: MockVehicle) -> TrackSamples:
@@ -71,8 +71,8 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
     )
     away = to_waypoint > 1000.0  # "except near waypoints": outside 1 km of every waypoint
     assert away.mean() > 0.3
-    # The README's figure ("max distance from the planned track 86 m"), which this measures: the
-    # mock flies deterministically (85.9 m in three runs); the conversion's bound is 2 x 100 m.
+    # The README's figure ("max distance from the planned track 97 m"), which this measures: the
+    # mock flies deterministically (96.6 m in two runs); the conversion's bound is 2 x 100 m.
     assert deviation[away].max() <= README_MAX_DEVIATION_M + 1.0 <= 2 * TOLERANCE_M
     # The flight ends where the plan ends (within the last item's acceptance radius, <= 255 m;
     # the plan itself ends within its 0.5 km final radius of T3) and is scored like the plan:

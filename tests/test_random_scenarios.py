@@ -103,12 +103,11 @@ def test_random_missions_stay_unseen_where_a_zone_free_path_exists(
 
 
 def test_random_missions_waste_little_flight_outside_the_zones(plans: list[MissionPlan]) -> None:
-    """Measured: 3 of the 60 legs are still over 1.25x (1.40, 1.62 and 1.98: S-bends before a
-    target inside a zone; seed 2's second leg, whose straightened start scored 0.7 % worse on
-    the tables than the 1.62x flight, since the repairs start at half the reported bounds; and
-    a detour round the far side of a zone after the near side's start ended infeasible). That
-    is the state this guards, not the goal (issue 13's note)."""
+    """Measured: 2 of the 60 legs are still over 1.25x (1.36 and 1.98: S-bends before a target
+    inside a zone, whose straightened start scored worse on the tables; and a detour round the
+    far side of a zone after the near side's start ended infeasible). That is the state this
+    guards, not the goal (issue 13's note)."""
     ratios = [leg.detour.worst_ratio for plan in plans for leg in plan.legs if leg.detour]
     assert len(ratios) >= 2 * SCENARIOS
     over = [r for r in ratios if r > 1.25]
-    assert len(over) <= 3 and max(ratios) <= 2.0, sorted(ratios)[-5:]
+    assert len(over) <= 2 and max(ratios) <= 2.0, sorted(ratios)[-5:]

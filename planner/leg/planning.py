@@ -29,8 +29,8 @@ WASTE_LIMIT = 1.25
 STRAIGHTENED_INTERVALS_FACTOR = 2
 
 #: The zone-free start keeps this far (km) outside the zones: the NLP's zone edge is a tanh
-#: 0.5 km wide, and from a start on the edge IPOPT stopped at a longer track (fig7, tol 1e-4:
-#: 1249.2 against 1240.3 at 2 km; 4 km took 39 iterations against 25).
+#: 0.5 km wide, and from a start on the edge IPOPT stopped at a longer track (fig7: 1249.2
+#: against 1240.3 at 2 km; 4 km took 39 iterations against 25).
 ZONE_FREE_CLEARANCE_KM = 2.0
 
 #: Called after each start of a leg with (starts done, starts of the leg).
@@ -227,7 +227,7 @@ class _LegStarts:
         )
         # Where a zone-free flight exists and the straight line crosses a zone, that flight is
         # the first start: it usually converges at the unseen floor, which ends the starts
-        # (fig7: 32 iterations, against 71 for the straight start into a poor optimum).
+        # (fig7: 25 iterations, against 71 for the straight start into a poor optimum).
         self.zone_free = (
             zone_free_flight(
                 boundary.start_km, _initial_direction(boundary), boundary.end_km,

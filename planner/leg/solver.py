@@ -82,11 +82,14 @@ def ipopt_options(solver: SolverOptions, warm: bool) -> dict[str, Any]:
         "sb": "yes",
         "max_iter": solver.max_iterations,
         "max_wall_time": solver.max_wall_time_s,
-        # 1e-4 was measured too: fig9 (ann_log) 1,153 -> 911 iterations, fig8 453 -> 246, at
-        # reference costs within 0.2 %; but with the bspline model fig9's legs 2 and 4 then
-        # ran out of iterations from every start (1e-5 failed four legs), so it is not taken.
-        "tol": 1e-6,
-        "acceptable_tol": 1e-4,
+        # Measured against 1e-6 (both with the limit repair and the zone-free start): fig9
+        # 1,153 -> 911 iterations and 127.3 -> 126.6 expected detecting scans on its six legs;
+        # fig8 403 -> 246; 30 seeded random missions (tests/test_random_scenarios.py) 12,813 ->
+        # 11,821 iterations at 0.3 % lower reference cost. The bspline model (order 2 on one
+        # axis of each table: its gradient jumps at the knots, and IPOPT can cycle there) fails
+        # 9 of those 71 legs at either tolerance, so which fig9 legs it fails changes with tol.
+        "tol": 1e-4,
+        "acceptable_tol": 1e-3,
         # Measured on fig9's 16 starts (compiled functions): adaptive 1,075 iterations / 3.3 s,
         # monotone 947 / 2.2 s, monotone without MUMPS' scaling (these KKT systems are already
         # O(1)-scaled) 969 / 1.8 s, the same optima.

@@ -53,25 +53,36 @@ def inside_any(
     points: FloatArray, disks: list[Disk], slack_km: float = TOUCH_KM
 ) -> NDArray[np.bool_]:
     """Return whether each point of ``(m, 2)`` lies more than ``slack_km`` inside some disk."""
-    if not disks:
+    centres, radii = _arrays(disks)
+    return _inside(points, centres, radii, slack_km)
+
+
+def _arrays(disks: list[Disk]) -> tuple[FloatArray, FloatArray]:
+    """Return the disks' centres ``(k, 2)`` and radii ``(k,)``, built once for many tests."""
+    centres = np.array([(d.north_km, d.east_km) for d in disks], dtype=float).reshape(-1, 2)
+    radii = np.array([d.radius_km for d in disks], dtype=float)
+    return centres, radii
+
+
+def _inside(
+    points: FloatArray, centres: FloatArray, radii: FloatArray, slack_km: float = TOUCH_KM
+) -> NDArray[np.bool_]:
+    if not radii.size:
         return np.zeros(len(points), dtype=bool)
-    centres = np.array([d.centre for d in disks])
-    radii = np.array([d.radius_km for d in disks])
     distance = np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2)
     out: NDArray[np.bool_] = np.any(distance < radii[None, :] - slack_km, axis=1)
     return out
 
 
-def _segment_clear(a: FloatArray, b: FloatArray, disks: list[Disk]) -> bool:
-    """Whether the segment ab stays out of every disk's interior."""
+def _segment_clear(a: FloatArray, b: FloatArray, centres: FloatArray, radii: FloatArray) -> bool:
+    """Whether the segment ab stays out of every disk's interior (all disks at once)."""
+    if not radii.size:
+        return True
     ab = b - a
     span = float(ab @ ab)
-    for disk in disks:
-        c = disk.centre
-        t = 0.0 if span == 0 else min(max(float((c - a) @ ab) / span, 0.0), 1.0)
-        if np.linalg.norm(a + t * ab - c) < disk.radius_km - TOUCH_KM:
-            return False
-    return True
+    t = np.zeros(len(radii)) if span == 0 else np.clip((centres - a) @ ab / span, 0.0, 1.0)
+    nearest = a[None, :] + t[:, None] * ab[None, :]
+    return not bool(np.any(np.hypot(*(nearest - centres).T) < radii - TOUCH_KM))
 
 
 def _point_tangents(p: FloatArray, disk: Disk) -> list[float]:
@@ -127,9 +138,10 @@ def shortest_zone_free_path(
     None when an end lies inside a disk (no zone-free path exists) or the disks wall it off.
     """
     p, q = np.asarray(start_km, dtype=float), np.asarray(end_km, dtype=float)
-    if inside_any(np.array([p, q]), disks).any():
+    centres, radii = _arrays(disks)
+    if _inside(np.array([p, q]), centres, radii).any():
         return None
-    if _segment_clear(p, q, disks):
+    if _segment_clear(p, q, centres, radii):
         return ZoneFreePath(float(np.hypot(*(q - p))), np.array([p, q]))
     # Nodes: 0 = start, 1 = end, then tangent points (disk index, angle).
     positions: list[FloatArray] = [p, q]
@@ -142,7 +154,7 @@ def shortest_zone_free_path(
         return len(positions) - 1
 
     def link(i: int, j: int) -> None:
-        if _segment_clear(positions[i], positions[j], disks):
+        if _segment_clear(positions[i], positions[j], centres, radii):
             edges.append((i, j, float(np.hypot(*(positions[j] - positions[i])))))
 
     for k, disk in enumerate(disks):
@@ -157,10 +169,11 @@ def shortest_zone_free_path(
         here = sorted(
             (found[1], i) for i, found in enumerate(on_disk) if found is not None and found[0] == k
         )
-        others = [d for m, d in enumerate(disks) if m != k]
+        others = np.arange(len(disks)) != k
         for (angle_a, i), (angle_b, j) in zip(here, here[1:] + here[:1], strict=True):
             sweep = (angle_b - angle_a) % (2 * math.pi)
-            if len(here) > 1 and not inside_any(_arc(disk, angle_a, sweep), others).any():
+            arc = _arc(disk, angle_a, sweep)
+            if len(here) > 1 and not _inside(arc, centres[others], radii[others]).any():
                 edges.append((i, j, disk.radius_km * sweep))
     n = len(positions)
     if not edges:

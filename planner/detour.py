@@ -15,7 +15,13 @@ from pydantic.dataclasses import dataclass as pydantic_dataclass
 from planner.arrays import FloatArray
 from planner.scenario import Radar
 from planner.track import TrackSamples, resample_polyline
-from planner.zone_free import Disk, ZoneFreePath, inside_any, shortest_zone_free_path
+from planner.zone_free import (
+    Disk,
+    ZoneFreePath,
+    inside_any,
+    segment_clear,
+    shortest_zone_free_path,
+)
 
 #: Pieces whose ends are closer than this (km) are not judged: a short piece between two zones
 #: is shaped by the entries and exits, not by the time it takes.
@@ -199,8 +205,7 @@ def zone_free_flight(
     wide = [Disk(d.north_km, d.east_km, d.radius_km + clearance_km) for d in disks]
     if not inside_any(np.array([a, b]), wide, slack_km=0.0).any():
         disks = wide
-    straight = shortest_zone_free_path(start_km, end_km, disks)
-    if straight is None or straight.points_km.shape[0] == 2:
+    if segment_clear(a, b, disks):
         return None
     lead = a if heading is None else _lead(a, np.asarray(heading, dtype=float), lead_km, disks)
     path = shortest_zone_free_path((float(lead[0]), float(lead[1])), end_km, disks)

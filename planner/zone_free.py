@@ -74,6 +74,11 @@ def _inside(
     return out
 
 
+def segment_clear(a: FloatArray, b: FloatArray, disks: list[Disk]) -> bool:
+    """Return whether the segment ab stays out of every disk's interior."""
+    return _segment_clear(a, b, *_arrays(disks))
+
+
 def _segment_clear(a: FloatArray, b: FloatArray, centres: FloatArray, radii: FloatArray) -> bool:
     """Whether the segment ab stays out of every disk's interior (all disks at once)."""
     if not radii.size:

@@ -6,6 +6,7 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 
 from planner.detour import DetourReport, detour_report, straightened_samples, zone_free_flight
 from planner.leg.judging import LegReferences, ScoredFlight, judge
@@ -15,6 +16,7 @@ from planner.leg.solver import LegSolution
 from planner.leg.starts import StartStrategy, lateral_offsets, relevant_radars
 from planner.leg.transcription import transcription_for
 from planner.scenario import Scenario
+from planner.track import TrackSamples
 from planner.trajectory import LegTrajectory
 
 #: A radar left out of a leg's NLP must stay this far (km) beyond its zone's edge, or the leg is
@@ -225,17 +227,22 @@ class _LegStarts:
         self.offsets = (
             lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
         )
-        # Where a zone-free flight exists and the straight line crosses a zone, that flight is
-        # the first start: it usually converges at the unseen floor, which ends the starts
-        # (fig7: 25 iterations, against 71 for the straight start into a poor optimum).
-        self.zone_free = (
-            zone_free_flight(
-                boundary.start_km, _initial_direction(boundary), boundary.end_km,
-                scenario.radars, scenario.vehicle.speed_max_km_s,
-                2 * scenario.vehicle.min_turn_radius_km, t0_s, ZONE_FREE_CLEARANCE_KM,
-            )
-            if references.unseen_floor_cost is not None and scenario.solver.multistart
-            else None
+
+    @cached_property
+    def zone_free(self) -> TrackSamples | None:
+        """The first start: the shortest zone-free flight, where the straight line crosses a zone.
+
+        It usually converges at the unseen floor, which ends the starts (fig7: 25 iterations,
+        against 71 for the straight start into a poor optimum). Built only when the starts are
+        solved (not for the straightened retry's finer spline, which never uses it).
+        """
+        scenario, boundary = self.scenario, self.boundary
+        if self.references.unseen_floor_cost is None or not scenario.solver.multistart:
+            return None
+        return zone_free_flight(
+            boundary.start_km, _initial_direction(boundary), boundary.end_km, scenario.radars,
+            scenario.vehicle.speed_max_km_s, 2 * scenario.vehicle.min_turn_radius_km, self.t0_s,
+            ZONE_FREE_CLEARANCE_KM,
         )  # fmt: skip
 
     def candidate(self, offset_km: float, solution: LegSolution, start: str = "bowed") -> Candidate:

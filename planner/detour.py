@@ -59,17 +59,10 @@ class DetourReport:
 def _shortest(
     a: FloatArray, b: FloatArray, disks: list[Disk], bound_km: float
 ) -> ZoneFreePath | None:
-    """Return the shortest zone-free path from a to b, known to be no longer than ``bound_km``.
-
-    Only zones such a path could reach are passed on: those meeting the ellipse about a and b
-    whose points are ``bound_km`` from a and b together.
-    """
-    near = [
-        d
-        for d in disks
-        if np.hypot(*(d.centre - a)) + np.hypot(*(d.centre - b)) - 2 * d.radius_km <= bound_km
-    ]
-    return shortest_zone_free_path((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), near)
+    """Return the shortest zone-free path from a to b, known to be no longer than ``bound_km``."""
+    return shortest_zone_free_path(
+        (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), disks, bound_km=bound_km
+    )
 
 
 def zone_disks(radars: list[Radar]) -> list[Disk]:

@@ -25,6 +25,9 @@ from planner.arrays import FloatArray
 TOUCH_KM = 1e-6
 #: Points per radian when an arc of the path is sampled.
 ARC_POINTS_PER_RAD = 16
+#: The first bound on the path's length, as a multiple of the straight line (see
+#: :func:`shortest_zone_free_path`): most detours around a few zones stay within it.
+ZONE_SEARCH_FIRST_BOUND = 4 / 3
 
 
 @dataclass(frozen=True)
@@ -136,11 +139,22 @@ def _arc(disk: Disk, start: float, sweep: float) -> FloatArray:
 
 
 def shortest_zone_free_path(
-    start_km: tuple[float, float], end_km: tuple[float, float], disks: list[Disk]
+    start_km: tuple[float, float],
+    end_km: tuple[float, float],
+    disks: list[Disk],
+    bound_km: float | None = None,
 ) -> ZoneFreePath | None:
     """Return the shortest path from ``start_km`` to ``end_km`` that enters no disk.
 
     None when an end lies inside a disk (no zone-free path exists) or the disks wall it off.
+
+    The search is exact but only sees the disks the path could reach: a path no longer than
+    ``U`` stays inside the ellipse of points whose distances to the two ends sum to at most
+    ``U``, so disks wholly outside it can neither block nor bend it. ``U`` starts at
+    ``bound_km`` (or a third over the straight line) and doubles until the path found among the
+    near disks is no longer than ``U``; that path then avoids every disk and is no longer than
+    the shortest one among them all. Fewer disks can only open paths, so none found among the
+    near disks means none at all.
     """
     p, q = np.asarray(start_km, dtype=float), np.asarray(end_km, dtype=float)
     centres, radii = _arrays(disks)
@@ -148,19 +162,39 @@ def shortest_zone_free_path(
         return None
     if _segment_clear(p, q, centres, radii):
         return ZoneFreePath(float(np.hypot(*(q - p))), np.array([p, q]))
+    # The shortest sum of distances to the ends from any point of each disk.
+    reach_km = np.hypot(*(centres - p).T) + np.hypot(*(centres - q).T) - 2 * radii
+    limit_km = bound_km if bound_km is not None else ZONE_SEARCH_FIRST_BOUND * np.hypot(*(q - p))
+    while True:
+        near = reach_km <= limit_km
+        path = _search(p, q, [d for d, keep in zip(disks, near, strict=True) if keep])
+        if path is None or near.all() or path.length_km <= limit_km:
+            return path
+        limit_km = max(2 * limit_km, path.length_km)
+
+
+def _search(p: FloatArray, q: FloatArray, disks: list[Disk]) -> ZoneFreePath | None:
+    """Dijkstra on the tangent visibility graph of ``disks`` (the ends outside them all)."""
+    centres, radii = _arrays(disks)
     # Nodes: 0 = start, 1 = end, then tangent points (disk index, angle).
     positions: list[FloatArray] = [p, q]
     on_disk: list[tuple[int, float] | None] = [None, None]
-    edges: list[tuple[int, int, float]] = []
+    by_disk: list[list[tuple[float, int]]] = [[] for _ in disks]
+    edges: dict[tuple[int, int], float] = {}
 
     def node(k: int, angle: float) -> int:
         positions.append(_on(disks[k], angle))
         on_disk.append((k, angle % (2 * math.pi)))
+        by_disk[k].append((angle % (2 * math.pi), len(positions) - 1))
         return len(positions) - 1
+
+    def add(i: int, j: int, weight: float) -> None:
+        key = (min(i, j), max(i, j))
+        edges[key] = min(weight, edges.get(key, math.inf))
 
     def link(i: int, j: int) -> None:
         if _segment_clear(positions[i], positions[j], centres, radii):
-            edges.append((i, j, float(np.hypot(*(positions[j] - positions[i])))))
+            add(i, j, float(np.hypot(*(positions[j] - positions[i]))))
 
     for k, disk in enumerate(disks):
         for end in (0, 1):
@@ -171,19 +205,17 @@ def shortest_zone_free_path(
             link(node(ka, angle_a), node(kb, angle_b))
     # Arcs between consecutive tangent points of each circle that stay out of the other disks.
     for k, disk in enumerate(disks):
-        here = sorted(
-            (found[1], i) for i, found in enumerate(on_disk) if found is not None and found[0] == k
-        )
+        here = sorted(by_disk[k])
         others = np.arange(len(disks)) != k
         for (angle_a, i), (angle_b, j) in zip(here, here[1:] + here[:1], strict=True):
             sweep = (angle_b - angle_a) % (2 * math.pi)
             arc = _arc(disk, angle_a, sweep)
             if len(here) > 1 and not _inside(arc, centres[others], radii[others]).any():
-                edges.append((i, j, disk.radius_km * sweep))
+                add(i, j, disk.radius_km * sweep)
     n = len(positions)
     if not edges:
         return None
-    rows, cols, weights = (np.array(v) for v in zip(*edges, strict=True))
+    (rows, cols), weights = np.array(list(edges)).T, np.array(list(edges.values()))
     # csgraph reads a stored 0 as "no edge": coincident tangent points get a hair of length.
     graph = coo_array((weights + 1e-12, (rows, cols)), shape=(n, n)).tocsr()
     distances, predecessors = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
@@ -200,13 +232,10 @@ def shortest_zone_free_path(
             sweep = (at_j[1] - at_i[1]) % (2 * math.pi)
             disk = disks[at_i[0]]
             # Dijkstra took the arc that exists; it was stored one way round.
-            if not math.isclose(disk.radius_km * sweep, _edge_weight(edges, i, j), rel_tol=1e-9):
+            weight = edges[(min(i, j), max(i, j))]
+            if not math.isclose(disk.radius_km * sweep, weight, rel_tol=1e-9):
                 sweep -= 2 * math.pi
             points.extend(_arc(disk, at_i[1], sweep))
         else:
             points.append(positions[j])
     return ZoneFreePath(float(distances[1]), np.array(points))
-
-
-def _edge_weight(edges: list[tuple[int, int, float]], i: int, j: int) -> float:
-    return min(w for a, b, w in edges if {a, b} == {i, j})

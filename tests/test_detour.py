@@ -16,11 +16,12 @@ import shapely
 from scipy.sparse import coo_array
 from scipy.sparse.csgraph import dijkstra
 
+from planner import zone_free
 from planner.detour import detour_report, straightened_samples, zone_free_flight
 from planner.mission import MissionPlan
 from planner.scenario import Radar
 from planner.track import TrackSamples, resample_polyline
-from planner.zone_free import Disk, shortest_zone_free_path
+from planner.zone_free import ZONE_SEARCH_FIRST_BOUND, Disk, shortest_zone_free_path
 
 
 def _polygon_path_km(
@@ -100,6 +101,47 @@ def test_random_fields_bracketed_by_polygon_paths(seed: int) -> None:
     drawn = shapely.LineString(ours.points_km)
     for d in disks:
         assert drawn.distance(shapely.Point(d.north_km, d.east_km)) >= d.radius_km - 1e-6
+
+
+@pytest.mark.parametrize("seed", [4, 5, 6])
+def test_search_among_near_zones_finds_the_path_of_all_of_them(seed: int) -> None:
+    """Dense fields: the search among the zones a path can reach equals the one among all."""
+    rng = np.random.default_rng(seed)
+    disks = [
+        Disk(float(n), float(e), float(r))
+        for n, e, r in zip(
+            rng.uniform(-250, 250, 60), rng.uniform(-250, 250, 60), rng.uniform(8, 25, 60),
+            strict=True,
+        )
+    ]  # fmt: skip
+    disks = [d for d in disks if math.hypot(d.north_km + 90, d.east_km) > d.radius_km]
+    disks = [d for d in disks if math.hypot(d.north_km - 90, d.east_km) > d.radius_km]
+    start, end = (-90.0, 0.0), (90.0, 0.0)
+    every = zone_free._search(np.array(start), np.array(end), disks)
+    near = shortest_zone_free_path(start, end, disks)
+    assert every is not None and near is not None
+    assert near.length_km == pytest.approx(every.length_km, rel=1e-12)
+    # The same track: its arcs may be drawn in other steps (more tangent points on a circle
+    # among all zones), each circumscribed, so within r (1 / cos(1 / 32) - 1) < 0.02 km.
+    drawn = shapely.LineString(near.points_km)
+    assert drawn.hausdorff_distance(shapely.LineString(every.points_km)) < 0.02
+
+
+def test_a_detour_longer_than_the_first_bound_is_still_the_shortest() -> None:
+    """A wall across the line forces a path far over 4/3 of it.
+
+    The first search sees only the wall's middle five zones and goes round them through the
+    sixth; the path that counts goes round the whole wall, and the zones far off stay out.
+    """
+    wall = [Disk(0.0, e, 10.0) for e in np.arange(-60.0, 61.0, 15.0)]
+    far = [Disk(n, e, 10.0) for n in (-150.0, 150.0) for e in (-150.0, 150.0)]
+    start, end = (-20.0, 0.0), (20.0, 0.0)
+    path = shortest_zone_free_path(start, end, wall + far)
+    assert path is not None and path.length_km > ZONE_SEARCH_FIRST_BOUND * 40.0
+    sides = 48
+    inner = _polygon_path_km(start, end, wall, sides, 1.0)
+    outer = _polygon_path_km(start, end, wall, sides, 1.0 / math.cos(math.pi / sides))
+    assert inner - 1e-6 <= path.length_km <= outer + 1e-6, (inner, path.length_km, outer)
 
 
 def _flown(points: list[tuple[float, float]]) -> TrackSamples:

@@ -12,7 +12,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from planner.detection import DEFAULT_ENGAGEMENT_RADIUS_KM
 from planner.guidance import GUIDANCE_NAMES
@@ -39,6 +46,16 @@ class StrictModel(BaseModel):
     """Base of every lowobs document: unknown fields are errors, and values are immutable."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def validation_problems(exc: ValidationError, document: str = "document", limit: int = 5) -> str:
+    """Return the first validation errors: each field, the value received, what was wrong."""
+    return "; ".join(
+        f"{'.'.join(str(part) for part in error['loc']) or document}: {error['type']} "
+        f"({error['msg']})"
+        + ("" if error["type"] == "missing" else f", got {repr(error.get('input'))[:80]}")
+        for error in exc.errors()[:limit]
+    )
 
 
 class Origin(StrictModel):

@@ -78,8 +78,12 @@ def plan_leg(
     boundary: LegBoundary,
     t0_s: float,
     starts_done: StartsDone | None = None,
+    previous: TrackSamples | None = None,
 ) -> LegResult:
     """Solve leg ``index`` from each initial guess and keep the best reference-scored success.
+
+    ``previous`` is a flight of the leg planned before (a re-plan's warm start: what is left of
+    the plan in force): it is solved first and, where it converges, the only start.
 
     The NLP models the radars of :func:`relevant_radars`; every attempt is scored against all
     of them, and a leg whose chosen track came within :data:`OMITTED_RADAR_MARGIN_KM` of an
@@ -92,7 +96,7 @@ def plan_leg(
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
-        starts = _LegStarts(scenario, boundary, t0_s, indices, references)
+        starts = _LegStarts(scenario, boundary, t0_s, indices, references, previous=previous)
         candidates = starts.solve_all(starts_done)
         converged = [c for c in candidates if c.solution.success]
         chosen = min(converged or candidates, key=lambda c: c.flight.cost)
@@ -204,9 +208,10 @@ class _LegStarts:
         indices: list[int],
         references: LegReferences,
         intervals: int | None = None,
+        previous: TrackSamples | None = None,
     ) -> None:
         self.scenario, self.boundary, self.t0_s = scenario, boundary, t0_s
-        self.indices, self.references = indices, references
+        self.indices, self.references, self.previous = indices, references, previous
         radars = [scenario.radars[k] for k in indices]
         solver = scenario.solver
         if intervals is not None:
@@ -278,14 +283,15 @@ class _LegStarts:
     def solve_all(self, starts_done: StartsDone | None) -> list[Candidate]:
         """Solve the leg from every start (in threads), in start order, until one reaches the floor.
 
-        The zone-free start, where there is one, is solved first and alone: it usually reaches
-        the floor, and a bow solved beside it would hold the leg until it ended. The bows are
-        then queued at once, so a slow start does not hold a whole batch back; results are
+        A previous flight (a re-plan's warm start) is solved first and, where it converges,
+        alone. The zone-free start, where there is one, is solved next and alone: it usually
+        reaches the floor, and a bow solved beside it would hold the leg until it ended. The bows
+        are then queued at once, so a slow start does not hold a whole batch back; results are
         taken in the order of the starts, and once one reaches the floor the rest are dropped:
         the chosen plan does not depend on which thread finished first.
         """
-        total = len(self.offsets) + (1 if self.zone_free is not None else 0)
         candidates: list[Candidate] = []
+        total = len(self.offsets) + (self.previous is not None)
 
         def done(candidate: Candidate) -> bool:
             candidates.append(candidate)
@@ -295,6 +301,11 @@ class _LegStarts:
                 candidate.flight.cost
             )
 
+        if self.previous is not None:
+            warm = self.candidate(0.0, self.strategy.solve_path(self.previous), "previous")
+            if done(warm) or warm.solution.success:
+                return candidates
+        total += self.zone_free is not None
         if self.zone_free is not None and done(
             self.candidate(0.0, self.strategy.solve_path(self.zone_free), "zone_free")
         ):

@@ -30,7 +30,8 @@ GUESS_CLEARANCE_KM = 15.0
 MAX_STARTS = 5
 
 
-def _distance_to_leg_km(boundary: LegBoundary, north_km: float, east_km: float) -> float:
+def distance_to_leg_km(boundary: LegBoundary, north_km: float, east_km: float) -> float:
+    """Distance of a point from the leg's straight segment (km)."""
     (n0, e0), (nf, ef) = boundary.start_km, boundary.end_km
     length = boundary.length_km
     along = min(max(((north_km - n0) * (nf - n0) + (east_km - e0) * (ef - e0)) / length, 0), length)
@@ -51,7 +52,7 @@ def relevant_radars(scenario: Scenario, boundary: LegBoundary) -> list[int]:
     return [
         k
         for k, radar in enumerate(scenario.radars)
-        if _distance_to_leg_km(boundary, radar.north_km, radar.east_km)
+        if distance_to_leg_km(boundary, radar.north_km, radar.east_km)
         <= radar.engagement_radius_km + reach
     ]
 

@@ -24,7 +24,7 @@ from pydantic import ValidationError
 from planner.document import PlanDocument
 from planner.ends import Loiter, flown_route
 from planner.evaluation import FlightMetrics, score_track
-from planner.scenario import Scenario
+from planner.scenario import Scenario, validation_problems
 from planner.track import TrackSamples
 from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.geofence import Geofence, geofence
@@ -111,11 +111,7 @@ def read_plan(document: object) -> PlanDocument:
     try:
         return PlanDocument.model_validate(document)
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(part) for part in error['loc']) or 'document'}: {error['type']} "
-            f"({error['msg']})"
-            for error in exc.errors()[:5]
-        )
+        problems = validation_problems(exc)
         raise ConversionError(f"plan document: {problems}") from exc
 
 

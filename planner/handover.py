@@ -1,0 +1,103 @@
+"""Where the vehicle will be when a new plan takes over: the plan in force evaluated ahead.
+
+A re-plan starts from the state the vehicle will be in at the handover time, not from where it
+is: re-planning and uploading take time, and a plan that starts behind the vehicle would send
+it back. The state is the plan in force's leg trajectory at that time (position and velocity,
+the same boundary the legs already chain on), shifted by the offset between the vehicle's last
+reported position and the plan at the report's time (the drift, assumed to persist).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.document import PlanDocument
+
+
+class HandoverError(ValueError):
+    """A handover time outside the plan in force."""
+
+
+@dataclass(frozen=True)
+class HandoverState:
+    """The vehicle's predicted state at the handover.
+
+    Attributes
+    ----------
+    time_s
+        Mission time of the handover.
+    leg
+        Index of the plan's leg flown then (its end is the route point ``leg + 1``).
+    position_km
+        Predicted (north, east), the drift included.
+    velocity_km_s
+        Predicted (north, east) velocity (the plan's).
+    offset_km
+        The drift added to the plan's position.
+    """
+
+    time_s: float
+    leg: int
+    position_km: tuple[float, float]
+    velocity_km_s: tuple[float, float]
+    offset_km: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def speed_km_s(self) -> float:
+        """Predicted ground speed."""
+        return math.hypot(*self.velocity_km_s)
+
+
+def leg_at(plan: PlanDocument, time_s: float) -> int:
+    """Return the index of the leg flown at mission time ``time_s``.
+
+    Raises
+    ------
+    HandoverError
+        For a time before the plan's start or at or after its end.
+    """
+    starts = [float(leg.samples.t_s[0]) for leg in plan.legs]
+    end = float(plan.legs[-1].samples.t_s[-1])
+    if not starts[0] <= time_s < end:
+        raise HandoverError(
+            f"handover time_s: got {time_s:.6g}, expected a mission time within the plan in "
+            f"force [{starts[0]:.6g}, {end:.6g}) s"
+        )
+    return int(np.searchsorted(starts, time_s, side="right")) - 1
+
+
+def plan_offset_km(
+    plan: PlanDocument, time_s: float, position_km: tuple[float, float]
+) -> tuple[float, float]:
+    """Return the reported position minus the plan's position at the report's time."""
+    leg = plan.legs[leg_at(plan, time_s)]
+    planned = leg.leg_trajectory().position_km(time_s)
+    return float(position_km[0] - planned[0]), float(position_km[1] - planned[1])
+
+
+def predict_handover(
+    plan: PlanDocument, time_s: float, offset_km: tuple[float, float] = (0.0, 0.0)
+) -> HandoverState:
+    """Return the state at mission time ``time_s`` on the plan in force, shifted by ``offset_km``.
+
+    Parameters
+    ----------
+    plan
+        The plan in force.
+    time_s
+        The handover's mission time (within the plan).
+    offset_km
+        The vehicle's drift from the plan (:func:`plan_offset_km` of its last report).
+    """
+    index = leg_at(plan, time_s)
+    state = plan.legs[index].leg_trajectory().eval(np.array([time_s]))
+    return HandoverState(
+        time_s,
+        index,
+        (float(state.north_km[0] + offset_km[0]), float(state.east_km[0] + offset_km[1])),
+        (float(state.velocity_north_km_s[0]), float(state.velocity_east_km_s[0])),
+        offset_km,
+    )

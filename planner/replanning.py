@@ -1,0 +1,424 @@
+"""Re-planning the rest of a mission in flight, from the state the vehicle will be in.
+
+The paper plans legs in receding-horizon order; here the horizon recedes while the aircraft
+flies. Given the plan in force, the changed scenario (:func:`planner.updates.apply_update`) and
+the predicted state at the handover (:func:`planner.handover.predict_handover`),
+:func:`replan` re-solves only the legs the change can reach:
+
+- a leg whose ends changed (a waypoint moved or removed, the final loiter moved);
+- a leg whose flown track comes within :data:`~planner.leg.planning.OMITTED_RADAR_MARGIN_KM`
+  of a new or moved radar's zone (outside it PD is 0, so the old track is still a local
+  optimum of the new problem);
+- a leg whose NLP modelled a removed radar or a moved radar where it was (the zone's absence
+  may open a shorter way);
+- the leg after a re-planned one that could not be joined to it.
+
+The leg flown at the handover is re-planned from the predicted state, with its velocity imposed
+(the boundary legs chain on). Each re-planned leg is warm-started from what is left of it in the
+plan in force and solved from the usual starts only where that fails. A re-planned leg
+followed by a kept one must end where the kept one starts, heading as it does
+(:data:`JOIN_RADIUS_KM`, :data:`JOIN_HEADING_DEG`), so the kept legs fly as planned. The new
+remainder is scored on the tables beside the old one under the new threats; it is accepted only
+if every leg is flyable and it is no worse.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.document import LegDocument, PlanDocument, SamplesDocument
+from planner.ends import flown_route
+from planner.evaluation import FlightMetrics, score_track
+from planner.handover import HandoverState
+from planner.leg.judging import reference_cost
+from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg
+from planner.leg.problem import LegBoundary
+from planner.leg.starts import distance_to_leg_km
+from planner.mission import leg_boundary
+from planner.scenario import Radar, Scenario
+from planner.track import TrackSamples, resample_polyline
+from planner.updates import MissionUpdate
+
+#: A re-planned leg joins the kept leg after it within this distance of its first point...
+JOIN_RADIUS_KM = 0.05
+#: ... and within this angle of its first heading (a 2 degree kink at 5 km radius: 175 m of turn).
+JOIN_HEADING_DEG = 2.0
+#: The new remainder may cost this fraction more than the old one and still count as no worse
+#: (the two are scored on the same tables; this is the evaluator's own resolution).
+NO_WORSE_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class ReplanTimings:
+    """Wall time of a re-plan's steps (s)."""
+
+    solve_s: float
+    scoring_s: float
+
+    @property
+    def total_s(self) -> float:
+        """All of it."""
+        return self.solve_s + self.scoring_s
+
+
+@dataclass
+class Replan:
+    """The outcome of one re-plan.
+
+    Attributes
+    ----------
+    document
+        The whole mission with the new remainder: the plan in force up to the splice, then the
+        new legs (the leg spliced into is one leg of the route, its two parts concatenated).
+    handover
+        The predicted state the remainder starts from.
+    splice_time_s
+        Mission time where the new part begins: the handover, or the start of the first leg the
+        change reaches when that comes later.
+    replanned, kept, from_scratch
+        Route legs (indices into the changed scenario's flown route) re-solved, kept as they
+        were, and among the re-solved those whose warm start failed.
+    remainder, old_remainder
+        The new remainder's and the old plan's remainder's metrics from the splice, both under
+        the new threats (``old_remainder`` is None when the route changed: the old plan no
+        longer flies it).
+    accepted, reason
+        Whether the new remainder may replace the old one, and why (or why not).
+    timings
+        Wall time of the solves and of the scoring.
+    remainder_cost, old_remainder_cost
+        The objective on the tables of the two remainders (the acceptance compares these).
+    """
+
+    document: PlanDocument
+    handover: HandoverState
+    splice_time_s: float
+    replanned: list[int]
+    kept: list[int]
+    from_scratch: list[int]
+    remainder: FlightMetrics
+    old_remainder: FlightMetrics | None
+    accepted: bool
+    reason: str
+    timings: ReplanTimings
+    remainder_cost: float = math.nan
+    old_remainder_cost: float | None = None
+
+
+LegKey = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
+
+
+def _key(scenario: Scenario, index: int) -> LegKey:
+    """Return what fixes a leg's problem apart from its start state: start, end and exit."""
+    route = flown_route(scenario)
+    boundary = leg_boundary(scenario, index, None, route)
+    return (route[index].north_km, route[index].east_km), boundary.end_km, boundary.next_direction
+
+
+def _match_old_legs(old: Scenario, new: Scenario, first: int) -> dict[int, int]:
+    """Map new leg indices to old ones with the same problem, for legs from ``first`` on."""
+    n_old, n_new = len(flown_route(old)) - 1, len(flown_route(new)) - 1
+    old_keys = {k: _key(old, k) for k in range(first, n_old)}
+    matched: dict[int, int] = {}
+    k = first
+    for j in range(first, n_new):
+        key = _key(new, j)
+        for candidate in range(k, n_old):
+            if all(math.dist(p, q) < 1e-9 for p, q in zip(old_keys[candidate], key, strict=True)):
+                matched[j], k = candidate, candidate + 1
+                break
+    return matched
+
+
+def _reached(
+    scenario: Scenario, boundary: LegBoundary, track: TrackSamples, arrived: list[Radar],
+    gone: list[Radar],
+) -> bool:  # fmt: skip
+    """Whether a radar change reaches a leg (see the module's list)."""
+    for radar in arrived:
+        distance = np.hypot(track.north_km - radar.north_km, track.east_km - radar.east_km)
+        if float(distance.min()) < radar.engagement_radius_km + OMITTED_RADAR_MARGIN_KM:
+            return True
+    reach = scenario.solver.corridor_km
+    return any(
+        distance_to_leg_km(boundary, radar.north_km, radar.east_km)
+        <= radar.engagement_radius_km + reach
+        for radar in gone
+    )
+
+
+def _select(samples: TrackSamples, keep: np.ndarray) -> TrackSamples:
+    return TrackSamples(
+        samples.t_s[keep], samples.north_km[keep], samples.east_km[keep],
+        samples.velocity_north_km_s[keep], samples.velocity_east_km_s[keep],
+    )  # fmt: skip
+
+
+def _from(samples: TrackSamples, t_s: float) -> TrackSamples:
+    """Return the samples at and after ``t_s``."""
+    return _select(samples, samples.t_s >= t_s - 1e-9)
+
+
+def _until(samples: TrackSamples, t_s: float) -> TrackSamples:
+    """Return the samples before ``t_s``."""
+    return _select(samples, samples.t_s < t_s - 1e-9)
+
+
+def _moved_to(leg: LegDocument, start_s: float) -> LegDocument:
+    """Return a kept leg flown from ``start_s`` (the legs before it took longer or shorter)."""
+    dt_s = start_s - float(leg.samples.t_s[0])
+    if dt_s == 0.0:
+        return leg
+    times = [t + dt_s for t in leg.samples.t_s]
+    times[0] = start_s  # exactly the previous leg's end, so the samples join
+    trajectory = leg.trajectory
+    if trajectory is not None:
+        trajectory = trajectory.model_copy(update={"start_time_s": start_s})
+    return leg.model_copy(
+        update={
+            "samples": leg.samples.model_copy(update={"t_s": times}),
+            "trajectory": trajectory,
+            "event_times_s": [t + dt_s for t in leg.event_times_s],
+        }
+    )
+
+
+def _joins(leg: LegDocument, kept: LegDocument) -> bool:
+    """Whether ``leg`` ends where ``kept`` starts, heading as it does (within the join bounds)."""
+    if leg.status != "succeeded":
+        return False  # a straight flight ends at the point, heading wherever it comes from
+    end, start = leg.track(), kept.track()
+    gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (start.north_km[0], start.east_km[0]))
+    turn_rad = math.remainder(float(end.heading_rad[-1] - start.heading_rad[0]), 2 * math.pi)
+    # The solver holds the bounds at its points; the sampled end may sit a hair beyond them.
+    return gap_km <= 2 * JOIN_RADIUS_KM and math.degrees(abs(turn_rad)) <= 2 * JOIN_HEADING_DEG
+
+
+def _joining(scenario: Scenario, boundary: LegBoundary, kept: LegDocument) -> tuple[
+    Scenario, LegBoundary
+]:  # fmt: skip
+    """Return the leg's problem ending where ``kept`` starts, heading as it does."""
+    start = kept.track()
+    speed = math.hypot(start.velocity_north_km_s[0], start.velocity_east_km_s[0])
+    joined = LegBoundary(
+        boundary.start_km,
+        (float(start.north_km[0]), float(start.east_km[0])),
+        (float(start.velocity_north_km_s[0]) / speed, float(start.velocity_east_km_s[0]) / speed),
+        boundary.initial_velocity_km_s,
+        boundary.initial_heading_rad,
+    )
+    solver = scenario.solver.model_copy(
+        update={"final_radius_km": JOIN_RADIUS_KM, "final_heading_tolerance_deg": JOIN_HEADING_DEG}
+    )
+    return scenario.model_copy(update={"solver": solver}), joined
+
+
+def _spliced(
+    scenario: Scenario, before: LegDocument, after: LegDocument, t_s: float
+) -> LegDocument:
+    """One route leg: the plan in force's until ``t_s``, then the re-planned part."""
+    head = _until(before.track(), t_s)
+    samples = TrackSamples.concatenate([head, after.track()]) if head.t_s.size else after.track()
+    metrics = score_track(samples, scenario)
+    return after.model_copy(
+        update={
+            "samples": SamplesDocument.of(samples),
+            "metrics": metrics,
+            "final_time_s": float(samples.t_s[-1] - samples.t_s[0]),
+            "reference_cost": reference_cost(scenario, metrics, samples),
+            "trajectory": None,  # two splines joined: the document's spline is the samples'
+            "detour": None,
+        }
+    )
+
+
+class _Remainder:
+    """Re-plans the legs after a handover, one at a time (see :func:`replan`)."""
+
+    def __init__(
+        self, plan: PlanDocument, scenario: Scenario, update: MissionUpdate,
+        handover: HandoverState,
+    ) -> None:  # fmt: skip
+        self.plan, self.scenario, self.handover = plan, scenario, handover
+        self.route = flown_route(scenario)
+        self.n_legs = len(self.route) - 1
+        h = handover.leg
+        self.matched = _match_old_legs(plan.scenario, scenario, h)
+        names = update.changed_radar_names
+        arrived = [r for r in scenario.radars if r.name in names]
+        gone = [r for r in plan.scenario.radars if r.name in names]
+        self.old_tracks = {k: plan.legs[k].track() for k in self.matched.values()}
+        self.affected = {
+            j: j not in self.matched
+            or _reached(
+                scenario, leg_boundary(plan.scenario, self.matched[j], None),
+                self.old_tracks[self.matched[j]], arrived, gone,
+            )
+            for j in range(h, self.n_legs)
+        }  # fmt: skip
+        self.replanned: list[int] = []
+        self.kept: list[int] = []
+        self.from_scratch: list[int] = []
+
+    @property
+    def first_reached(self) -> int | None:
+        """The first leg the change reaches (from the handover's), or None."""
+        return next((j for j, hit in self.affected.items() if hit), None)
+
+    def _boundary(self, index: int, previous: TrackSamples | None) -> LegBoundary:
+        """Leg ``index`` from the handover (``previous`` None) or from the previous leg's end."""
+        usual = leg_boundary(self.scenario, index, None, self.route)
+        if previous is None:
+            start, velocity = self.handover.position_km, self.handover.velocity_km_s
+        else:
+            start = (float(previous.north_km[-1]), float(previous.east_km[-1]))
+            velocity = (
+                float(previous.velocity_north_km_s[-1]), float(previous.velocity_east_km_s[-1])
+            )  # fmt: skip
+        return LegBoundary(start, usual.end_km, usual.next_direction, velocity, None)
+
+    def _solve(
+        self, index: int, boundary: LegBoundary, t0_s: float, join: LegDocument | None
+    ) -> LegDocument:
+        """Plan one leg, warm-started from what is left of it in the plan in force."""
+        warm = None
+        if index in self.matched:
+            after = self.handover.time_s if index == self.handover.leg else -math.inf
+            warm = _from(self.old_tracks[self.matched[index]], after)
+            warm = warm if warm.t_s.size >= 3 else None
+        scenario = self.scenario
+        if join is not None:
+            scenario, boundary = _joining(scenario, boundary, join)
+        leg = plan_leg(scenario, index, boundary, t0_s, previous=warm)
+        if warm is None or any(a.start != "previous" for a in leg.attempts):
+            self.from_scratch.append(index)
+        return LegDocument.of(leg)
+
+    def legs(self, first: int) -> list[LegDocument]:
+        """Return the legs: the plan in force's until ``first``, then re-planned or kept."""
+        plan, h = self.plan, self.handover.leg
+        legs = [plan.legs[k] for k in range(h)]
+        for j in range(h, first):
+            legs.append(plan.legs[self.matched[j]])
+            self.kept.append(j)
+        joined = True  # the leg before ends as it did in the plan in force
+        for j in range(first, self.n_legs):
+            if j > first and joined and not self.affected[j]:
+                legs.append(_moved_to(plan.legs[self.matched[j]], float(legs[-1].samples.t_s[-1])))
+                self.kept.append(j)
+                continue
+            from_handover = j == h
+            previous = None if from_handover else legs[-1].track()
+            boundary = self._boundary(j, previous)
+            t0 = self.handover.time_s if previous is None else float(previous.t_s[-1])
+            nxt = j + 1
+            join = (
+                plan.legs[self.matched[nxt]]
+                if nxt < self.n_legs and not self.affected[nxt]
+                else None
+            )
+            leg = self._solve(j, boundary, t0, join)
+            if join is not None and not _joins(leg, join):
+                leg = self._solve(j, boundary, t0, None)  # its usual end, and the next leg too
+                join = None
+            joined = join is not None
+            if from_handover:
+                leg = _spliced(self.scenario, plan.legs[h], leg, self.handover.time_s)
+            legs.append(leg)
+            self.replanned.append(j)
+        return legs
+
+
+def _straight_metrics(scenario: Scenario) -> FlightMetrics:
+    route = flown_route(scenario)
+    straight = resample_polyline(
+        [(p.north_km, p.east_km) for p in route], scenario.vehicle.speed_max_km_s
+    )
+    return score_track(straight, scenario)
+
+
+def replan(
+    plan: PlanDocument, scenario: Scenario, update: MissionUpdate, handover: HandoverState
+) -> Replan:
+    """Re-plan what ``update`` reaches of ``plan``'s remainder after ``handover``.
+
+    Parameters
+    ----------
+    plan
+        The plan in force (its scenario the one before the update).
+    scenario
+        The changed scenario (``apply_update(plan.scenario, update, handover.leg + 1)``).
+    update
+        The change (its names say which radars changed).
+    handover
+        The predicted state at the handover (:func:`planner.handover.predict_handover`).
+
+    Returns
+    -------
+    Replan
+        The spliced mission, what was re-planned and kept, both remainders' scores and whether
+        the new one is accepted.
+    """
+    started = time.perf_counter()
+    remainder = _Remainder(plan, scenario, update, handover)
+    first = remainder.first_reached
+    h = handover.leg
+    if first is None:
+        legs = list(plan.legs)
+        splice_s = handover.time_s
+    else:
+        legs = remainder.legs(first)
+        splice_s = (
+            handover.time_s
+            if first == h
+            else float(plan.legs[remainder.matched[first]].samples.t_s[0])
+        )
+    solve_s = time.perf_counter() - started
+    scoring = time.perf_counter()
+    new_track = _from(TrackSamples.concatenate([leg.track() for leg in legs]), splice_s)
+    new_metrics = score_track(new_track, scenario)
+    new_cost = reference_cost(scenario, new_metrics, new_track)
+    old_metrics: FlightMetrics | None = None
+    old_cost: float | None = None
+    if all(j in remainder.matched for j in range(h, remainder.n_legs)) and remainder.n_legs == len(
+        plan.legs
+    ):
+        old_track = _from(plan.track(), splice_s)
+        old_metrics = score_track(old_track, scenario)
+        old_cost = reference_cost(scenario, old_metrics, old_track)
+    scoring_s = time.perf_counter() - scoring
+    flyable = [leg.index for leg in legs[h:] if leg.status not in ("succeeded", "straight_line")]
+    if first is None:
+        accepted, reason = False, "the update reaches no leg ahead: the plan in force stands"
+    elif flyable:
+        accepted, reason = False, f"legs {flyable} did not converge to a flyable track"
+    elif old_cost is not None and new_cost > old_cost * (1 + NO_WORSE_TOLERANCE):
+        accepted = False
+        reason = (
+            f"the new remainder costs {new_cost:.1f}, more than the plan in force under the new "
+            f"threats ({old_cost:.1f})"
+        )
+    else:
+        accepted = True
+        reason = (
+            f"the new remainder costs {new_cost:.1f} against {old_cost:.1f} for the plan in force"
+            if old_cost is not None
+            else f"the route changed; the new remainder costs {new_cost:.1f}"
+        )
+    document = PlanDocument(
+        scenario=scenario,
+        succeeded=all(leg.status in ("succeeded", "straight_line") for leg in legs),
+        legs=legs,
+        metrics=score_track(TrackSamples.concatenate([leg.track() for leg in legs]), scenario),
+        straight_line_metrics=_straight_metrics(scenario),
+        planning_time_s=time.perf_counter() - started,
+    )
+    return Replan(
+        document, handover, splice_s, remainder.replanned, remainder.kept, remainder.from_scratch,
+        new_metrics, old_metrics, accepted, reason, ReplanTimings(solve_s, scoring_s), new_cost,
+        old_cost,
+    )  # fmt: skip

@@ -1,0 +1,231 @@
+"""Re-planning in flight: updates, the predicted handover state, and the re-planned remainder.
+
+The remainder is checked on the reference evaluator (the tables), against the plan in force
+scored under the same new threats, and on its 1 s samples against the vehicle's limits; kept
+legs against the plan in force's own samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.document import PlanDocument
+from planner.handover import HandoverError, leg_at, plan_offset_km, predict_handover
+from planner.mission import MissionPlan
+from planner.replanning import JOIN_HEADING_DEG, JOIN_RADIUS_KM, Replan, replan
+from planner.updates import MissionUpdate, UpdateError, apply_update, read_update
+
+#: The fig9 pop-up case measured for the README: a radar 12 km left of the planned track at
+#: 1150 s (leg T1 -> W2), the handover at 905 s.
+POPUP_TIME_S, POPUP_SIDE_KM, HANDOVER_S = 1150.0, -12.0, 905.0
+
+
+@pytest.fixture(scope="module")
+def fig9_document(fig9_plan: MissionPlan) -> PlanDocument:
+    return fig9_plan.to_document()
+
+
+def _beside_track(plan: PlanDocument, time_s: float, right_km: float) -> tuple[float, float]:
+    """A point ``right_km`` to the right of the planned track at ``time_s``."""
+    state = plan.legs[leg_at(plan, time_s)].leg_trajectory().eval(np.array([time_s]))
+    heading = float(np.arctan2(state.velocity_east_km_s[0], state.velocity_north_km_s[0]))
+    return (
+        float(state.north_km[0]) - right_km * math.sin(heading),
+        float(state.east_km[0]) + right_km * math.cos(heading),
+    )
+
+
+def _replanned(plan: PlanDocument, document: object, handover_s: float) -> Replan:
+    update = read_update(document)
+    handover = predict_handover(plan, handover_s)
+    scenario = apply_update(plan.scenario, update, handover.leg + 1)
+    return replan(plan, scenario, update, handover)
+
+
+@pytest.fixture(scope="module")
+def popup(fig9_document: PlanDocument) -> Replan:
+    north, east = _beside_track(fig9_document, POPUP_TIME_S, POPUP_SIDE_KM)
+    return _replanned(
+        fig9_document,
+        {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]},
+        HANDOVER_S,
+    )
+
+
+def test_update_errors_name_the_field_and_the_value(fig9_document: PlanDocument) -> None:
+    scenario = fig9_document.scenario
+    r9, r1, w1 = ({"name": name, "north_km": 1, "east_km": 2} for name in ("R9", "R1", "W1"))
+    cases: list[tuple[object, int, str]] = [
+        ({"add_radar": []}, 0, "add_radar"),
+        ({}, 0, "expected at least one of add_radars"),
+        ({"move_radars": [r9]}, 0, "move_radars[0].name: got 'R9'"),
+        ({"add_radars": [r1]}, 0, "add_radars[0].name: got 'R1'"),
+        ({"add_radars": [{"north_km": 1, "east_km": 2}]}, 0, "add_radars[0].name"),
+        ({"move_waypoints": [w1]}, 3, "move_waypoints[0].name: got 'W1'"),
+        ({"remove_waypoints": ["T1"]}, 3, "remove_waypoints[0]: got 'T1'"),
+        ({"remove_radars": ["R2", "R2"]}, 0, "remove_radars[1]: got 'R2' a second time"),
+        ({"add_radars": [{"name": "R4", "north_km": 1e9, "east_km": 2}]}, 0, "north_km"),
+    ]  # fmt: skip
+    for document, first_ahead, expected in cases:
+        with pytest.raises(UpdateError) as raised:
+            apply_update(scenario, read_update(document), first_ahead)
+        assert expected in str(raised.value), (document, str(raised.value))
+    names = [p.name for p in scenario.route]
+    ahead = names[3:]
+    with pytest.raises(UpdateError, match="at least one route point ahead"):
+        apply_update(scenario, read_update({"remove_waypoints": ahead}), 3)
+    # A moved waypoint onto the one before it makes an invalid route: refused, named.
+    w2 = scenario.route[3]
+    with pytest.raises(UpdateError, match=r"route\[4\]"):
+        apply_update(
+            scenario,
+            read_update(
+                {"move_waypoints": [{"name": "T2", "north_km": w2.north_km, "east_km": w2.east_km}]}
+            ),
+            3,
+        )
+
+
+def test_apply_update_changes_what_it_names_and_nothing_else(fig9_document: PlanDocument) -> None:
+    scenario = fig9_document.scenario
+    update = MissionUpdate.model_validate(
+        {
+            "add_radars": [{"name": "R4", "north_km": 60, "east_km": 80}],
+            "remove_radars": ["R2"],
+            "move_radars": [{"name": "R3", "north_km": 190, "east_km": -110}],
+            "move_waypoints": [{"name": "W2", "north_km": 95, "east_km": 30}],
+        }
+    )
+    changed = apply_update(scenario, update, 3)
+    radars = {r.name: r for r in changed.radars}
+    assert sorted(radars) == ["R1", "R3", "R4"]
+    assert (radars["R3"].north_km, radars["R3"].east_km) == (190, -110)
+    assert radars["R3"].engagement_radius_km == scenario.radars[2].engagement_radius_km
+    assert (radars["R4"].north_km, radars["R4"].east_km) == (60, 80)
+    assert radars["R1"] == scenario.radars[0]
+    moved = next(p for p in changed.route if p.name == "W2")
+    assert (moved.north_km, moved.east_km) == (95, 30)
+    assert [p.name for p in changed.route] == [p.name for p in scenario.route]
+    assert [p for p in changed.route if p.name != "W2"] == [
+        p for p in scenario.route if p.name != "W2"
+    ]
+    assert changed.solver == scenario.solver and changed.vehicle == scenario.vehicle
+
+
+def test_handover_state_is_the_plan_at_that_time_shifted_by_the_drift(
+    fig9_document: PlanDocument,
+) -> None:
+    leg = fig9_document.legs[2]
+    samples = leg.track()
+    i = 150
+    t_s = float(samples.t_s[i])
+    state = predict_handover(fig9_document, t_s)
+    assert state.leg == 2 and state.time_s == t_s
+    # Against the 1 s samples (the spline's own, so they agree to rounding at a sample time).
+    assert state.position_km == pytest.approx((samples.north_km[i], samples.east_km[i]), abs=1e-9)
+    assert state.velocity_km_s == pytest.approx(
+        (samples.velocity_north_km_s[i], samples.velocity_east_km_s[i]), abs=1e-9
+    )
+    # The velocity is the position's derivative (central differences of the spline, 1e-3 s).
+    trajectory = leg.leg_trajectory()
+    ahead, behind = trajectory.position_km(t_s + 1e-3), trajectory.position_km(t_s - 1e-3)
+    assert state.velocity_km_s == pytest.approx(tuple((ahead - behind) / 2e-3), rel=1e-6)
+    offset = plan_offset_km(
+        fig9_document, t_s, (state.position_km[0] + 0.1, state.position_km[1] - 0.2)
+    )
+    assert offset == pytest.approx((0.1, -0.2), abs=1e-12)
+    drifted = predict_handover(fig9_document, t_s, offset)
+    assert drifted.position_km == pytest.approx(
+        (state.position_km[0] + 0.1, state.position_km[1] - 0.2), abs=1e-12
+    )
+    assert drifted.velocity_km_s == state.velocity_km_s
+    end = float(fig9_document.legs[-1].samples.t_s[-1])
+    for outside in (-1.0, end):
+        with pytest.raises(HandoverError, match="handover time_s"):
+            predict_handover(fig9_document, outside)
+
+
+def test_popup_radar_is_avoided_from_the_handover_on(
+    fig9_document: PlanDocument, popup: Replan
+) -> None:
+    """The README's case: exposure to the new radar 91 % lower, the rest of the plan kept."""
+    assert popup.accepted, popup.reason
+    assert popup.replanned[0] == 2 and popup.splice_time_s == HANDOVER_S
+    new_radar = len(popup.document.scenario.radars) - 1
+    assert popup.old_remainder is not None
+    before = popup.old_remainder.radars[new_radar].expected_detections
+    after = popup.remainder.radars[new_radar].expected_detections
+    assert after <= 0.2 * before, (after, before)  # measured 16.8 against 179.7
+    assert popup.remainder_cost < popup.old_remainder_cost  # type: ignore[operator]
+    legs = popup.document.legs
+    # Up to the handover the leg in force is the plan's; from it, the predicted state.
+    old, new = fig9_document.legs[2].track(), legs[2].track()
+    before_handover = old.t_s < HANDOVER_S
+    np.testing.assert_array_equal(
+        new.north_km[: before_handover.sum()], old.north_km[before_handover]
+    )
+    start = int(before_handover.sum())
+    assert new.t_s[start] == HANDOVER_S
+    assert (new.north_km[start], new.east_km[start]) == popup.handover.position_km
+    assert new.velocity_north_km_s[start] == pytest.approx(
+        popup.handover.velocity_km_s[0], rel=2e-3
+    )
+    # Flyable on the 1 s samples through the splice and the join.
+    for leg in legs[2:]:
+        assert leg.metrics.limits is not None and leg.metrics.limits.holds(), leg.index
+    # The kept legs fly as planned, only later or earlier; the join within its bounds.
+    last_replanned = popup.replanned[-1]
+    kept = [j for j in popup.kept if j > last_replanned]
+    assert kept and kept[0] == last_replanned + 1
+    joined, first_kept = legs[last_replanned].track(), legs[kept[0]].track()
+    gap = math.dist(
+        (joined.north_km[-1], joined.east_km[-1]), (first_kept.north_km[0], first_kept.east_km[0])
+    )
+    assert gap <= 2 * JOIN_RADIUS_KM
+    assert first_kept.t_s[0] == joined.t_s[-1]  # flown on from the re-planned leg's end
+    turn = math.remainder(float(joined.heading_rad[-1] - first_kept.heading_rad[0]), 2 * math.pi)
+    assert math.degrees(abs(turn)) <= 2 * JOIN_HEADING_DEG
+    for j in kept:
+        was, now = fig9_document.legs[j].track(), legs[j].track()
+        np.testing.assert_array_equal(now.north_km, was.north_km)
+        np.testing.assert_allclose(np.diff(now.t_s), np.diff(was.t_s), atol=1e-9)
+
+
+def test_a_radar_removed_ahead_shortens_the_remainder(fig9_document: PlanDocument) -> None:
+    """R2 guards T2; without it the legs around T2 fly straighter, in less time.
+
+    Both remainders are scored without R2 (the old one's exposure to it no longer counts), so
+    the gain is the time: measured 1397.6 s -> 1344.2 s, R3's exposure unchanged (46.6 -> 46.1).
+    """
+    result = _replanned(fig9_document, {"remove_radars": ["R2"]}, 1400.0)
+    assert result.accepted, result.reason
+    assert result.old_remainder is not None and result.old_remainder_cost is not None
+    assert result.remainder.mission_time_s < result.old_remainder.mission_time_s - 30.0
+    assert result.remainder_cost < result.old_remainder_cost - 30.0
+
+
+def test_a_waypoint_moved_ahead_is_reached(fig9_document: PlanDocument) -> None:
+    result = _replanned(
+        fig9_document, {"move_waypoints": [{"name": "W3", "north_km": 185, "east_km": -55}]}, 1400.0
+    )
+    assert result.accepted, result.reason
+    assert result.old_remainder is None  # the plan in force no longer flies the route
+    w3 = next(j for j, p in enumerate(result.document.scenario.route) if p.name == "W3")
+    leg = result.document.legs[w3 - 1].track()
+    reach_km = result.document.scenario.solver.final_radius_km
+    assert math.dist((leg.north_km[-1], leg.east_km[-1]), (185.0, -55.0)) <= reach_km * 1.01
+    assert w3 - 1 in result.replanned and w3 in result.replanned
+
+
+def test_an_update_far_from_every_leg_changes_nothing(fig9_document: PlanDocument) -> None:
+    result = _replanned(
+        fig9_document, {"add_radars": [{"name": "far", "north_km": -400, "east_km": 400}]}, 905.0
+    )
+    assert not result.accepted and "reaches no leg" in result.reason
+    assert result.replanned == [] and result.timings.solve_s < 0.5
+    assert [leg.track().north_km.tolist() for leg in result.document.legs] == [
+        leg.track().north_km.tolist() for leg in fig9_document.legs
+    ]

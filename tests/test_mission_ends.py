@@ -68,13 +68,16 @@ def test_the_mission_commands_wind_corrected_airspeeds(fig7_plan: MissionPlan) -
     for command in conversion.speed_commands:
         item = conversion.items[command.seq]
         assert item.command == MAV_CMD_DO_CHANGE_SPEED and item.param1 == 0.0
-        # The segment after the item: ground velocity minus wind, recomputed from the waypoints.
+        # The segment flown once the item runs: autopilots run a DO item when the NAV item
+        # before it is reached (ArduPlane SITL: "Reached waypoint #20", "Mission: 21
+        # ChangeSpeed", "Mission: 22 WP"), so from that waypoint to the next one. Its ground
+        # velocity minus the wind, recomputed from the waypoints.
         nav_before = sum(
             1
             for it in conversion.items[: command.seq]
             if it.command == MAV_CMD_NAV_WAYPOINT and it.seq > 0
         )
-        a, b = waypoints[nav_before], waypoints[nav_before + 1]
+        a, b = waypoints[nav_before - 1], waypoints[nav_before]
         length_m = 1000 * math.dist((a.north_km, a.east_km), (b.north_km, b.east_km))
         ground = length_m / (b.t_s - a.t_s)
         u = np.array([b.north_km - a.north_km, b.east_km - a.east_km]) * 1000 / length_m

@@ -5,7 +5,8 @@ between waypoints. Waypoints are chosen by Douglas-Peucker decimation (shapely/G
 so every planned sample lies within ``tolerance_m`` of the segment that replaces it, and the leg
 ends (the route's waypoints and targets) are always kept. Where the airspeed that flies the next
 segment's planned ground speed (:mod:`service.mavlink.speeds`) differs from the commanded one by
-more than the threshold, a DO_CHANGE_SPEED (airspeed) precedes the waypoint. The mission starts
+more than the threshold, a DO_CHANGE_SPEED (airspeed) follows the waypoint the segment starts
+from (autopilots run it when that waypoint is reached). The mission starts
 with a take-off when the scenario asks for one and always ends in the planned loiter
 (:mod:`planner.ends`), so the autopilot never reaches "mission complete" and its own return.
 """
@@ -296,9 +297,9 @@ def mission_items(
 ) -> tuple[list[MissionItem], list[SpeedCommand]]:
     """Return a waypoint route as items, and the speed commands among them.
 
-    Home slot (ArduPilot), NAV_TAKEOFF (if the scenario takes off), then per segment a
-    DO_CHANGE_SPEED (airspeed) where the commanded airspeed changes and the NAV_WAYPOINT, and
-    last NAV_LOITER_UNLIM at ``loiter``.
+    Home slot (ArduPilot), NAV_TAKEOFF (if the scenario takes off), then per waypoint its
+    NAV_WAYPOINT and, where the commanded airspeed changes, a DO_CHANGE_SPEED (airspeed) for the
+    segment that starts there, and last NAV_LOITER_UNLIM at ``loiter``.
     """
     origin = scenario.origin
     geo = local_to_geodetic(
@@ -323,6 +324,12 @@ def mission_items(
     threshold = _speed_threshold_m_s(waypoints, options)
     commands: list[SpeedCommand] = []
     for i, w in enumerate(waypoints):
+        items.append(_item(len(items), nav, MAV_CMD_NAV_WAYPOINT,
+                           (0.0, round(w.acceptance_m, 1), 0.0, 0.0), int(lat_e7[i]),
+                           int(lon_e7[i]), altitude_m))  # fmt: skip
+        # The segment from here: both autopilots run the DO items after a NAV item once it is
+        # reached (ArduPlane SITL: "Reached waypoint #20", then "Mission: 21 ChangeSpeed"), so a
+        # segment's speed follows the waypoint it starts from.
         ground = waypoints[i + 1].speed_m_s if i + 1 < len(waypoints) else None
         if ground is not None:
             after = waypoints[i + 1]
@@ -335,9 +342,6 @@ def mission_items(
                 change = (SPEED_TYPE_AIRSPEED, airspeed, -1.0, 0.0)
                 items.append(_item(len(items), MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED,
                                    change, 0, 0, 0.0))  # fmt: skip
-        items.append(_item(len(items), nav, MAV_CMD_NAV_WAYPOINT,
-                           (0.0, round(w.acceptance_m, 1), 0.0, 0.0), int(lat_e7[i]),
-                           int(lon_e7[i]), altitude_m))  # fmt: skip
     centre = local_to_geodetic(origin, loiter.north_km, loiter.east_km, 0.0)
     # param3 > 0: clockwise. The last waypoint is the loiter's centre (planned to be clear).
     items.append(_item(len(items), nav, MAV_CMD_NAV_LOITER_UNLIM,

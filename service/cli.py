@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -145,14 +145,11 @@ def _signing_key(passphrase: str | None) -> bytes | None:
 
 
 def _upload(args: argparse.Namespace) -> int:
-    from pydantic import ValidationError
     from tqdm import tqdm
 
-    from service.mavlink.conversion import ConversionError
-    from service.mavlink.link import ConnectionStringError, MavlinkError
     from service.mavlink.upload import UploadRequest, upload_plan
 
-    try:
+    def uploaded() -> int:
         plan = _read_plan(args.plan_json)
         request = UploadRequest(
             connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
@@ -169,23 +166,95 @@ def _upload(args: argparse.Namespace) -> int:
                 bar.refresh()
 
             outcome = upload_plan(plan, request, progress)
-    except (ConversionError, ConnectionStringError, ValidationError, ValueError) as exc:
-        print(f"lowobs upload: {exc}", file=sys.stderr)
+        print(json.dumps(outcome.to_json(), indent=2))
+        return 0
+
+    # A plan, connection string or option that is wrong (ConversionError, ValidationError,
+    # ConnectionStringError: ValueErrors naming the field) exits 2.
+    return _on_link("lowobs upload", args.connection, uploaded)
+
+
+def _on_link(what: str, connection: str, action: Callable[[], int]) -> int:
+    """Run ``action`` on a vehicle; bad input exits 2, a vehicle that fails or is absent 1."""
+    from service.mavlink.link import MavlinkError
+
+    try:
+        return action()
+    except ValueError as exc:  # a bad connection string, plan or option (each names itself)
+        print(f"{what}: {exc}", file=sys.stderr)
         return 2
     except MavlinkError as exc:
-        print(f"lowobs upload: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"{what}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:  # refused TCP, a missing serial device, ...
-        print(f"lowobs upload: cannot open {args.connection!r}: {exc}", file=sys.stderr)
+        print(f"{what}: cannot open {connection!r}: {exc}", file=sys.stderr)
         return 1
-    print(json.dumps(outcome.to_json(), indent=2))
-    return 0
+
+
+def _mission_arguments(parser: argparse.ArgumentParser, verb: str) -> None:
+    """Add the options of a command that sends a mission to a vehicle (``upload``, ``fly``)."""
+    parser.add_argument("--connection", required=True, help="pymavlink connection string")
+    parser.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
+    parser.add_argument("--tolerance-m", type=float, default=100.0, help="decimation tolerance")
+    parser.add_argument(
+        "--no-wind", dest="wind", action="store_false",
+        help="command airspeeds for still air, not for the wind the vehicle reports",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-envelope-check", dest="envelope_check", action="store_false",
+        help=f"{verb} even if the vehicle's airspeed or roll limits cannot fly the plan",
+    )  # fmt: skip
+    parser.add_argument(
+        "--signing-passphrase", help="MAVLink 2 signing (or env LOWOBS_SIGNING_PASSPHRASE)"
+    )
+
+
+def _fly(args: argparse.Namespace) -> int:
+    """``lowobs fly``: plan, upload and start, then re-plan from timed updates as it flies."""
+    from pydantic import ValidationError
+
+    from planner import load_scenario, plan
+    from service.live.fly import ScheduleError, UpdateSchedule, fly, read_schedule
+    from service.live.mission import HandoverLead, ReplanRecord
+    from service.mavlink.upload import UploadRequest
+
+    try:
+        scenario = load_scenario(args.scenario)
+        schedule = read_schedule(Path(args.updates)) if args.updates else UpdateSchedule(updates=[])
+        request = UploadRequest(
+            connection=args.connection, profile=args.profile, tolerance_m=args.tolerance_m,
+            verify=True, start=True, arm=scenario.ends.takeoff, wind=args.wind,
+            key=_signing_key(args.signing_passphrase), check_envelope=args.envelope_check,
+        )  # fmt: skip
+    except (FileNotFoundError, ValidationError, ScheduleError, ValueError) as exc:
+        print(f"lowobs fly: {exc}", file=sys.stderr)
+        return 2
+    print(f"planning {scenario.name}", file=sys.stderr)
+    mission = plan(scenario)
+    if not mission.succeeded:
+        print(
+            f"lowobs fly: the plan has failed legs {mission.to_document().statuses}",
+            file=sys.stderr,
+        )
+        return 1
+
+    def said(record: ReplanRecord) -> None:
+        print(record.line(), flush=True)
+
+    def flown() -> int:
+        report = fly(
+            mission.to_document(), request, schedule, args.until_s,
+            HandoverLead(floor_s=args.lead_floor_s), said,
+        )  # fmt: skip
+        print(json.dumps(report.to_json(), indent=2))
+        return 0
+
+    return _on_link("lowobs fly", args.connection, flown)
 
 
 def _on_vehicle(args: argparse.Namespace) -> int:
     """``lowobs mission download|clear|set-current|watch``: one verb on a vehicle."""
     from service.mavlink.files import to_wpl
-    from service.mavlink.link import ConnectionStringError, MavlinkError
     from service.mavlink.vehicle import (
         MISSION_TYPES,
         VehicleTarget,
@@ -199,7 +268,8 @@ def _on_vehicle(args: argparse.Namespace) -> int:
     target = VehicleTarget(
         args.connection, _signing_key(args.signing_passphrase), args.heartbeat_timeout_s
     )
-    try:
+
+    def verb() -> int:
         if args.mission_command == "download":
             text = to_wpl(download_mission(target, MISSION_TYPES[args.mission_type]))
             if args.output:
@@ -218,16 +288,9 @@ def _on_vehicle(args: argparse.Namespace) -> int:
                         print(line, flush=True)
                 except KeyboardInterrupt:
                     pass
-    except (ConnectionStringError, ValueError) as exc:
-        print(f"{what}: {exc}", file=sys.stderr)
-        return 2
-    except MavlinkError as exc:
-        print(f"{what}: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f"{what}: cannot open {args.connection!r}: {exc}", file=sys.stderr)
-        return 1
-    return 0
+        return 0
+
+    return _on_link(what, args.connection, verb)
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -419,9 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     upload = commands.add_parser("upload", help="upload a plan to a vehicle over MAVLink")
     upload.add_argument("plan_json", metavar="PLAN_JSON", help="what `lowobs plan --json` wrote")
-    upload.add_argument("--connection", required=True, help="pymavlink connection string")
-    upload.add_argument("--profile", choices=["ardupilot", "px4"], default="ardupilot")
-    upload.add_argument("--tolerance-m", type=float, default=100.0, help="decimation tolerance")
+    _mission_arguments(upload, "upload")
     upload.add_argument("--verify", action="store_true", help="read the mission back and compare")
     upload.add_argument("--start", action="store_true", help="start the mission after upload")
     upload.add_argument(
@@ -440,18 +501,26 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-restore", dest="restore", action="store_false",
         help="do not read the vehicle's mission first to put it back if the new one fails",
     )  # fmt: skip
-    upload.add_argument(
-        "--no-wind", dest="wind", action="store_false",
-        help="command airspeeds for still air, not for the wind the vehicle reports",
-    )  # fmt: skip
-    upload.add_argument(
-        "--no-envelope-check", dest="envelope_check", action="store_false",
-        help="upload even if the vehicle's airspeed or roll limits cannot fly the plan",
-    )  # fmt: skip
-    upload.add_argument(
-        "--signing-passphrase", help="MAVLink 2 signing (or env LOWOBS_SIGNING_PASSPHRASE)"
-    )
     upload.set_defaults(handler=_upload)
+
+    flight = commands.add_parser(
+        "fly", help="plan, upload and start a mission, then re-plan it from timed updates"
+    )
+    flight.add_argument("scenario", help="fig7, fig8, fig9 or a scenario JSON file")
+    _mission_arguments(flight, "fly")
+    flight.add_argument(
+        "--updates", metavar="FILE",
+        help='timed updates: {"updates": [{"at_s": 900, "update": {"add_radars": [...]}}]}',
+    )  # fmt: skip
+    flight.add_argument(
+        "--lead-floor-s", type=float, default=30.0,
+        help="the shortest mission time from an update to its handover (default 30 s)",
+    )  # fmt: skip
+    flight.add_argument(
+        "--until-s", type=float, default=None,
+        help="stop following at this plan time (default: once the final loiter is reached)",
+    )  # fmt: skip
+    flight.set_defaults(handler=_fly)
 
     mission = commands.add_parser("mission", help="mission files")
     mission_commands = mission.add_subparsers(dest="mission_command", required=True)

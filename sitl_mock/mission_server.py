@@ -65,6 +65,9 @@ class MissionState:
     #: The FENCE and RALLY missions (by MAV_MISSION_TYPE).
     others: dict[int, list[MissionItem]] = field(default_factory=dict)
     current: int = 0
+    #: The navigation item being flown. ArduPilot keeps flying it when a new mission is uploaded
+    #: in flight, until it is reached or the current item is set (seen on ArduPlane SITL).
+    active: MissionItem | None = None
     flying: bool = False
     complete: bool = False
     #: In the mission's final NAV_LOITER_UNLIM.
@@ -100,6 +103,9 @@ class VehicleCommands(Protocol):
 
     def send_mission_current(self) -> None:
         """Report MISSION_CURRENT now."""
+
+    def run_do(self, item: MissionItem) -> None:
+        """Run a DO item (DO_CHANGE_SPEED) as the autopilot of the profile does."""
 
 
 @dataclass
@@ -163,7 +169,30 @@ class MissionServer:
             state.others[mission_type] = items
             return
         state.mission = items
-        state.current = 1 if self.autopilot == "ardupilot" and len(items) > 1 else 0
+        if not (state.flying and items):
+            state.current = 1 if self.autopilot == "ardupilot" and len(items) > 1 else 0
+            return
+        if self.autopilot == "ardupilot":
+            # ArduPlane keeps its index and the command it runs: uploaded during AUTO at item
+            # 22, it flew on to the old item 22's position, then item 24 of the new mission.
+            state.current = min(state.current, len(items) - 1)
+            return
+        # PX4 takes the new mission's current item from the item uploaded with ``current``
+        # set, else keeps its index (mavlink_mission.cpp, mission_base.cpp), and flies the
+        # new item there at once.
+        flagged = [it.seq for it in items if it.current]
+        self._fly_from(flagged[0] if flagged else min(state.current, len(items) - 1))
+
+    def _fly_from(self, seq: int) -> None:
+        """Make ``seq`` current in flight: its DO items run, the next navigation item is flown."""
+        state = self.state
+        state.current = seq
+        while state.mission[state.current].command not in NAV_COMMANDS:
+            self.vehicle.run_do(state.mission[state.current])
+            if state.current + 1 >= len(state.mission):
+                break
+            state.current += 1
+        state.active = state.mission[state.current]
 
     def _request(self, msg: Any, seq: int) -> None:
         assert self._upload is not None
@@ -319,7 +348,7 @@ class MissionServer:
             self._store(mission_type, [])
             self._upload = None
             if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
-                state.current, state.flying = 0, False
+                state.current, state.flying, state.active = 0, False, None
             self._ack(msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
 
     def _set_current(self, seq: int) -> bool:
@@ -327,8 +356,13 @@ class MissionServer:
         with state.lock:
             if not 0 <= seq < len(state.mission):
                 return False
-            state.current = seq
             state.complete = False
+            if state.flying:
+                # Both autopilots start the item afresh (ArduPlane SITL: "Mission: 22 WP", then
+                # it flew to the item's new position).
+                self._fly_from(seq)
+            else:
+                state.current = seq
             return True
 
     def _on_mission_set_current(self, msg: Any) -> None:

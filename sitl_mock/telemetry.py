@@ -2,7 +2,9 @@
 
 ATTITUDE 10 Hz, GLOBAL_POSITION_INT 5 Hz, VFR_HUD 2 Hz and MISSION_CURRENT 1 Hz once it flies;
 before that MISSION_CURRENT 1 Hz while it holds a mission; the wind estimate at 1 Hz throughout
-(ArduPilot's WIND, PX4's WIND_COV). (HEARTBEAT at 1 Hz is the link's.)
+(ArduPilot's WIND, PX4's WIND_COV). (HEARTBEAT at 1 Hz is the link's.) The rates and
+``time_boot_ms`` run on the vehicle's clock, as on ArduPilot SITL with ``--speedup``: a mock at
+time scale 40 sends 200 GLOBAL_POSITION_INT a wall second, 5 per second of its flight.
 """
 
 from __future__ import annotations
@@ -40,9 +42,10 @@ class Telemetry:
         state: MissionState,
         geodetic: Callable[[], tuple[float, float, float] | None],
         autopilot: Autopilot = "ardupilot",
+        time_scale: float = 1.0,
     ) -> None:
         self.link, self.model, self.state, self.geodetic = link, model, state, geodetic
-        self.autopilot = autopilot
+        self.autopilot, self.time_scale = autopilot, time_scale
 
     def send_wind(self) -> None:
         """Send the wind estimate as the autopilot does: WIND (blowing from) or WIND_COV."""
@@ -60,13 +63,14 @@ class Telemetry:
         self.link.send("mission_current", state.current, len(state.mission), state.mission_state)
 
     def run(self, stop: threading.Event) -> None:
-        """Publish every :data:`TICK_S` until ``stop`` is set."""
+        """Publish every :data:`TICK_S` of the vehicle's clock until ``stop`` is set."""
         tick = 0
         boot = time.monotonic()
-        while not stop.wait(TICK_S):
+        while not stop.wait(TICK_S / self.time_scale):
             tick += 1
+            vehicle_s = (time.monotonic() - boot) * self.time_scale
             try:
-                self.publish(tick, int((time.monotonic() - boot) * 1000) & 0xFFFFFFFF)
+                self.publish(tick, int(vehicle_s * 1000) & 0xFFFFFFFF)
             except OSError:
                 pass  # udpin before the peer is known
 

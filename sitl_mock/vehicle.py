@@ -144,7 +144,9 @@ class MockVehicle:
             cfg.cruise_speed_m_s,
             (cfg.wind_north_m_s, cfg.wind_east_m_s),
         )
-        self.telemetry = Telemetry(self.link, self.model, self.state, self._geodetic, cfg.autopilot)
+        self.telemetry = Telemetry(
+            self.link, self.model, self.state, self._geodetic, cfg.autopilot, cfg.time_scale
+        )
         #: The airspeed commanded (DO_CHANGE_SPEED type 0) and the ground-speed floor (type 1).
         self._target_airspeed_m_s = cfg.cruise_speed_m_s
         self._min_groundspeed_m_s = 0.0
@@ -312,10 +314,11 @@ class MockVehicle:
                     heading = math.atan2(target[1], target[0])
                 self.model.reset(heading, first.z)
             for it in state.mission[: navs[0]]:
-                self._run_do(it)
+                self.run_do(it)
             if not takeoff:
                 self.model.speed_m_s = self.model.commanded_speed_m_s
             state.current = navs[0]
+            state.active = first
             self.track = []
             state.reached, state.reached_at_s = [], []
             state.complete = False
@@ -336,7 +339,7 @@ class MockVehicle:
             self._nav_cache = (key, np.array([float(n), float(e)]) * 1000.0)
         return self._nav_cache[1], float(item.z)
 
-    def _run_do(self, item: MissionItem) -> None:
+    def run_do(self, item: MissionItem) -> None:
         """Run a DO item as the autopilot of the profile does (DO_CHANGE_SPEED only)."""
         if item.command != mavlink.MAV_CMD_DO_CHANGE_SPEED or item.param2 <= 0:
             return
@@ -386,8 +389,9 @@ class MockVehicle:
                     self.finished_at_s = self.model.sim_time_s
                     state.events.append(f"loitering at item {item.seq}")
                 if item.command in NAV_COMMANDS:
+                    state.active = item
                     break
-                self._run_do(item)
+                self.run_do(item)
                 completed = item.seq
             ardupilot = self.config.autopilot == "ardupilot"
             self.link.send("mission_item_reached", completed if ardupilot else reached)
@@ -411,7 +415,7 @@ class MockVehicle:
             model.loiter_step(dt_s, centre, radius, model.alt_m)
             return
         with self.state.lock:
-            item = self.state.mission[self.state.current]
+            item = self.state.active or self.state.mission[self.state.current]
             target, alt = self._nav_position(item)
         if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
             if model.takeoff_step(dt_s, alt, 1.1 * self.config.airspeed_min_m_s):

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,6 +22,7 @@ import shapely
 from planner.ends import flown_route
 from planner.evaluation import score_track
 from planner.mission import MissionPlan
+from planner.scenario import Origin
 from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.conversion import MissionConversion, convert_plan
@@ -30,6 +33,7 @@ from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
 from service.mavlink.upload import UploadRequest, upload_plan
 from service.mavlink.vehicle import VehicleTarget, vehicle_state
+from service.mavlink.vehicle_state import VehicleStateWatcher
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import ArduPlaneSitl, free_udp_port
 
@@ -267,3 +271,67 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
     print(f"mock legs {mock_legs} SITL legs {SITL_FLIGHT['legs_s']}")
     for mock, real in zip(mock_legs, SITL_FLIGHT["legs_s"], strict=True):
         assert abs(mock - real) <= 0.05 * real, (mock_legs, SITL_FLIGHT["legs_s"])
+
+
+def _circle_centre(samples: list[tuple[float, float, float, float]], origin: Origin) -> tuple[
+    float, float
+]:  # fmt: skip
+    """Centre (north, east km) of the circle through the positions ``samples``.
+
+    A least-squares (Kasa) fit: exact for points on a circle, however much of it they cover.
+    """
+    assert len(samples) > 20, len(samples)
+    north, east, _ = geodetic_to_local(origin, [s[1] for s in samples], [s[2] for s in samples])
+    design = np.column_stack([2 * north, 2 * east, np.ones(north.size)])
+    (cn, ce, _), *_ = np.linalg.lstsq(design, north**2 + east**2, rcond=None)
+    return float(cn), float(ce)
+
+
+def test_arduplane_flies_the_item_it_flies_through_an_upload_until_it_is_set_current(
+    arduplane_sitl: ArduPlaneSitl, sitl_plan: MissionPlan
+) -> None:
+    """What the mock does in flight (test_inflight_upload.py), on the real autopilot.
+
+    After the flight above the plane circles the mission's last item in AUTO. The same mission
+    with that loiter 600 m east, uploaded: it keeps circling the old centre. Set current: it
+    circles the new one. It never leaves AUTO. One link, as a live mission uses it: its
+    positions are recorded through the link's tap while the mission protocol runs on it.
+    """
+    if "legs_s" not in SITL_FLIGHT:
+        pytest.skip("needs the ArduPlane SITL flight of this session (the test above)")
+    origin = sitl_plan.scenario.origin
+    heard: list[tuple[float, float, float, float]] = []
+
+    def tap(msg: Any) -> None:
+        if msg.get_type() == "GLOBAL_POSITION_INT":
+            heard.append((msg.time_boot_ms / 1e3, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt))
+
+    with MavlinkLink(arduplane_sitl.connection) as link:
+        link.wait_heartbeat(10.0)
+        link.on_message = tap
+        watcher = VehicleStateWatcher(link, rate_hz=10.0)
+        client = MissionClient(link)
+        held = client.download()
+        loiter = held[-1]
+        east = 0.6 / (111.32 * np.cos(np.radians(loiter.lat_deg)))
+        moved = [*held[:-1], replace(loiter, y=loiter.y + round(east * 1e7))]
+        watcher.poll(2.0)
+        client.upload(moved)
+        watcher.poll(1.0)
+        uploaded = len(heard)
+        after_upload = watcher.poll(12.0)  # about 120 s of flight at speedup 10: several circles
+        kept = len(heard)
+        client.set_current(loiter.seq)
+        watcher.poll(8.0)  # the turn over to the new centre
+        moved_over = len(heard)
+        final = watcher.poll(12.0)
+        ended = len(heard)
+    old_n, old_e, _ = geodetic_to_local(origin, loiter.lat_deg, loiter.lon_deg)
+    # Circling the old centre after the upload ...
+    assert after_upload.current_seq == loiter.seq and after_upload.mode == "AUTO", after_upload
+    before = _circle_centre(heard[uploaded:kept], origin)
+    assert math.dist(before, (float(old_n), float(old_e))) < 0.03, before
+    # ... and the new one once it is current.
+    after = _circle_centre(heard[moved_over:ended], origin)
+    assert math.dist(after, (float(old_n), float(old_e) + 0.6)) < 0.03, after
+    assert final.mode == "AUTO" and final.current_seq == loiter.seq, final

@@ -12,7 +12,7 @@ import hashlib
 import math
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -137,6 +137,9 @@ class MavlinkLink:
         self.target_system = 0
         self.target_component = 0
         self.last_heard = -math.inf
+        #: Called with every message heard from the target, whoever is receiving (a live
+        #: mission records telemetry through a mission upload on the same link).
+        self.on_message: Callable[[Any], None] | None = None
         self._heartbeat = heartbeat
         self._closed = threading.Event()
         self._thread: threading.Thread | None = None
@@ -206,6 +209,8 @@ class MavlinkLink:
                 continue
             if source != own:
                 self.last_heard = time.monotonic()
+                if self.on_message is not None:
+                    self.on_message(msg)
             if msg.get_type() not in wanted:
                 continue
             if getattr(msg, "target_system", 0) not in (0, own):

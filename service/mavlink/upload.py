@@ -148,7 +148,7 @@ class UploadOutcome:
         }
 
 
-def _restore(client: MissionClient, previous: list[MissionItem], profile: Profile) -> str:
+def restore_mission(client: MissionClient, previous: list[MissionItem], profile: Profile) -> str:
     """Upload the mission the vehicle held before, verified; return what happened, for the error."""
     if client.link.silent_for_s() >= client.timeouts.reply_s:
         return "the vehicle is silent: its mission is unknown, read it back before flying"
@@ -203,7 +203,7 @@ def upload_plan(
         except (VerificationError, MissionTimeoutError, MissionProtocolError) as exc:
             if previous is None:
                 raise
-            raise type(exc)(f"{exc}; {_restore(client, previous, request.profile)}") from exc
+            raise type(exc)(f"{exc}; {restore_mission(client, previous, request.profile)}") from exc
         fence: list[MissionItem] = []
         rally: list[MissionItem] = []
         if request.geofence and conversion.geofence is not None:

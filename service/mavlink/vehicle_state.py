@@ -46,6 +46,8 @@ class VehicleState:
         VFR_HUD.
     current_seq, mission_count
         MISSION_CURRENT: the current item and (MAVLink 2 extension) how many there are.
+    velocity_north_m_s, velocity_east_m_s, time_boot_s
+        GLOBAL_POSITION_INT: ground velocity, and the vehicle's time since boot.
     age_s
         Seconds since anything was heard from the vehicle when the snapshot was taken.
     """
@@ -60,6 +62,10 @@ class VehicleState:
     heading_deg: float | None = None
     current_seq: int | None = None
     mission_count: int | None = None
+    #: GLOBAL_POSITION_INT's ground velocity and the vehicle's clock.
+    velocity_north_m_s: float | None = None
+    velocity_east_m_s: float | None = None
+    time_boot_s: float | None = None
     age_s: float = float("inf")
 
     def updated(self, msg: Any) -> VehicleState:
@@ -73,7 +79,11 @@ class VehicleState:
             )
         if kind == "GLOBAL_POSITION_INT":
             lat_deg, lon_deg, alt_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1e3
-            return replace(self, lat_deg=lat_deg, lon_deg=lon_deg, relative_alt_m=alt_m)
+            return replace(
+                self, lat_deg=lat_deg, lon_deg=lon_deg, relative_alt_m=alt_m,
+                velocity_north_m_s=msg.vx / 100.0, velocity_east_m_s=msg.vy / 100.0,
+                time_boot_s=msg.time_boot_ms / 1000.0,
+            )  # fmt: skip
         if kind == "VFR_HUD":
             return replace(
                 self,

@@ -1,0 +1,307 @@
+"""One vehicle flying a plan: followed by its telemetry, re-planned and spliced as threats change.
+
+:class:`LiveMission` holds the plan and the mission in force, folds the vehicle's telemetry
+(through the link's tap, so nothing is lost while a mission is uploaded on the same link) into
+its state and its flown track, and :meth:`LiveMission.apply` turns an update into a new mission
+on the vehicle or leaves it the old one:
+
+1. **predict**: the vehicle's plan time from its position (:mod:`service.live.progress`); the
+   handover that far ahead that re-planning and uploading fit before it
+   (:class:`HandoverLead`: the slowest of the last re-plans, at the vehicle's measured pace, with
+   a floor); the state there from the plan in force, shifted by the vehicle's drift;
+2. **solve**: :func:`planner.replanning.replan` on the changed scenario;
+3. **convert**: the remainder from the handover as items, spliced after the items in force
+   (:mod:`service.mavlink.splice`);
+4. **upload** and **verify** (read back, compared in the autopilot's own form);
+5. **handover**: the current item set again where the autopilot needs it.
+
+A re-plan that is not accepted, an upload or a verification that fails, or a handover that the
+vehicle reaches first: the vehicle keeps (or is given back, verified) the mission in force, and
+the record says why. One thread drives a live mission (:meth:`poll`, :meth:`apply`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from planner.document import PlanDocument
+from planner.evaluation import FlightMetrics, score_track
+from planner.handover import HandoverError, plan_offset_km, predict_handover
+from planner.replanning import remainder_plan, replan
+from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples
+from planner.updates import MissionUpdate, UpdateError, apply_update
+from service.live.progress import plan_time_s
+from service.mavlink.conversion import ConversionOptions, convert_plan
+from service.mavlink.geodesy import geodetic_to_local
+from service.mavlink.link import MavlinkError, MavlinkLink
+from service.mavlink.protocol import MissionClient, VerificationError, verify
+from service.mavlink.splice import MissionInForce, SpliceError, splice_mission
+from service.mavlink.upload import restore_mission
+from service.mavlink.vehicle_state import VehicleState, VehicleStateWatcher
+
+Outcome = Literal["spliced", "kept", "rejected", "late", "failed"]
+#: A drift larger than this is not the vehicle flying beside its plan but a wrong position
+#: estimate (or a vehicle off its mission): it is reported, not added to the handover.
+MAX_DRIFT_KM = 1.0
+
+
+@dataclass
+class HandoverLead:
+    """How far ahead of the vehicle a handover is placed (mission seconds).
+
+    The wall time of the slowest of the last ``window`` re-plans (prediction to verified; the
+    first guess ``first_guess_s`` until one has been measured), times ``margin``, at the pace
+    the vehicle flies the plan (mission seconds per wall second), and never under ``floor_s``.
+    """
+
+    floor_s: float = 30.0
+    first_guess_s: float = 3.0
+    margin: float = 1.5
+    window: int = 5
+    measured_s: list[float] = field(default_factory=list)
+
+    def mission_s(self, pace: float) -> float:
+        """Return the lead in mission seconds at ``pace`` mission seconds per wall second."""
+        recent = self.measured_s[-self.window :]
+        wall = max(recent) if recent else self.first_guess_s
+        return max(self.floor_s, self.margin * wall * pace)
+
+
+@dataclass
+class ReplanRecord:
+    """What became of one update: its outcome, why, and how long each step took (s)."""
+
+    update_id: str
+    outcome: Outcome
+    reason: str
+    plan_time_s: float | None = None
+    handover_time_s: float | None = None
+    replanned_legs: list[int] = field(default_factory=list)
+    kept_legs: list[int] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    remainder_cost: float | None = None
+    old_remainder_cost: float | None = None
+
+    @property
+    def total_s(self) -> float:
+        """From the update to the last step (verified, or the step that ended it)."""
+        return sum(self.timings_s.values())
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-able data."""
+        return {**asdict(self), "total_s": self.total_s}
+
+    def line(self) -> str:
+        """One line for a terminal."""
+        steps = " ".join(f"{k} {v:.2f}" for k, v in self.timings_s.items())
+        head = f"update {self.update_id}: {self.outcome} ({self.reason})"
+        return f"{head}; {steps}; total {self.total_s:.2f} s"
+
+
+@dataclass(frozen=True)
+class FlownPoint:
+    """One telemetry position, in the plan's frame and on its clock."""
+
+    wall_s: float
+    plan_time_s: float
+    north_km: float
+    east_km: float
+    velocity_north_km_s: float
+    velocity_east_km_s: float
+    current_seq: int
+
+
+class LiveMission:
+    """A vehicle flying ``plan`` as ``in_force`` (the items it holds), followed and re-planned.
+
+    Parameters
+    ----------
+    link
+        The link to the vehicle (its target set), used for telemetry and the mission protocol.
+    plan, in_force
+        The plan in force and the mission the vehicle holds for it.
+    options
+        How remainders become items (profile, tolerance, wind).
+    lead
+        How far ahead handovers are placed.
+    on_record
+        Called with each re-plan record as it is made (events for a ground station).
+    """
+
+    def __init__(
+        self, link: MavlinkLink, plan: PlanDocument, in_force: MissionInForce,
+        options: ConversionOptions, lead: HandoverLead | None = None,
+        on_record: Callable[[ReplanRecord], None] | None = None, rate_hz: float = 4.0,
+    ) -> None:  # fmt: skip
+        self.link, self.plan, self.in_force, self.options = link, plan, in_force, options
+        self.lead = lead if lead is not None else HandoverLead()
+        self.on_record = on_record
+        self.records: list[ReplanRecord] = []
+        self.flown: list[FlownPoint] = []
+        self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz)
+        link.on_message = self._heard
+
+    @property
+    def state(self) -> VehicleState:
+        """The vehicle's last state."""
+        return self.watcher.state
+
+    def _heard(self, msg: Any) -> None:
+        """Fold every message into the state; record each position."""
+        before = self.watcher.state
+        state = before.updated(msg)
+        self.watcher.state = state
+        if msg.get_type() != "GLOBAL_POSITION_INT" or state.current_seq is None:
+            return
+        assert state.lat_deg is not None and state.lon_deg is not None  # a position was folded
+        north, east, _ = geodetic_to_local(self.plan.scenario.origin, state.lat_deg, state.lon_deg)
+        ardupilot = self.options.profile == "ardupilot"
+        t = plan_time_s(self.in_force, ardupilot, state.current_seq, float(north), float(east))
+        self.flown.append(
+            FlownPoint(
+                time.monotonic(), t, float(north), float(east),
+                (state.velocity_north_m_s or 0.0) / 1000.0,
+                (state.velocity_east_m_s or 0.0) / 1000.0, state.current_seq,
+            )
+        )  # fmt: skip
+
+    def poll(self, duration_s: float) -> VehicleState:
+        """Listen for ``duration_s`` (telemetry is recorded as it comes)."""
+        return self.watcher.poll(duration_s)
+
+    @property
+    def plan_time_now_s(self) -> float | None:
+        """The vehicle's plan time at its last position (None before one was heard)."""
+        return self.flown[-1].plan_time_s if self.flown else None
+
+    def pace(self) -> float:
+        """Mission seconds flown per wall second, over the last 10 wall seconds (1 if unknown)."""
+        recent = (
+            [p for p in self.flown if p.wall_s >= self.flown[-1].wall_s - 10.0]
+            if self.flown
+            else []
+        )
+        if len(recent) < 2 or recent[-1].wall_s - recent[0].wall_s < 0.5:
+            return 1.0
+        rate = (recent[-1].plan_time_s - recent[0].plan_time_s) / (
+            recent[-1].wall_s - recent[0].wall_s
+        )
+        return max(rate, 1e-3)
+
+    def flown_track(self, since_s: float = -math.inf) -> TrackSamples:
+        """Return the flown positions on the plan's clock, at most 1 s apart (for the evaluator)."""
+        points = sorted((p for p in self.flown if p.plan_time_s >= since_s), key=lambda p: p.wall_s)
+        if len(points) < 2:
+            raise ValueError("flown: fewer than 2 positions heard")
+        wall = np.array([p.wall_s for p in points])
+        # The vehicle's own clock (wall time scaled by the pace) orders and spaces the samples.
+        t = (wall - wall[0]) * self.pace() + points[0].plan_time_s
+        grid = np.arange(t[0], t[-1], MAX_SAMPLE_SPACING_S / 2)
+        values = [
+            np.interp(grid, t, [getattr(p, k) for p in points])
+            for k in ("north_km", "east_km", "velocity_north_km_s", "velocity_east_km_s")
+        ]
+        return TrackSamples(grid, *values)
+
+    def flown_metrics(self, since_s: float = -math.inf) -> FlightMetrics:
+        """Return the flown track scored on the tables, under the threats in force."""
+        return score_track(self.flown_track(since_s), self.plan.scenario)
+
+    def _record(self, record: ReplanRecord) -> ReplanRecord:
+        self.records.append(record)
+        if self.on_record is not None:
+            self.on_record(record)
+        return record
+
+    def apply(self, update: MissionUpdate, update_id: str) -> ReplanRecord:
+        """Re-plan for ``update`` and splice the result into the vehicle's mission, or keep it."""
+        timings: dict[str, float] = {}
+        clock = time.monotonic()
+
+        def lap(step: str) -> None:
+            nonlocal clock
+            now = time.monotonic()
+            timings[step] = now - clock
+            clock = now
+
+        now_s = self.plan_time_now_s
+        if now_s is None:
+            return self._record(ReplanRecord(update_id, "failed", "no position heard yet"))
+        here = self.flown[-1]
+        try:
+            offset = plan_offset_km(self.plan, now_s, (here.north_km, here.east_km))
+            if math.hypot(*offset) > MAX_DRIFT_KM:
+                offset = (0.0, 0.0)
+            handover = predict_handover(self.plan, now_s + self.lead.mission_s(self.pace()), offset)
+            scenario = apply_update(self.plan.scenario, update, handover.leg + 1)
+        except (HandoverError, UpdateError) as exc:
+            return self._record(
+                ReplanRecord(update_id, "rejected", str(exc), now_s, timings_s=timings)
+            )
+        lap("predict")
+        result = replan(self.plan, scenario, update, handover)
+        lap("solve")
+        record = ReplanRecord(
+            update_id, "kept", result.reason, now_s, handover.time_s, result.replanned,
+            result.kept, timings, result.remainder_cost, result.old_remainder_cost,
+        )  # fmt: skip
+        if not result.accepted:
+            # The threats in force change all the same; the plan flown stays.
+            self.plan = (
+                result.document
+                if not result.replanned
+                else self.plan.model_copy(update={"scenario": scenario})
+            )
+            return self._record(record)
+        try:
+            remainder = convert_plan(remainder_plan(result.document, handover.time_s), self.options)
+            spliced = splice_mission(self.in_force, remainder, handover.time_s)
+        except (SpliceError, HandoverError, ValueError) as exc:
+            record.outcome, record.reason = "failed", f"conversion: {exc}"
+            return self._record(record)
+        lap("convert")
+        if (self.plan_time_now_s or now_s) >= handover.time_s:
+            record.outcome, record.reason = (
+                "late",
+                "the vehicle reached the handover before the upload",
+            )
+            return self._record(record)
+        client = MissionClient(self.link)
+        previous = list(self.in_force.items)
+        try:
+            client.upload(spliced.items)
+            lap("upload")
+            verify(client, spliced.items, self.options.profile)
+            lap("verify")
+        except (MavlinkError, VerificationError) as exc:
+            restored = restore_mission(client, previous, self.options.profile)
+            record.outcome, record.reason = "failed", f"{type(exc).__name__}: {exc}; {restored}"
+            return self._record(record)
+        current = self.state.current_seq if self.state.current_seq is not None else -1
+        late = spliced.missed(current) or (self.plan_time_now_s or now_s) >= handover.time_s
+        if late:
+            restored = restore_mission(client, previous, self.options.profile)
+            record.outcome = "late"
+            record.reason = f"the vehicle passed the handover (item {current}) first; {restored}"
+            return self._record(record)
+        try:
+            if spliced.needs_set_current(current):
+                client.set_current(current)
+        except MavlinkError as exc:
+            restored = restore_mission(client, previous, self.options.profile)
+            record.outcome, record.reason = "failed", f"set current: {exc}; {restored}"
+            return self._record(record)
+        lap("handover")
+        self.plan, self.in_force = result.document, spliced
+        self.lead.measured_s.append(sum(timings.values()))
+        record.outcome = "spliced"
+        record.reason = (
+            f"{result.reason}; flying item {spliced.handover_seq} from {handover.time_s:.0f} s"
+        )
+        return self._record(record)

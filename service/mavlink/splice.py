@@ -1,0 +1,128 @@
+"""A new remainder spliced into the mission a vehicle flies, so that it goes on without a stop.
+
+The mission in force keeps every item up to the segment the handover point lies on; that
+segment's waypoint is replaced by one at the handover point (on the same line, so the vehicle's
+course does not change), and the remainder's items follow. The handover waypoint takes the seq
+of the waypoint it replaces, so a vehicle flying that segment has it as its current item.
+
+What each autopilot then does (observed on ArduPlane SITL; PX4 from its source, see
+``tests/test_inflight_upload.py``): ArduPilot keeps flying the item it flew before the upload,
+to its old position, unless the current item is set again, so :func:`needs_set_current` says
+when to send MISSION_SET_CURRENT; PX4 keeps its index and flies the new item there at once,
+unless an uploaded item is flagged ``current`` (it would jump there), so no item is flagged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+from service.mavlink.conversion import MissionConversion, Waypoint
+from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MissionItem, Profile
+
+
+class SpliceError(ValueError):
+    """A splice that cannot be made (the handover outside the mission in force's waypoints)."""
+
+
+class MissionInForce(Protocol):
+    """What a splice needs of the mission on the vehicle: its items and its waypoints."""
+
+    @property
+    def items(self) -> list[MissionItem]:
+        """The items, as uploaded."""
+
+    @property
+    def waypoints(self) -> list[Waypoint]:
+        """The waypoints behind the NAV_WAYPOINT items, in order, with their planned times."""
+
+
+@dataclass(frozen=True)
+class SplicedMission:
+    """The mission to upload: the one in force up to the handover, then the remainder.
+
+    Attributes
+    ----------
+    items
+        Every item, seq from 0, none flagged current.
+    waypoints
+        The waypoints behind the NAV_WAYPOINT items (planned times included), for the next splice.
+    handover_seq
+        Seq of the NAV_WAYPOINT at the handover point.
+    remainder
+        The remainder's own conversion (its speed commands, loiter and scores).
+    profile
+        The autopilot profile of the items.
+    """
+
+    items: list[MissionItem]
+    waypoints: list[Waypoint]
+    handover_seq: int
+    remainder: MissionConversion
+    profile: Profile
+
+    def needs_set_current(self, current_seq: int) -> bool:
+        """Whether the vehicle, at ``current_seq`` after the upload, must be told its item again.
+
+        ArduPilot flies on to the old item at its index until it reaches it: at the handover
+        item that is the old segment's end, beyond the handover point. PX4 flies the new item.
+        """
+        return self.profile == "ardupilot" and current_seq == self.handover_seq
+
+    def missed(self, current_seq: int) -> bool:
+        """Whether a vehicle at ``current_seq`` is past the handover item (the splice is late)."""
+        return current_seq > self.handover_seq
+
+
+def _waypoint_seqs(items: list[MissionItem], profile: Profile) -> list[int]:
+    """Seq of each waypoint's NAV_WAYPOINT (not ArduPilot's home slot)."""
+    return [
+        it.seq for it in items
+        if it.command == MAV_CMD_NAV_WAYPOINT and not (profile == "ardupilot" and it.seq == 0)
+    ]  # fmt: skip
+
+
+def splice_mission(
+    in_force: MissionInForce, remainder: MissionConversion, handover_time_s: float
+) -> SplicedMission:
+    """Return ``in_force`` until the handover, then ``remainder`` (whose first waypoint is it).
+
+    Parameters
+    ----------
+    in_force
+        The mission on the vehicle (a conversion, or the last splice).
+    remainder
+        The conversion of :func:`planner.replanning.remainder_plan`, same profile.
+    handover_time_s
+        Mission time of the handover (the remainder's first waypoint).
+
+    Raises
+    ------
+    SpliceError
+        For a handover before the in-force mission's first waypoint or after its last.
+    """
+    profile = remainder.options.profile
+    seqs = _waypoint_seqs(in_force.items, profile)
+    times = [w.t_s for w in in_force.waypoints]
+    if not times[0] < handover_time_s < times[-1]:
+        raise SpliceError(
+            f"handover_time_s: got {handover_time_s:.6g}, expected a time between the mission's "
+            f"first and last waypoints ({times[0]:.6g}, {times[-1]:.6g}) s"
+        )
+    # The segment m -> m + 1 the handover lies on.
+    m = max(i for i, t in enumerate(times) if t <= handover_time_s)
+    kept = [replace(it, current=0) for it in in_force.items[: seqs[m + 1]]]
+    first = _waypoint_seqs(remainder.items, profile)[0]
+    if any(it.command == MAV_CMD_NAV_TAKEOFF for it in remainder.items[:first]):
+        raise SpliceError("remainder: got a take-off, expected a remainder flown in the air")
+    tail = [
+        replace(it, seq=len(kept) + k, current=0)
+        for k, it in enumerate(remainder.items[first:])
+    ]  # fmt: skip
+    return SplicedMission(
+        kept + tail,
+        [*in_force.waypoints[: m + 1], *remainder.waypoints],
+        len(kept),
+        remainder,
+        profile,
+    )

@@ -1,0 +1,94 @@
+"""A live mission: the mock flies fig9, a radar pops up, the remainder is re-planned and spliced.
+
+Over real sockets: ``service.live.fly`` uploads and starts the plan, follows the mock's telemetry,
+applies the timed update once the vehicle's plan time reaches it, and splices the re-planned
+remainder into the mission on the vehicle (uploaded, read back, current item set again as
+ArduPilot needs). The flown track is then scored on the tables.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from planner.evaluation import score_track
+from planner.mission import MissionPlan
+from planner.track import TrackSamples
+from service.cli import main
+from service.live.fly import UpdateSchedule, fly
+from service.live.mission import HandoverLead
+from service.mavlink.upload import UploadRequest
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+from tests.conftest import free_udp_port
+from tests.test_replanning import _beside_track
+
+TIME_SCALE = 40.0
+#: The radar pops up at 730 s, the handover falls at about 900 s (the lead at this pace): after
+#: T1 (843 s), which lies in the new radar's zone and must be flown to either way. Earlier, the
+#: exposure around T1 is the same with or without the re-plan (seen: 154 against 185 from 772 s).
+POPUP_AT_S = 730.0
+
+
+def _window(track: TrackSamples, start_s: float, end_s: float) -> TrackSamples:
+    keep = (track.t_s >= start_s) & (track.t_s <= end_s)
+    return TrackSamples(
+        track.t_s[keep], track.north_km[keep], track.east_km[keep],
+        track.velocity_north_km_s[keep], track.velocity_east_km_s[keep],
+    )  # fmt: skip
+
+
+def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
+    fig9_plan: MissionPlan,
+) -> None:
+    plan = fig9_plan.to_document()
+    north, east = _beside_track(plan, 1150.0, -12.0)
+    schedule = UpdateSchedule.model_validate(
+        {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
+            "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
+    )  # fmt: skip
+    port = free_udp_port()
+    config = VehicleConfig(autopilot="ardupilot", time_scale=TIME_SCALE)
+    with MockVehicle(f"udpin:127.0.0.1:{port}", config):
+        report = fly(
+            plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, until_s=1350.0,
+            lead=HandoverLead(),
+        )  # fmt: skip
+    [record] = report.records
+    assert record.outcome == "spliced", record.line()
+    assert record.handover_time_s is not None and record.plan_time_s is not None
+    assert POPUP_AT_S <= record.plan_time_s < POPUP_AT_S + 20.0
+    assert set(record.timings_s) == {"predict", "solve", "convert", "upload", "verify", "handover"}
+    assert report.track is not None
+    flown = _window(report.track, record.handover_time_s, 1350.0)
+    # After the handover the vehicle flies the new remainder, within its waypoints' tolerance.
+    new = report.plan.track()
+    line = shapely.LineString(np.column_stack([new.north_km, new.east_km]))
+    deviation_km = shapely.distance(line, shapely.points(flown.north_km, flown.east_km))
+    assert deviation_km.max() < 0.2, deviation_km.max()
+    # Its exposure to the new radar, scored on the tables from the flown track, against the
+    # plan in force's over the same mission time.
+    scenario = report.plan.scenario
+    k = [r.name for r in scenario.radars].index("R4")
+    end = float(flown.t_s[-1])
+    kept = _window(plan.track(), record.handover_time_s, end)
+    flown_exposure = score_track(flown, scenario).radars[k].expected_detections
+    old_exposure = score_track(kept, scenario).radars[k].expected_detections
+    assert flown_exposure <= 0.3 * old_exposure, (flown_exposure, old_exposure, record.line())
+    print(
+        f"{record.line()}; R4 exposure flown {flown_exposure:.1f} against {old_exposure:.1f} "
+        "without the re-plan"
+    )
+
+
+def test_fly_names_the_field_of_a_bad_updates_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    updates = tmp_path / "updates.json"
+    updates.write_text(json.dumps({"updates": [{"at_s": -5, "update": {"remove_radars": ["R1"]}}]}))
+    code = main(["fly", "fig9", "--connection", "udpout:127.0.0.1:9", "--updates", str(updates)])
+    assert code == 2
+    assert "updates.0.at_s" in capsys.readouterr().err

@@ -15,7 +15,8 @@ the predicted state at the handover (:func:`planner.handover.predict_handover`),
 
 The leg flown at the handover is re-planned from the predicted state, with its velocity imposed
 (the boundary legs chain on). Each re-planned leg is warm-started from what is left of it in the
-plan in force and solved from the usual starts only where that fails. A re-planned leg
+plan in force and solved from the usual starts too where that fails or where the old track runs
+into a new zone (its basin is the wrong one). A re-planned leg
 followed by a kept one must end where the kept one starts, heading as it does
 (:data:`JOIN_RADIUS_KM`, :data:`JOIN_HEADING_DEG`), so the kept legs fly as planned. The new
 remainder is scored on the tables beside the old one under the new threats; it is accepted only
@@ -81,7 +82,8 @@ class Replan:
         change reaches when that comes later.
     replanned, kept, from_scratch
         Route legs (indices into the changed scenario's flown route) re-solved, kept as they
-        were, and among the re-solved those whose warm start failed.
+        were, and among the re-solved those solved from the usual starts too (the warm start
+        failed, or the old track ran into a new zone).
     remainder, old_remainder
         The new remainder's and the old plan's remainder's metrics from the splice, both under
         the new threats (``old_remainder`` is None when the route changed: the old plan no
@@ -148,6 +150,15 @@ def _reached(
         distance_to_leg_km(boundary, radar.north_km, radar.east_km)
         <= radar.engagement_radius_km + reach
         for radar in gone
+    )
+
+
+def _enters(track: TrackSamples, arrived: list[Radar]) -> bool:
+    """Whether ``track`` enters the zone of a radar that arrived."""
+    return any(
+        float(np.hypot(track.north_km - r.north_km, track.east_km - r.east_km).min())
+        < r.engagement_radius_km
+        for r in arrived
     )
 
 
@@ -260,6 +271,15 @@ class _Remainder:
             )
             for j in range(h, self.n_legs)
         }  # fmt: skip
+        # A leg whose flown track runs into a new zone: the old track's basin is the wrong
+        # one (the warm start alone kept fig9's track through a pop-up zone: 18 % less
+        # exposure, where the usual starts beside it found 90 %).
+        self.entered = {
+            j: j in self.matched and _enters(self.old_tracks[self.matched[j]], arrived)
+            for j in range(h, self.n_legs)
+        }
+        # Their extra starts bow around the new zones only (fig9's pop-up: 4 starts, not 6).
+        self.arrived_indices = [k for k, r in enumerate(scenario.radars) if r.name in names]
         self.replanned: list[int] = []
         self.kept: list[int] = []
         self.from_scratch: list[int] = []
@@ -293,7 +313,11 @@ class _Remainder:
         scenario = self.scenario
         if join is not None:
             scenario, boundary = _joining(scenario, boundary, join)
-        leg = plan_leg(scenario, index, boundary, t0_s, previous=warm)
+        leg = plan_leg(
+            scenario, index, boundary, t0_s, previous=warm,
+            previous_alone=not self.entered[index], straighten=False,
+            bows_around=self.arrived_indices if self.entered[index] else None,
+        )  # fmt: skip
         if warm is None or any(a.start != "previous" for a in leg.attempts):
             self.from_scratch.append(index)
         return LegDocument.of(leg)

@@ -79,11 +79,18 @@ def plan_leg(
     t0_s: float,
     starts_done: StartsDone | None = None,
     previous: TrackSamples | None = None,
+    previous_alone: bool = True,
+    straighten: bool = True,
+    bows_around: list[int] | None = None,
 ) -> LegResult:
     """Solve leg ``index`` from each initial guess and keep the best reference-scored success.
 
     ``previous`` is a flight of the leg planned before (a re-plan's warm start: what is left of
-    the plan in force): it is solved first and, where it converges, the only start.
+    the plan in force): it is solved first and, where it converges and ``previous_alone``, the
+    only start; otherwise the usual starts follow and the best is kept. ``straighten`` False
+    leaves out the straightened retry of a wasteful track (a re-plan with a deadline: its finer
+    spline is a shape of its own, and compiling one took 20 s in the middle of a flight).
+    ``bows_around`` (indices of radars) bows the starts around those radars only.
 
     The NLP models the radars of :func:`relevant_radars`; every attempt is scored against all
     of them, and a leg whose chosen track came within :data:`OMITTED_RADAR_MARGIN_KM` of an
@@ -96,7 +103,10 @@ def plan_leg(
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
-        starts = _LegStarts(scenario, boundary, t0_s, indices, references, previous=previous)
+        starts = _LegStarts(
+            scenario, boundary, t0_s, indices, references, previous=previous,
+            previous_alone=previous_alone, bows_around=bows_around,
+        )  # fmt: skip
         candidates = starts.solve_all(starts_done)
         converged = [c for c in candidates if c.solution.success]
         chosen = min(converged or candidates, key=lambda c: c.flight.cost)
@@ -115,7 +125,8 @@ def plan_leg(
         # A poor local optimum: flight outside the zones that the shortest zone-free path
         # between the same ends does not need. One more start, from the chosen track with those
         # pieces replaced by that path.
-        retry = starts.straightened(chosen, waste) if waste.worst_ratio > WASTE_LIMIT else None
+        wasteful = straighten and waste.worst_ratio > WASTE_LIMIT
+        retry = starts.straightened(chosen, waste) if wasteful else None
         if retry is not None:
             candidates.append(retry)
             if retry.solution.success and retry.preference > chosen.preference:
@@ -209,9 +220,12 @@ class _LegStarts:
         references: LegReferences,
         intervals: int | None = None,
         previous: TrackSamples | None = None,
+        previous_alone: bool = True,
+        bows_around: list[int] | None = None,
     ) -> None:
         self.scenario, self.boundary, self.t0_s = scenario, boundary, t0_s
         self.indices, self.references, self.previous = indices, references, previous
+        self.previous_alone = previous_alone
         radars = [scenario.radars[k] for k in indices]
         solver = scenario.solver
         if intervals is not None:
@@ -229,8 +243,9 @@ class _LegStarts:
             self.transcription,
             references.flyable.samples if references.flyable_differs else None,
         )
+        bowed = indices if bows_around is None else bows_around
         self.offsets = (
-            lateral_offsets(scenario, boundary, indices) if scenario.solver.multistart else [0.0]
+            lateral_offsets(scenario, boundary, bowed) if scenario.solver.multistart else [0.0]
         )
 
     @cached_property
@@ -303,7 +318,7 @@ class _LegStarts:
 
         if self.previous is not None:
             warm = self.candidate(0.0, self.strategy.solve_path(self.previous), "previous")
-            if done(warm) or warm.solution.success:
+            if done(warm) or (warm.solution.success and self.previous_alone):
                 return candidates
         total += self.zone_free is not None
         if self.zone_free is not None and done(

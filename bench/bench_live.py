@@ -1,0 +1,206 @@
+"""Live re-planning benchmark: fig9 flown by the mock, a radar popping up ahead (a script).
+
+Run: .venv/bin/python bench/bench_live.py [--runs 10] [--time-scale 40]
+Each run flies fig9 with ``lowobs fly``'s loop (``service.live.fly``) against the mock
+(ArduPilot profile, real UDP sockets); a radar named R4 appears at plan time ``at_s`` 12 km to
+one side of the planned track at ``beside_s`` (on leg T1 -> W2, the paper's leg 3). Runs vary the
+pop-up time (700-780 s, so that the handover falls after T1 at about 900 s: T1 lies in R4's zone
+and must be flown to either way) and the side and place of the radar. One more flight of the
+plan without re-planning is the baseline: both are scored on the tables from the flown tracks,
+under the threats with R4, from the handover to ``END_S``.
+
+Prints one row per run and the summary: update -> verified (p50, p95), the steps' medians,
+exposure to R4 with and without re-planning, the flown limits around the splice and the largest
+distance from the plan in force; draws docs/figures/live_fig9.png of the first run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import socket
+import statistics
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import shapely
+
+from planner.document import PlanDocument
+from planner.evaluation import score_track
+from planner.handover import leg_at
+from planner.limits import limit_margins
+from planner.mission import plan_mission
+from planner.plots import draw_scenario
+from planner.scenario import Radar, load_scenario
+from planner.track import TrackSamples
+from service.live.fly import FlightReport, UpdateSchedule, fly
+from service.live.mission import HandoverLead
+from service.mavlink.upload import UploadRequest
+from sitl_mock.vehicle import MockVehicle, VehicleConfig
+
+END_S = 1400.0
+#: (pop-up plan time, plan time of the track point the radar is placed beside, side km: + right)
+RUNS = [
+    (700.0, 1150.0, -12.0), (720.0, 1100.0, 12.0), (740.0, 1200.0, -12.0), (760.0, 1150.0, 12.0),
+    (780.0, 1100.0, -12.0), (700.0, 1200.0, 12.0), (720.0, 1150.0, -12.0), (740.0, 1100.0, 12.0),
+    (760.0, 1200.0, -12.0), (780.0, 1150.0, 12.0), (710.0, 1125.0, -12.0), (750.0, 1175.0, 12.0),
+]  # fmt: skip
+
+
+def _port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+def beside(plan: PlanDocument, time_s: float, right_km: float) -> tuple[float, float]:
+    """A point ``right_km`` to the right of the planned track at ``time_s``."""
+    state = plan.legs[leg_at(plan, time_s)].leg_trajectory().eval(np.array([time_s]))
+    heading = float(np.arctan2(state.velocity_east_km_s[0], state.velocity_north_km_s[0]))
+    return (
+        float(state.north_km[0]) - right_km * math.sin(heading),
+        float(state.east_km[0]) + right_km * math.cos(heading),
+    )
+
+
+def window(track: TrackSamples, start_s: float, end_s: float) -> TrackSamples:
+    """The samples in [start_s, end_s]."""
+    keep = (track.t_s >= start_s) & (track.t_s <= end_s)
+    return TrackSamples(
+        track.t_s[keep], track.north_km[keep], track.east_km[keep],
+        track.velocity_north_km_s[keep], track.velocity_east_km_s[keep],
+    )  # fmt: skip
+
+
+def flight(plan: PlanDocument, schedule: UpdateSchedule, time_scale: float) -> FlightReport:
+    """Fly ``plan`` on a fresh mock with ``schedule``'s updates, until END_S."""
+    port = _port()
+    config = VehicleConfig(autopilot="ardupilot", time_scale=time_scale)
+    with MockVehicle(f"udpin:127.0.0.1:{port}", config):
+        return fly(plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, END_S, HandoverLead())
+
+
+def main() -> None:
+    """Run the benchmark and print its table."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--time-scale", type=float, default=40.0)
+    parser.add_argument("--figure", type=Path, default=Path("docs/figures/live_fig9.png"))
+    args = parser.parse_args()
+    scenario = load_scenario("fig9")
+    plan = plan_mission(scenario).to_document()
+    baseline = flight(plan, UpdateSchedule(updates=[]), args.time_scale)
+    assert baseline.track is not None
+    rows = []
+    print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
+          f"{'R4 flown':>8} {'R4 kept':>8} {'less':>6} {'vmax':>6} {'vmin':>6} {'R min':>6} "
+          f"{'jump m':>7}")  # fmt: skip
+    for at_s, beside_s, side_km in RUNS[: args.runs]:
+        north, east = beside(plan, beside_s, side_km)
+        update = {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}
+        schedule = UpdateSchedule.model_validate(
+            {"updates": [{"at_s": at_s, "id": "popup", "update": update}]}
+        )
+        report = flight(plan, schedule, args.time_scale)
+        record = report.records[0]
+        with_r4 = scenario.model_copy(
+            update={"radars": [*scenario.radars, Radar(name="R4", north_km=north, east_km=east)]}
+        )
+        handover = record.handover_time_s or at_s
+        assert report.track is not None
+        flown = score_track(window(report.track, handover, END_S), with_r4).radars[-1]
+        kept = score_track(window(baseline.track, handover, END_S), with_r4).radars[-1]
+        # The flown limits around the splice, and the distance from the plan in force (the old
+        # plan before the handover, the new one after).
+        around = window(report.track, handover - 60.0, handover + 120.0)
+        margins = limit_margins(around, scenario.vehicle)
+        before = window(plan.track(), 0.0, handover)
+        after = window(report.plan.track(), handover, END_S)
+        line = shapely.LineString(
+            np.column_stack([
+                np.concatenate([before.north_km, after.north_km]),
+                np.concatenate([before.east_km, after.east_km]),
+            ])
+        )  # fmt: skip
+        near = window(report.track, handover - 120.0, handover + 300.0)
+        jump_m = 1000.0 * float(
+            np.max(shapely.distance(line, shapely.points(near.north_km, near.east_km)))
+        )
+        less = 1.0 - flown.expected_detections / kept.expected_detections
+        rows.append(
+            (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m)
+        )
+        print(f"{at_s:6.0f} {beside_s:6.0f}{side_km:+4.0f} {record.outcome:>8} {handover:10.0f} "
+              f"{record.total_s:10.2f} {flown.expected_detections:8.1f} "
+              f"{kept.expected_detections:8.1f} {100 * less:5.0f}% {margins.speed_max_ratio:6.3f} "
+              f"{margins.speed_min_ratio:6.3f} {margins.turn_radius_ratio:6.3f} {jump_m:7.0f}",
+              flush=True)  # fmt: skip
+        if len(rows) == 1:
+            draw(plan, report, with_r4, handover, args.figure)
+    totals = [r[0].total_s for r in rows if r[0].outcome == "spliced"]
+    print(f"\nspliced {len(totals)} of {len(rows)}; update -> verified p50 "
+          f"{np.percentile(totals, 50):.2f} s, p95 {np.percentile(totals, 95):.2f} s, max "
+          f"{max(totals):.2f} s")  # fmt: skip
+    for step in ("predict", "solve", "convert", "upload", "verify", "handover"):
+        values = [r[0].timings_s.get(step, 0.0) for r in rows if r[0].outcome == "spliced"]
+        print(f"  {step:9s} median {statistics.median(values):.3f} s, max {max(values):.3f} s")
+    less = [r[3] for r in rows]
+    print(
+        f"R4 exposure with re-planning vs without: median {100 * statistics.median(less):.0f} % "
+        f"less, worst {100 * min(less):.0f} % less (flown, on the tables, from the handover to "
+        f"{END_S:.0f} s)"
+    )
+    print(f"around the splice: speed up to {max(r[4].speed_max_ratio for r in rows):.3f} of max, "
+          f"down to {min(r[4].speed_min_ratio for r in rows):.3f} of min, turn radius at least "
+          f"{min(r[4].turn_radius_ratio for r in rows):.3f} of the minimum; largest distance "
+          f"from the plan in force {max(r[5] for r in rows):.0f} m")  # fmt: skip
+    print(f"figure: {args.figure}")
+
+
+def draw(
+    plan: PlanDocument, report: FlightReport, scenario: object, handover_s: float, path: Path
+) -> None:
+    """The first run: planned, re-planned and flown tracks, and the pop-up radar's zone."""
+    fig, ax = plt.subplots(figsize=(8, 8))
+    draw_scenario(ax, report.plan.scenario)
+    old, new = plan.track(), report.plan.track()
+    ax.plot(old.east_km, old.north_km, "-", color="tab:blue", lw=1.2, label="plan at take-off")
+    after = window(new, handover_s, END_S)
+    ax.plot(
+        after.east_km, after.north_km, "-", color="tab:green", lw=2.0, label="re-planned remainder"
+    )
+    assert report.track is not None
+    ax.plot(
+        report.track.east_km,
+        report.track.north_km,
+        "--",
+        color="k",
+        lw=0.8,
+        label="flown (telemetry)",
+    )
+    at = window(new, handover_s, handover_s + 1.0)
+    ax.plot(
+        at.east_km[:1],
+        at.north_km[:1],
+        "o",
+        color="tab:green",
+        ms=8,
+        label=f"handover at {handover_s:.0f} s",
+    )
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.set_title("fig9 flown live: R4 pops up, the remainder is re-planned and spliced")
+    ax.legend(loc="lower right", fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -99,7 +99,7 @@ def main() -> None:
     rows = []
     print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
           f"{'R4 flown':>8} {'R4 kept':>8} {'less':>6} {'vmax':>6} {'vmin':>6} {'R min':>6} "
-          f"{'jump m':>7}")  # fmt: skip
+          f"{'R min kept':>10} {'jump m':>7}")  # fmt: skip
     for at_s, beside_s, side_km in RUNS[: args.runs]:
         north, east = beside(plan, beside_s, side_km)
         update = {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}
@@ -119,6 +119,10 @@ def main() -> None:
         # plan before the handover, the new one after).
         around = window(report.track, handover - 60.0, handover + 120.0)
         margins = limit_margins(around, scenario.vehicle)
+        # The same window of the flight without re-planning: how tight the mock turns at any
+        # waypoint (bank-limited, so tighter where it flies slower), splice or not.
+        unspliced = limit_margins(window(baseline.track, handover - 60.0, handover + 120.0),
+                                  scenario.vehicle)  # fmt: skip
         before = window(plan.track(), 0.0, handover)
         after = window(report.plan.track(), handover, END_S)
         line = shapely.LineString(
@@ -133,12 +137,14 @@ def main() -> None:
         )
         less = 1.0 - flown.expected_detections / kept.expected_detections
         rows.append(
-            (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m)
-        )
+            (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m,
+             unspliced)
+        )  # fmt: skip
         print(f"{at_s:6.0f} {beside_s:6.0f}{side_km:+4.0f} {record.outcome:>8} {handover:10.0f} "
               f"{record.total_s:10.2f} {flown.expected_detections:8.1f} "
               f"{kept.expected_detections:8.1f} {100 * less:5.0f}% {margins.speed_max_ratio:6.3f} "
-              f"{margins.speed_min_ratio:6.3f} {margins.turn_radius_ratio:6.3f} {jump_m:7.0f}",
+              f"{margins.speed_min_ratio:6.3f} {margins.turn_radius_ratio:6.3f} "
+              f"{unspliced.turn_radius_ratio:10.3f} {jump_m:7.0f}",
               flush=True)  # fmt: skip
         if len(rows) == 1:
             draw(plan, report, with_r4, handover, args.figure)
@@ -157,7 +163,8 @@ def main() -> None:
     )
     print(f"around the splice: speed up to {max(r[4].speed_max_ratio for r in rows):.3f} of max, "
           f"down to {min(r[4].speed_min_ratio for r in rows):.3f} of min, turn radius at least "
-          f"{min(r[4].turn_radius_ratio for r in rows):.3f} of the minimum; largest distance "
+          f"{min(r[4].turn_radius_ratio for r in rows):.3f} of the minimum (without the re-plan, "
+          f"the same windows: {min(r[6].turn_radius_ratio for r in rows):.3f}); largest distance "
           f"from the plan in force {max(r[5] for r in rows):.0f} m")  # fmt: skip
     print(f"figure: {args.figure}")
 

@@ -6,7 +6,7 @@ import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 
 from planner.detour import DetourReport, detour_report, straightened_samples, zone_free_flight
 from planner.leg.judging import LegReferences, ScoredFlight, judge
@@ -299,7 +299,9 @@ class _LegStarts:
         """Solve the leg from every start (in threads), in start order, until one reaches the floor.
 
         A previous flight (a re-plan's warm start) is solved first and, where it converges,
-        alone. The zone-free start, where there is one, is solved next and alone: it usually
+        alone (with ``previous_alone`` False: queued first beside the bows, and no zone-free
+        start, the previous flight being the better guess). The zone-free start, where there is
+        one and no previous flight, is solved next and alone: it usually
         reaches the floor, and a bow solved beside it would hold the leg until it ended. The bows
         are then queued at once, so a slow start does not hold a whole batch back; results are
         taken in the order of the starts, and once one reaches the floor the rest are dropped:
@@ -316,22 +318,31 @@ class _LegStarts:
                 candidate.flight.cost
             )
 
-        if self.previous is not None:
-            warm = self.candidate(0.0, self.strategy.solve_path(self.previous), "previous")
-            if done(warm) or (warm.solution.success and self.previous_alone):
+        def from_previous() -> Candidate:
+            assert self.previous is not None
+            return self.candidate(0.0, self.strategy.solve_path(self.previous), "previous")
+
+        jobs: list[Callable[[], Candidate]] = []
+        if self.previous is not None and self.previous_alone:
+            warm = from_previous()
+            if done(warm) or warm.solution.success:
                 return candidates
-        total += self.zone_free is not None
-        if self.zone_free is not None and done(
-            self.candidate(0.0, self.strategy.solve_path(self.zone_free), "zone_free")
-        ):
-            return candidates
+        elif self.previous is not None:
+            jobs.append(from_previous)  # beside the bows: they run in any case
+        if self.previous is None:
+            total += self.zone_free is not None
+            if self.zone_free is not None and done(
+                self.candidate(0.0, self.strategy.solve_path(self.zone_free), "zone_free")
+            ):
+                return candidates
 
         def attempt(offset_km: float) -> Candidate:
             return self.candidate(offset_km, self.strategy.solve(offset_km))
 
-        width = max(1, min(self.scenario.solver.parallel_starts, len(self.offsets)))
+        jobs += [partial(attempt, offset) for offset in self.offsets]
+        width = max(1, min(self.scenario.solver.parallel_starts, len(jobs)))
         with ThreadPoolExecutor(width) as pool:
-            futures = [pool.submit(attempt, offset) for offset in self.offsets]
+            futures = [pool.submit(job) for job in jobs]
             try:
                 for future in futures:
                     if done(future.result()):

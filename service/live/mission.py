@@ -23,8 +23,10 @@ the record says why. One thread drives a live mission (:meth:`poll`, :meth:`appl
 from __future__ import annotations
 
 import math
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -175,6 +177,31 @@ class LiveMission:
         """Listen for ``duration_s`` (telemetry is recorded as it comes)."""
         return self.watcher.poll(duration_s)
 
+    @contextmanager
+    def _listening(self) -> Iterator[None]:
+        """Keep reading telemetry in a thread while the caller computes (not while it talks).
+
+        Without it a re-plan's seconds of solving leave the telemetry queued in the socket, and
+        the position the late check reads after the upload is as old as the solve: a vehicle
+        already past the handover was once sent back to it (a 1.2 km loop, bench_live).
+        """
+        stop = threading.Event()
+
+        def listen() -> None:
+            while not stop.is_set():
+                try:
+                    self.watcher.poll(0.05)
+                except MavlinkError:
+                    return  # a silent vehicle: the upload after this finds out and says so
+
+        thread = threading.Thread(target=listen, name="live-telemetry", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join(timeout=5.0)
+
     @property
     def plan_time_now_s(self) -> float | None:
         """The vehicle's plan time at its last position (None before one was heard)."""
@@ -245,7 +272,8 @@ class LiveMission:
                 ReplanRecord(update_id, "rejected", str(exc), now_s, timings_s=timings)
             )
         lap("predict")
-        result = replan(self.plan, scenario, update, handover)
+        with self._listening():
+            result = replan(self.plan, scenario, update, handover)
         lap("solve")
         record = ReplanRecord(
             update_id, "kept", result.reason, now_s, handover.time_s, result.replanned,
@@ -260,8 +288,10 @@ class LiveMission:
             )
             return self._record(record)
         try:
-            remainder = convert_plan(remainder_plan(result.document, handover.time_s), self.options)
-            spliced = splice_mission(self.in_force, remainder, handover.time_s)
+            with self._listening():
+                plan = remainder_plan(result.document, handover.time_s)
+                remainder = convert_plan(plan, self.options)
+                spliced = splice_mission(self.in_force, remainder, handover.time_s)
         except (SpliceError, HandoverError, ValueError) as exc:
             record.outcome, record.reason = "failed", f"conversion: {exc}"
             return self._record(record)

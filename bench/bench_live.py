@@ -177,7 +177,7 @@ def draw(
     draw_scenario(ax, report.plan.scenario)
     old, new = plan.track(), report.plan.track()
     ax.plot(old.east_km, old.north_km, "-", color="tab:blue", lw=1.2, label="plan at take-off")
-    after = window(new, handover_s, END_S)
+    after = window(new, handover_s, math.inf)
     ax.plot(
         after.east_km, after.north_km, "-", color="tab:green", lw=2.0, label="re-planned remainder"
     )

@@ -82,7 +82,8 @@ def test_missions_and_exports_of_a_succeeded_plan(
     assert mission.status_code == 200
     body = mission.json()
     assert body["profile"] == "px4" and body["max_deviation_m"] <= 100.0 + 1e-6
-    assert body["items"][0]["command"] == 178  # DO_CHANGE_SPEED before the first waypoint
+    # The first waypoint, then the DO_CHANGE_SPEED of the segment from it (run on reaching it).
+    assert [it["command"] for it in body["items"][:2]] == [16, 178]
     assert body["items"][-1]["command"] == 17  # and the mission ends in NAV_LOITER_UNLIM
     for fmt, media in (("wpl", "text/plain"), ("geojson", "application/geo+json"),
                        ("kml", "application/vnd.google-earth.kml+xml")):  # fmt: skip

@@ -274,8 +274,17 @@ class _Remainder:
         # A leg whose flown track runs into a new zone: the old track's basin is the wrong
         # one (the warm start alone kept fig9's track through a pop-up zone: 18 % less
         # exposure, where the usual starts beside it found 90 %).
+        # A moved radar counts only where the track enters its new zone and not its old one
+        # (moved 0.4 km, R2 made three fig9 legs run all their starts for the same basin).
         self.entered = {
-            j: j in self.matched and _enters(self.old_tracks[self.matched[j]], arrived)
+            j: j in self.matched
+            and any(
+                _enters(self.old_tracks[self.matched[j]], [r])
+                and not _enters(
+                    self.old_tracks[self.matched[j]], [g for g in gone if g.name == r.name]
+                )
+                for r in arrived
+            )
             for j in range(h, self.n_legs)
         }
         # Their extra starts bow around the new zones only (fig9's pop-up: 4 starts, not 6).
@@ -318,7 +327,9 @@ class _Remainder:
             previous_alone=not self.entered[index], straighten=False,
             bows_around=self.arrived_indices if self.entered[index] else None,
         )  # fmt: skip
-        if warm is None or any(a.start != "previous" for a in leg.attempts):
+        if (warm is None or any(a.start != "previous" for a in leg.attempts)) and (
+            index not in self.from_scratch
+        ):
             self.from_scratch.append(index)
         return LegDocument.of(leg)
 

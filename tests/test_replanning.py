@@ -229,3 +229,24 @@ def test_an_update_far_from_every_leg_changes_nothing(fig9_document: PlanDocumen
     assert [leg.track().north_km.tolist() for leg in result.document.legs] == [
         leg.track().north_km.tolist() for leg in fig9_document.legs
     ]
+
+
+def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
+    fig9_document: PlanDocument,
+) -> None:
+    """R2 moved 0.42 km: the legs whose corridor holds it are re-solved, each from its old track.
+
+    The zones overlap where they were, so the old tracks' basins are the right ones: no bows
+    (they made the re-plan 1.46 s where the warm starts alone take 0.58 s, measured).
+    """
+    result = _replanned(
+        fig9_document,
+        {"move_radars": [{"name": "R2", "north_km": 200.3, "east_km": 50.3}]},
+        1400.0,
+    )
+    assert result.accepted, result.reason
+    assert result.replanned == [3, 4, 5] and result.from_scratch == []
+    for j in result.replanned:
+        assert [a.start for a in result.document.legs[j].attempts] == ["previous"]
+    assert result.old_remainder_cost is not None
+    assert result.remainder_cost <= result.old_remainder_cost * (1 + 1e-3)

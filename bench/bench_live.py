@@ -31,12 +31,11 @@ import shapely
 
 from planner.document import PlanDocument
 from planner.evaluation import score_track
-from planner.handover import leg_at
+from planner.handover import point_beside
 from planner.limits import limit_margins
 from planner.mission import plan_mission
 from planner.plots import draw_scenario
 from planner.scenario import Radar, load_scenario
-from planner.track import TrackSamples
 from service.live.fly import FlightReport, UpdateSchedule, fly
 from service.live.mission import HandoverLead
 from service.mavlink.upload import UploadRequest
@@ -56,25 +55,6 @@ def _port() -> int:
         sock.bind(("127.0.0.1", 0))
         port: int = sock.getsockname()[1]
         return port
-
-
-def beside(plan: PlanDocument, time_s: float, right_km: float) -> tuple[float, float]:
-    """A point ``right_km`` to the right of the planned track at ``time_s``."""
-    state = plan.legs[leg_at(plan, time_s)].leg_trajectory().eval(np.array([time_s]))
-    heading = float(np.arctan2(state.velocity_east_km_s[0], state.velocity_north_km_s[0]))
-    return (
-        float(state.north_km[0]) - right_km * math.sin(heading),
-        float(state.east_km[0]) + right_km * math.cos(heading),
-    )
-
-
-def window(track: TrackSamples, start_s: float, end_s: float) -> TrackSamples:
-    """The samples in [start_s, end_s]."""
-    keep = (track.t_s >= start_s) & (track.t_s <= end_s)
-    return TrackSamples(
-        track.t_s[keep], track.north_km[keep], track.east_km[keep],
-        track.velocity_north_km_s[keep], track.velocity_east_km_s[keep],
-    )  # fmt: skip
 
 
 def flight(plan: PlanDocument, schedule: UpdateSchedule, time_scale: float) -> FlightReport:
@@ -101,7 +81,7 @@ def main() -> None:
           f"{'R4 flown':>8} {'R4 kept':>8} {'less':>6} {'vmax':>6} {'vmin':>6} {'R min':>6} "
           f"{'R min kept':>10} {'jump m':>7}")  # fmt: skip
     for at_s, beside_s, side_km in RUNS[: args.runs]:
-        north, east = beside(plan, beside_s, side_km)
+        north, east = point_beside(plan, beside_s, side_km)
         update = {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}
         schedule = UpdateSchedule.model_validate(
             {"updates": [{"at_s": at_s, "id": "popup", "update": update}]}
@@ -113,25 +93,25 @@ def main() -> None:
         )
         handover = record.handover_time_s or at_s
         assert report.track is not None
-        flown = score_track(window(report.track, handover, END_S), with_r4).radars[-1]
-        kept = score_track(window(baseline.track, handover, END_S), with_r4).radars[-1]
+        flown = score_track(report.track.between(handover, END_S), with_r4).radars[-1]
+        kept = score_track(baseline.track.between(handover, END_S), with_r4).radars[-1]
         # The flown limits around the splice, and the distance from the plan in force (the old
         # plan before the handover, the new one after).
-        around = window(report.track, handover - 60.0, handover + 120.0)
+        around = report.track.between(handover - 60.0, handover + 120.0)
         margins = limit_margins(around, scenario.vehicle)
         # The same window of the flight without re-planning: how tight the mock turns at any
         # waypoint (bank-limited, so tighter where it flies slower), splice or not.
-        unspliced = limit_margins(window(baseline.track, handover - 60.0, handover + 120.0),
+        unspliced = limit_margins(baseline.track.between(handover - 60.0, handover + 120.0),
                                   scenario.vehicle)  # fmt: skip
-        before = window(plan.track(), 0.0, handover)
-        after = window(report.plan.track(), handover, END_S)
+        before = plan.track().between(0.0, handover)
+        after = report.plan.track().between(handover, END_S)
         line = shapely.LineString(
             np.column_stack([
                 np.concatenate([before.north_km, after.north_km]),
                 np.concatenate([before.east_km, after.east_km]),
             ])
         )  # fmt: skip
-        near = window(report.track, handover - 120.0, handover + 300.0)
+        near = report.track.between(handover - 120.0, handover + 300.0)
         jump_m = 1000.0 * float(
             np.max(shapely.distance(line, shapely.points(near.north_km, near.east_km)))
         )
@@ -177,7 +157,7 @@ def draw(
     draw_scenario(ax, report.plan.scenario)
     old, new = plan.track(), report.plan.track()
     ax.plot(old.east_km, old.north_km, "-", color="tab:blue", lw=1.2, label="plan at take-off")
-    after = window(new, handover_s, math.inf)
+    after = new.between(handover_s, math.inf)
     ax.plot(
         after.east_km, after.north_km, "-", color="tab:green", lw=2.0, label="re-planned remainder"
     )
@@ -190,7 +170,7 @@ def draw(
         lw=0.8,
         label="flown (telemetry)",
     )
-    at = window(new, handover_s, handover_s + 1.0)
+    at = new.between(handover_s, handover_s + 1.0)
     ax.plot(
         at.east_km[:1],
         at.north_km[:1],

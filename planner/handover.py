@@ -101,3 +101,16 @@ def predict_handover(
         (float(state.velocity_north_km_s[0]), float(state.velocity_east_km_s[0])),
         offset_km,
     )
+
+
+def point_beside(plan: PlanDocument, time_s: float, right_km: float) -> tuple[float, float]:
+    """Return the point ``right_km`` to the right of the planned track at ``time_s`` (left < 0).
+
+    Where a threat is put beside the plan in force (the pop-up radars of the tests and benches).
+    """
+    state = plan.legs[leg_at(plan, time_s)].leg_trajectory().eval(np.array([time_s]))
+    heading = math.atan2(float(state.velocity_east_km_s[0]), float(state.velocity_north_km_s[0]))
+    return (
+        float(state.north_km[0]) - right_km * math.sin(heading),
+        float(state.east_km[0]) + right_km * math.cos(heading),
+    )

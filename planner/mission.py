@@ -119,6 +119,14 @@ def leg_boundary(
     )
 
 
+def straight_route(scenario: Scenario) -> TrackSamples:
+    """Return the flown route straight from point to point at top speed (what a plan beats)."""
+    route = flown_route(scenario)
+    return resample_polyline(
+        [(p.north_km, p.east_km) for p in route], scenario.vehicle.speed_max_km_s
+    )
+
+
 def plan_mission(scenario: Scenario, progress: PlanProgressCallback | None = None) -> MissionPlan:
     """Plan every leg of ``scenario`` in order, each from where the previous one ended.
 
@@ -151,13 +159,10 @@ def plan_mission(scenario: Scenario, progress: PlanProgressCallback | None = Non
         legs.append(leg)
         t0 = float(leg.samples.t_s[-1])
     flight = TrackSamples.concatenate([leg.samples for leg in legs])
-    straight = resample_polyline(
-        [(p.north_km, p.east_km) for p in route], scenario.vehicle.speed_max_km_s
-    )
     return MissionPlan(
         scenario,
         legs,
         score_track(flight, scenario),
-        score_track(straight, scenario),
+        score_track(straight_route(scenario), scenario),
         time.perf_counter() - started,
     )

@@ -39,9 +39,9 @@ from planner.leg.judging import reference_cost
 from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg
 from planner.leg.problem import LegBoundary
 from planner.leg.starts import distance_to_leg_km
-from planner.mission import leg_boundary
+from planner.mission import leg_boundary, straight_route
 from planner.scenario import Radar, RoutePoint, Scenario
-from planner.track import TrackSamples, resample_polyline
+from planner.track import TrackSamples
 from planner.updates import MissionUpdate
 
 #: A re-planned leg joins the kept leg after it within this distance of its first point...
@@ -107,8 +107,8 @@ class Replan:
     accepted: bool
     reason: str
     timings: ReplanTimings
-    remainder_cost: float = math.nan
-    old_remainder_cost: float | None = None
+    remainder_cost: float
+    old_remainder_cost: float | None
 
 
 LegKey = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
@@ -160,23 +160,6 @@ def _enters(track: TrackSamples, arrived: list[Radar]) -> bool:
         < r.engagement_radius_km
         for r in arrived
     )
-
-
-def _select(samples: TrackSamples, keep: np.ndarray) -> TrackSamples:
-    return TrackSamples(
-        samples.t_s[keep], samples.north_km[keep], samples.east_km[keep],
-        samples.velocity_north_km_s[keep], samples.velocity_east_km_s[keep],
-    )  # fmt: skip
-
-
-def _from(samples: TrackSamples, t_s: float) -> TrackSamples:
-    """Return the samples at and after ``t_s``."""
-    return _select(samples, samples.t_s >= t_s - 1e-9)
-
-
-def _until(samples: TrackSamples, t_s: float) -> TrackSamples:
-    """Return the samples before ``t_s``."""
-    return _select(samples, samples.t_s < t_s - 1e-9)
 
 
 def _moved_to(leg: LegDocument, start_s: float) -> LegDocument:
@@ -232,7 +215,7 @@ def _spliced(
     scenario: Scenario, before: LegDocument, after: LegDocument, t_s: float
 ) -> LegDocument:
     """One route leg: the plan in force's until ``t_s``, then the re-planned part."""
-    head = _until(before.track(), t_s)
+    head = before.track().between(end_s=t_s - 1e-6)  # the sample at t_s is the new part's
     samples = TrackSamples.concatenate([head, after.track()]) if head.t_s.size else after.track()
     metrics = score_track(samples, scenario)
     return after.model_copy(
@@ -317,7 +300,7 @@ class _Remainder:
         warm = None
         if index in self.matched:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
-            warm = _from(self.old_tracks[self.matched[index]], after)
+            warm = self.old_tracks[self.matched[index]].between(after)
             warm = warm if warm.t_s.size >= 3 else None
         scenario = self.scenario
         if join is not None:
@@ -368,14 +351,6 @@ class _Remainder:
         return legs
 
 
-def _straight_metrics(scenario: Scenario) -> FlightMetrics:
-    route = flown_route(scenario)
-    straight = resample_polyline(
-        [(p.north_km, p.east_km) for p in route], scenario.vehicle.speed_max_km_s
-    )
-    return score_track(straight, scenario)
-
-
 def replan(
     plan: PlanDocument, scenario: Scenario, update: MissionUpdate, handover: HandoverState
 ) -> Replan:
@@ -414,17 +389,25 @@ def replan(
         )
     solve_s = time.perf_counter() - started
     scoring = time.perf_counter()
-    new_track = _from(TrackSamples.concatenate([leg.track() for leg in legs]), splice_s)
+    flight = TrackSamples.concatenate([leg.track() for leg in legs])
+    new_track = flight.between(splice_s)
     new_metrics = score_track(new_track, scenario)
     new_cost = reference_cost(scenario, new_metrics, new_track)
     old_metrics: FlightMetrics | None = None
     old_cost: float | None = None
-    if all(j in remainder.matched for j in range(h, remainder.n_legs)) and remainder.n_legs == len(
-        plan.legs
-    ):
-        old_track = _from(plan.track(), splice_s)
+    same_route = remainder.n_legs == len(plan.legs)
+    if same_route and all(j in remainder.matched for j in range(h, remainder.n_legs)):
+        old_track = plan.track().between(splice_s)
         old_metrics = score_track(old_track, scenario)
         old_cost = reference_cost(scenario, old_metrics, old_track)
+    document = PlanDocument(
+        scenario=scenario,
+        succeeded=all(leg.status in ("succeeded", "straight_line") for leg in legs),
+        legs=legs,
+        metrics=score_track(flight, scenario),
+        straight_line_metrics=score_track(straight_route(scenario), scenario),
+        planning_time_s=time.perf_counter() - started,
+    )
     scoring_s = time.perf_counter() - scoring
     flyable = [leg.index for leg in legs[h:] if leg.status not in ("succeeded", "straight_line")]
     if first is None:
@@ -444,14 +427,6 @@ def replan(
             if old_cost is not None
             else f"the route changed; the new remainder costs {new_cost:.1f}"
         )
-    document = PlanDocument(
-        scenario=scenario,
-        succeeded=all(leg.status in ("succeeded", "straight_line") for leg in legs),
-        legs=legs,
-        metrics=score_track(TrackSamples.concatenate([leg.track() for leg in legs]), scenario),
-        straight_line_metrics=_straight_metrics(scenario),
-        planning_time_s=time.perf_counter() - started,
-    )
     return Replan(
         document, handover, splice_s, remainder.replanned, remainder.kept, remainder.from_scratch,
         new_metrics, old_metrics, accepted, reason, ReplanTimings(solve_s, scoring_s), new_cost,
@@ -472,7 +447,7 @@ def remainder_plan(plan: PlanDocument, from_s: float) -> PlanDocument:
     """
     index = leg_at(plan, from_s)
     first = plan.legs[index]
-    samples = _from(first.track(), from_s)
+    samples = first.track().between(from_s)
     if samples.t_s.size < 2:
         raise HandoverError(
             f"from_s: got {from_s:.6g}, expected a time at least 1 s before the end of leg "

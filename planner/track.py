@@ -7,6 +7,7 @@ and :func:`turn_then_straight` the shortest flyable path from a heading to a poi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -64,6 +65,14 @@ class TrackSamples:
             speed * np.cos(heading),
             speed * np.sin(heading),
         )
+
+    def between(self, start_s: float = -math.inf, end_s: float = math.inf) -> TrackSamples:
+        """Return the samples with ``start_s <= t <= end_s`` (to 1e-9 s)."""
+        keep = (self.t_s >= start_s - 1e-9) & (self.t_s <= end_s + 1e-9)
+        return TrackSamples(
+            self.t_s[keep], self.north_km[keep], self.east_km[keep],
+            self.velocity_north_km_s[keep], self.velocity_east_km_s[keep],
+        )  # fmt: skip
 
     @staticmethod
     def concatenate(parts: list[TrackSamples]) -> TrackSamples:

@@ -33,7 +33,7 @@ from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
 from service.mavlink.upload import UploadRequest, upload_plan
 from service.mavlink.vehicle import VehicleTarget, vehicle_state
-from service.mavlink.vehicle_state import VehicleStateWatcher
+from service.mavlink.vehicle_state import VehicleState, VehicleStateWatcher
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import ArduPlaneSitl, free_udp_port
 
@@ -295,21 +295,21 @@ def test_arduplane_flies_the_item_it_flies_through_an_upload_until_it_is_set_cur
     After the flight above the plane circles the mission's last item in AUTO. The same mission
     with that loiter 600 m east, uploaded: it keeps circling the old centre. Set current: it
     circles the new one. It never leaves AUTO. One link, as a live mission uses it: its
-    positions are recorded through the link's tap while the mission protocol runs on it.
+    positions are recorded through the watcher, which hears every message on the link, while the
+    mission protocol runs on it.
     """
     if "legs_s" not in SITL_FLIGHT:
         pytest.skip("needs the ArduPlane SITL flight of this session (the test above)")
     origin = sitl_plan.scenario.origin
     heard: list[tuple[float, float, float, float]] = []
 
-    def tap(msg: Any) -> None:
+    def tap(msg: Any, _: VehicleState) -> None:
         if msg.get_type() == "GLOBAL_POSITION_INT":
             heard.append((msg.time_boot_ms / 1e3, msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt))
 
     with MavlinkLink(arduplane_sitl.connection) as link:
         link.wait_heartbeat(10.0)
-        link.on_message = tap
-        watcher = VehicleStateWatcher(link, rate_hz=10.0)
+        watcher = VehicleStateWatcher(link, rate_hz=10.0, on_state=tap)
         client = MissionClient(link)
         held = client.download()
         loiter = held[-1]

@@ -16,36 +16,32 @@ import pytest
 import shapely
 
 from planner.evaluation import score_track
+from planner.handover import point_beside
 from planner.mission import MissionPlan
-from planner.track import TrackSamples
 from service.cli import main
 from service.live.fly import UpdateSchedule, fly
 from service.live.mission import HandoverLead
 from service.mavlink.upload import UploadRequest
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port
-from tests.test_replanning import _beside_track
 
 TIME_SCALE = 40.0
-#: The radar pops up at 730 s, the handover falls at about 900 s (the lead at this pace): after
-#: T1 (843 s), which lies in the new radar's zone and must be flown to either way. Earlier, the
-#: exposure around T1 is the same with or without the re-plan (seen: 154 against 185 from 772 s).
-POPUP_AT_S = 730.0
-
-
-def _window(track: TrackSamples, start_s: float, end_s: float) -> TrackSamples:
-    keep = (track.t_s >= start_s) & (track.t_s <= end_s)
-    return TrackSamples(
-        track.t_s[keep], track.north_km[keep], track.east_km[keep],
-        track.velocity_north_km_s[keep], track.velocity_east_km_s[keep],
-    )  # fmt: skip
+#: The handover 400 mission seconds after the update (the lead's floor; the adaptive part, the
+#: measured re-plan time at the vehicle's pace, is under it here: 10 s of wall time at 40x, where
+#: a 2x slower hour of this machine took 5-6 s to verify). Seen with the adaptive lead alone: the
+#: pace read early in the flight put the handover 100 s early, or a slow re-plan came "late".
+LEAD_S = 400.0
+#: The radar pops up at 500 s, so that the handover falls at about 900 s: after T1 (843 s), which
+#: lies in the new radar's zone and must be flown to either way. Earlier, the exposure around T1 is
+#: the same with or without the re-plan (seen: 154 against 185 from 772 s).
+POPUP_AT_S = 500.0
 
 
 def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     fig9_plan: MissionPlan,
 ) -> None:
     plan = fig9_plan.to_document()
-    north, east = _beside_track(plan, 1150.0, -12.0)
+    north, east = point_beside(plan, 1150.0, -12.0)
     schedule = UpdateSchedule.model_validate(
         {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
             "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
@@ -55,15 +51,16 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     with MockVehicle(f"udpin:127.0.0.1:{port}", config):
         report = fly(
             plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, until_s=1350.0,
-            lead=HandoverLead(),
+            lead=HandoverLead(floor_s=LEAD_S),
         )  # fmt: skip
     [record] = report.records
     assert record.outcome == "spliced", record.line()
     assert record.handover_time_s is not None and record.plan_time_s is not None
     assert POPUP_AT_S <= record.plan_time_s < POPUP_AT_S + 20.0
+    assert 843.0 < record.handover_time_s < 1050.0, record.handover_time_s  # after T1
     assert set(record.timings_s) == {"predict", "solve", "convert", "upload", "verify", "handover"}
     assert report.track is not None
-    flown = _window(report.track, record.handover_time_s, 1350.0)
+    flown = report.track.between(record.handover_time_s, 1350.0)
     # After the handover the vehicle flies the new remainder, within its waypoints' tolerance.
     new = report.plan.track()
     line = shapely.LineString(np.column_stack([new.north_km, new.east_km]))
@@ -74,7 +71,7 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     scenario = report.plan.scenario
     k = [r.name for r in scenario.radars].index("R4")
     end = float(flown.t_s[-1])
-    kept = _window(plan.track(), record.handover_time_s, end)
+    kept = plan.track().between(record.handover_time_s, end)
     flown_exposure = score_track(flown, scenario).radars[k].expected_detections
     old_exposure = score_track(kept, scenario).radars[k].expected_detections
     assert flown_exposure <= 0.3 * old_exposure, (flown_exposure, old_exposure, record.line())

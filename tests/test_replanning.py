@@ -13,7 +13,12 @@ import numpy as np
 import pytest
 
 from planner.document import PlanDocument
-from planner.handover import HandoverError, leg_at, plan_offset_km, predict_handover
+from planner.handover import (
+    HandoverError,
+    plan_offset_km,
+    point_beside,
+    predict_handover,
+)
 from planner.mission import MissionPlan
 from planner.replanning import JOIN_HEADING_DEG, JOIN_RADIUS_KM, Replan, replan
 from planner.updates import MissionUpdate, UpdateError, apply_update, read_update
@@ -28,16 +33,6 @@ def fig9_document(fig9_plan: MissionPlan) -> PlanDocument:
     return fig9_plan.to_document()
 
 
-def _beside_track(plan: PlanDocument, time_s: float, right_km: float) -> tuple[float, float]:
-    """A point ``right_km`` to the right of the planned track at ``time_s``."""
-    state = plan.legs[leg_at(plan, time_s)].leg_trajectory().eval(np.array([time_s]))
-    heading = float(np.arctan2(state.velocity_east_km_s[0], state.velocity_north_km_s[0]))
-    return (
-        float(state.north_km[0]) - right_km * math.sin(heading),
-        float(state.east_km[0]) + right_km * math.cos(heading),
-    )
-
-
 def _replanned(plan: PlanDocument, document: object, handover_s: float) -> Replan:
     update = read_update(document)
     handover = predict_handover(plan, handover_s)
@@ -47,7 +42,7 @@ def _replanned(plan: PlanDocument, document: object, handover_s: float) -> Repla
 
 @pytest.fixture(scope="module")
 def popup(fig9_document: PlanDocument) -> Replan:
-    north, east = _beside_track(fig9_document, POPUP_TIME_S, POPUP_SIDE_KM)
+    north, east = point_beside(fig9_document, POPUP_TIME_S, POPUP_SIDE_KM)
     return _replanned(
         fig9_document,
         {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]},

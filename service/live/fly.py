@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -71,15 +71,12 @@ class FlightReport:
     flown: FlightMetrics | None
     #: The flown track on the plan's clock (what ``flown`` scores).
     track: TrackSamples | None = None
-    states: int = 0
-    notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-able summary: every re-plan, the flown track's score."""
         return {
             "replans": [r.to_json() for r in self.records],
             "flown": None if self.flown is None else self.flown.to_json(),
-            "notes": self.notes,
         }
 
 
@@ -107,7 +104,6 @@ def fly(
         report = FlightReport(live.records, plan, None)
         while True:
             state = live.poll(0.25)
-            report.states += 1
             now = live.plan_time_now_s
             if on_state is not None:
                 on_state(state, now)

@@ -1,9 +1,9 @@
 """One vehicle flying a plan: followed by its telemetry, re-planned and spliced as threats change.
 
 :class:`LiveMission` holds the plan and the mission in force, folds the vehicle's telemetry
-(through the link's tap, so nothing is lost while a mission is uploaded on the same link) into
-its state and its flown track, and :meth:`LiveMission.apply` turns an update into a new mission
-on the vehicle or leaves it the old one:
+into its state and its flown track (the state watcher hears every message on the link, so
+nothing is lost while a mission is uploaded on it), and :meth:`LiveMission.apply` turns an
+update into a new mission on the vehicle or leaves it the old one:
 
 1. **predict**: the vehicle's plan time from its position (:mod:`service.live.progress`); the
    handover that far ahead that re-planning and uploading fit before it
@@ -39,7 +39,7 @@ from planner.replanning import remainder_plan, replan
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples
 from planner.updates import MissionUpdate, UpdateError, apply_update
 from service.live.progress import plan_time_s
-from service.mavlink.conversion import ConversionOptions, convert_plan
+from service.mavlink.conversion import ConversionOptions, convert_plan, waypoint_seqs
 from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, VerificationError, verify
@@ -146,25 +146,23 @@ class LiveMission:
         self.on_record = on_record
         self.records: list[ReplanRecord] = []
         self.flown: list[FlownPoint] = []
-        self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz)
-        link.on_message = self._heard
+        self._seqs = waypoint_seqs(in_force.items, options.profile)
+        self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz, on_state=self._heard)
 
     @property
     def state(self) -> VehicleState:
         """The vehicle's last state."""
         return self.watcher.state
 
-    def _heard(self, msg: Any) -> None:
-        """Fold every message into the state; record each position."""
-        before = self.watcher.state
-        state = before.updated(msg)
-        self.watcher.state = state
+    def _heard(self, msg: Any, state: VehicleState) -> None:
+        """Record each position, on the plan's clock (the watcher has folded it in)."""
         if msg.get_type() != "GLOBAL_POSITION_INT" or state.current_seq is None:
             return
         assert state.lat_deg is not None and state.lon_deg is not None  # a position was folded
         north, east, _ = geodetic_to_local(self.plan.scenario.origin, state.lat_deg, state.lon_deg)
-        ardupilot = self.options.profile == "ardupilot"
-        t = plan_time_s(self.in_force, ardupilot, state.current_seq, float(north), float(east))
+        t = plan_time_s(
+            self.in_force.waypoints, self._seqs, state.current_seq, float(north), float(east)
+        )
         self.flown.append(
             FlownPoint(
                 time.monotonic(), t, float(north), float(east),
@@ -329,6 +327,7 @@ class LiveMission:
             return self._record(record)
         lap("handover")
         self.plan, self.in_force = result.document, spliced
+        self._seqs = waypoint_seqs(spliced.items, self.options.profile)
         self.lead.measured_s.append(sum(timings.values()))
         record.outcome = "spliced"
         record.reason = (

@@ -8,34 +8,28 @@ times. That is the time a handover is counted from.
 
 from __future__ import annotations
 
-import itertools
-import math
+from collections.abc import Sequence
 
-from service.mavlink.items import MAV_CMD_NAV_WAYPOINT
-from service.mavlink.splice import MissionInForce
+from service.mavlink.conversion import Waypoint
 
 
 def plan_time_s(
-    mission: MissionInForce, ardupilot: bool, current_seq: int, north_km: float, east_km: float
-) -> float:
+    waypoints: Sequence[Waypoint], seqs: Sequence[int], current_seq: int, north_km: float,
+    east_km: float,
+) -> float:  # fmt: skip
     """Return the planned mission time at the vehicle's position on the segment it flies.
 
     Parameters
     ----------
-    mission
-        The mission on the vehicle (items and their waypoints).
-    ardupilot
-        Whether seq 0 is ArduPilot's home slot (not a waypoint).
+    waypoints, seqs
+        The mission's waypoints and the seq of each one's NAV_WAYPOINT
+        (:func:`service.mavlink.conversion.waypoint_seqs`; a live mission keeps them per
+        mission, not per position).
     current_seq
         The vehicle's current item (MISSION_CURRENT).
     north_km, east_km
         The vehicle's position in the plan's local frame.
     """
-    seqs = [
-        it.seq for it in mission.items
-        if it.command == MAV_CMD_NAV_WAYPOINT and not (ardupilot and it.seq == 0)
-    ]  # fmt: skip
-    waypoints = mission.waypoints
     # The waypoint the vehicle flies to: its current item's, or the next one after a DO item.
     ahead = next((i for i, seq in enumerate(seqs) if seq >= current_seq), len(seqs) - 1)
     if ahead == 0:
@@ -48,16 +42,3 @@ def plan_time_s(
     along = ((north_km - a.north_km) * dn + (east_km - a.east_km) * de) / length_sq
     along = min(max(along, 0.0), 1.0)
     return a.t_s + along * (b.t_s - a.t_s)
-
-
-def segment_distance_km(mission: MissionInForce, north_km: float, east_km: float) -> float:
-    """Return the distance of a point from the mission's waypoint polyline."""
-    best = math.inf
-    points = [(w.north_km, w.east_km) for w in mission.waypoints]
-    for (an, ae), (bn, be) in itertools.pairwise(points):
-        dn, de = bn - an, be - ae
-        length_sq = dn * dn + de * de
-        t = 0.0 if length_sq == 0 else ((north_km - an) * dn + (east_km - ae) * de) / length_sq
-        t = min(max(t, 0.0), 1.0)
-        best = min(best, math.hypot(an + t * dn - north_km, ae + t * de - east_km))
-    return best

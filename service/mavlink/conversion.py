@@ -130,6 +130,14 @@ class Waypoint:
     route_point: str | None = None
 
 
+def waypoint_seqs(items: list[MissionItem], profile: Profile) -> list[int]:
+    """Return the seq of each waypoint's NAV_WAYPOINT, in order (not ArduPilot's home slot)."""
+    return [
+        it.seq for it in items
+        if it.command == MAV_CMD_NAV_WAYPOINT and not (profile == "ardupilot" and it.seq == 0)
+    ]  # fmt: skip
+
+
 @dataclass
 class MissionConversion:
     """The items for one profile, the waypoints behind them and how the polyline scores."""
@@ -153,11 +161,7 @@ class MissionConversion:
 
     def route_point_items(self) -> dict[str, int]:
         """Return the NAV_WAYPOINT seq of each route point, by name (a leg runs between two)."""
-        home_slot = self.options.profile == "ardupilot"
-        navs = [
-            it.seq for it in self.items
-            if it.command == MAV_CMD_NAV_WAYPOINT and not (home_slot and it.seq == 0)
-        ]  # fmt: skip
+        navs = waypoint_seqs(self.items, self.options.profile)
         return {w.route_point: seq for w, seq in zip(self.waypoints, navs, strict=True)
                 if w.route_point is not None}  # fmt: skip
 

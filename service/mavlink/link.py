@@ -137,8 +137,8 @@ class MavlinkLink:
         self.target_system = 0
         self.target_component = 0
         self.last_heard = -math.inf
-        #: Called with every message heard from the target, whoever is receiving (a live
-        #: mission records telemetry through a mission upload on the same link).
+        #: Called with every message heard from the target, whoever is receiving (the state
+        #: watcher folds telemetry in through a mission upload on the same link).
         self.on_message: Callable[[Any], None] | None = None
         self._heartbeat = heartbeat
         self._closed = threading.Event()

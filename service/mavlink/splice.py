@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Protocol
 
-from service.mavlink.conversion import MissionConversion, Waypoint
-from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MissionItem, Profile
+from service.mavlink.conversion import MissionConversion, Waypoint, waypoint_seqs
+from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MissionItem, Profile
 
 
 class SpliceError(ValueError):
@@ -74,14 +74,6 @@ class SplicedMission:
         return current_seq > self.handover_seq
 
 
-def _waypoint_seqs(items: list[MissionItem], profile: Profile) -> list[int]:
-    """Seq of each waypoint's NAV_WAYPOINT (not ArduPilot's home slot)."""
-    return [
-        it.seq for it in items
-        if it.command == MAV_CMD_NAV_WAYPOINT and not (profile == "ardupilot" and it.seq == 0)
-    ]  # fmt: skip
-
-
 def splice_mission(
     in_force: MissionInForce, remainder: MissionConversion, handover_time_s: float
 ) -> SplicedMission:
@@ -102,7 +94,7 @@ def splice_mission(
         For a handover before the in-force mission's first waypoint or after its last.
     """
     profile = remainder.options.profile
-    seqs = _waypoint_seqs(in_force.items, profile)
+    seqs = waypoint_seqs(in_force.items, profile)
     times = [w.t_s for w in in_force.waypoints]
     if not times[0] < handover_time_s < times[-1]:
         raise SpliceError(
@@ -112,7 +104,7 @@ def splice_mission(
     # The segment m -> m + 1 the handover lies on.
     m = max(i for i, t in enumerate(times) if t <= handover_time_s)
     kept = [replace(it, current=0) for it in in_force.items[: seqs[m + 1]]]
-    first = _waypoint_seqs(remainder.items, profile)[0]
+    first = waypoint_seqs(remainder.items, profile)[0]
     if any(it.command == MAV_CMD_NAV_TAKEOFF for it in remainder.items[:first]):
         raise SpliceError("remainder: got a take-off, expected a remainder flown in the air")
     tail = [

@@ -8,7 +8,7 @@ vehicle type the HEARTBEAT names (``mavutil.mode_string_v10``), not from a list 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -142,6 +142,11 @@ class VehicleStateWatcher:
         A vehicle silent this long ends the watch with :class:`LinkTimeoutError`.
     heartbeat
         The HEARTBEAT the link was opened on, folded in first (mode and armed from the start).
+    on_state
+        Called with each message and the state it made, after it is folded in.
+
+    Every message heard on the link is folded in through the link's tap, whoever receives it:
+    a mission upload on the same link keeps the state current.
     """
 
     def __init__(
@@ -150,10 +155,13 @@ class VehicleStateWatcher:
         rate_hz: float = 4.0,
         silent_timeout_s: float = 5.0,
         heartbeat: Any = None,
+        on_state: Callable[[Any, VehicleState], None] | None = None,
     ) -> None:
         self.link = link
         self.silent_timeout_s = silent_timeout_s
         self.state = VehicleState() if heartbeat is None else VehicleState().updated(heartbeat)
+        self._on_state = on_state
+        link.on_message = self._fold
         if rate_hz > 0:
             self._request_streams(rate_hz)
 
@@ -168,6 +176,11 @@ class VehicleStateWatcher:
                 message_id, 1e6 / rate_hz, 0, 0, 0, 0, 0,
             )  # fmt: skip
 
+    def _fold(self, msg: Any) -> None:
+        self.state = self.state.updated(msg)
+        if self._on_state is not None:
+            self._on_state(msg, self.state)
+
     def poll(self, duration_s: float) -> VehicleState:
         """Fold in whatever arrives for ``duration_s`` and return the snapshot at its end.
 
@@ -179,7 +192,7 @@ class VehicleStateWatcher:
         deadline = time.monotonic() + duration_s
         while (remaining := deadline - time.monotonic()) > 0:
             try:
-                self.state = self.state.updated(self.link.recv(STATE_MESSAGES, remaining))
+                self.link.recv(STATE_MESSAGES, remaining)  # folded in by the tap
             except LinkTimeoutError:
                 pass
         age_s = self.link.silent_for_s()

@@ -276,9 +276,12 @@ class MissionServer:
                 return
             expected = len(upload.items)
             if seq != expected or mission_type != upload.mission_type:
+                # ArduPilot NACKs an item out of sequence, PX4 ignores it; neither re-requests
+                # (the re-request timer does). A re-request here answered every duplicate with
+                # a request, and the ground station's answer to that with a duplicate: one
+                # early re-send doubled the rest of the upload (92 s for 230 items, seen in CI).
                 if self.autopilot == "ardupilot":
                     self._ack(msg, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)
-                self._request(msg, expected)  # and carry on
                 return
             item = self._item_from(msg)
             problem = self._rejection(item, mission_type)

@@ -22,7 +22,7 @@ from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
 from service.mavlink.files import to_wpl
 from service.mavlink.items import MissionItem, read_back, straight_line_items
-from service.mavlink.link import MavlinkLink, signing_key
+from service.mavlink.link import Heartbeat, MavlinkError, MavlinkLink, signing_key
 from service.mavlink.protocol import (
     MissionClient,
     MissionRejectedError,
@@ -309,3 +309,75 @@ def test_the_item_timeout_follows_the_measured_round_trip_within_the_spec() -> N
     assert floor.item_timeout_s == 0.01
     with pytest.raises(ValueError, match=r"min_item_s: got 0\.5"):
         ProtocolTimeouts(min_item_s=0.5)
+
+
+class _ReRequestingVehicle:
+    """A vehicle that re-requests the awaited item on any item out of sequence (PX4 before
+    1.12 did), and answers the request after item ``slow_seq`` only after ``delay_s``."""
+
+    def __init__(self, port: int, slow_seq: int, delay_s: float) -> None:
+        self.link = MavlinkLink(
+            f"udpin:127.0.0.1:{port}", source_system=1, source_component=1,
+            heartbeat=Heartbeat(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_PX4),
+        )  # fmt: skip
+        self.slow_seq, self.delay_s = slow_seq, delay_s
+        self.items_received = 0
+        self.mission: list[MissionItem] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+
+    def _serve(self) -> None:
+        count, slowed = 0, False
+        while not self._stop.is_set():
+            try:
+                msg = self.link.recv(("MISSION_COUNT", "MISSION_ITEM_INT"), 0.05)
+            except MavlinkError:
+                continue
+            peer = (msg.get_srcSystem(), msg.get_srcComponent())
+            if msg.get_type() == "MISSION_COUNT":
+                count, self.mission = int(msg.count), []
+                self.link.send("mission_request_int", *peer, 0, 0)
+                continue
+            self.items_received += 1
+            expected = len(self.mission)
+            if int(msg.seq) == expected:
+                self.mission.append(MissionItem.of(msg))
+                if expected == self.slow_seq and not slowed:
+                    slowed = True
+                    time.sleep(self.delay_s)  # the client re-sends the item meanwhile
+                expected += 1
+            if expected == count:
+                self.link.send("mission_ack", *peer, mavlink.MAV_MISSION_ACCEPTED, 0)
+            else:
+                self.link.send("mission_request_int", *peer, expected, 0)
+
+    def __enter__(self) -> _ReRequestingVehicle:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.link.close()
+
+
+def test_a_vehicle_that_re_requests_on_duplicates_gets_each_item_about_once() -> None:
+    """One late request makes the client re-send an item; each copy then draws a request.
+
+    Answering every such request again sent every later item once per copy (seen against our
+    own mock, which re-requested like this: 92 s for 230 items in CI); a request for an item
+    sent within the spec's 250 ms is not answered again.
+    """
+    items = waypoints(60)
+    port = free_udp_port()
+    with (
+        _ReRequestingVehicle(port, slow_seq=5, delay_s=0.4) as vehicle,
+        MavlinkLink(f"udpout:127.0.0.1:{port}") as link,
+    ):
+        link.wait_heartbeat(5.0)
+        report = MissionClient(link).upload(items)
+        time.sleep(0.3)  # anything still in flight reaches the vehicle
+    assert vehicle.mission == items
+    assert report.resends >= 1  # the late request did make the client re-send
+    extra = vehicle.items_received - len(items)
+    assert extra <= report.resends + 2, (extra, report.resends, report.duplicate_requests)

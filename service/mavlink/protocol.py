@@ -268,6 +268,12 @@ class MissionClient:
         )
         last()
         served: set[int] = set()
+        sent_at_s: dict[int, float] = {}  # the last send of each item, re-sends included
+
+        def send_item(item: MissionItem) -> None:
+            self._send_item(item)
+            sent_at_s[item.seq] = time.monotonic()
+
         awaited = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
         wait_s, spec_s = self.timeouts.reply_s, self.timeouts.reply_s
         sent_at, last_seq = time.monotonic(), None  # the count's answer is not a round trip
@@ -306,9 +312,19 @@ class MissionClient:
                 raise MissionProtocolError(f"upload: vehicle requested item {seq} of {count}")
             if seq in served:
                 report.duplicate_requests += 1
+                if time.monotonic() - sent_at_s[seq] < self.timeouts.item_s:
+                    # Sent within the vehicle's shortest re-request time: the item is on its
+                    # way and this request crossed it, or echoes a re-send (a vehicle that
+                    # re-requests on a duplicate). Answering it again would send every later
+                    # item twice; a lost item is re-sent by our own timer.
+                    report.log.append(f"request for item {seq} again, just sent: not re-sent")
+                    # Our re-send timer still counts from the last send of the item in flight.
+                    in_flight_s = time.monotonic() - max(sent_at_s.values())
+                    wait_s = max(self.timer.item_timeout_s - in_flight_s, 1e-3)
+                    continue
             served.add(seq)
             item = items[seq]
-            last = partial(self._send_item, item)
+            last = partial(send_item, item)
             last()
             sent_at, last_seq = time.monotonic(), seq
             wait_s, spec_s = self.timer.item_timeout_s, self.timeouts.item_s

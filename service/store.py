@@ -58,6 +58,51 @@ class UploadRecord:
     error: str | None = None
 
 
+LiveStatus = Literal[
+    "starting", "flying", "reconnecting", "complete", "stopped", "failed", "diverged"
+]
+#: A live mission in one of these states has a thread following its vehicle (or will, after a
+#: restart); the others are over and keep only their record.
+ACTIVE_LIVE_STATUSES: frozenset[str] = frozenset({"starting", "flying", "reconnecting"})
+
+
+@dataclass
+class LiveMissionRecord:
+    """One live mission: a vehicle flying a plan, followed and re-planned by the service.
+
+    ``plan`` is the plan in force, ``in_force`` the items and waypoints the vehicle holds for it
+    (None until the first upload was verified), ``state`` the last telemetry summary.
+    """
+
+    id: str
+    job_id: str
+    status: LiveStatus
+    request: dict[str, Any]
+    created_at: float
+    plan: dict[str, Any]
+    in_force: dict[str, Any] | None = None
+    state: dict[str, Any] = field(default_factory=dict)
+    finished_at: float | None = None
+    error: str | None = None
+
+
+@dataclass
+class LiveUpdateRecord:
+    """One threat or route update of a live mission, and what its re-plan came to."""
+
+    id: str
+    mission_id: str
+    status: str
+    body: dict[str, Any]
+    created_at: float
+    record: dict[str, Any] | None = None
+
+
+#: One flown position: (time.time(), plan time s, north km, east km, v north km/s, v east km/s,
+#: current item, the vehicle's clock s or None).
+FlownRow = tuple[float, float, float, float, float, float, int, float | None]
+
+
 class Store(Protocol):
     """What the service needs from persistence."""
 
@@ -84,6 +129,35 @@ class Store(Protocol):
 
     def uploads_of(self, job_id: str) -> list[UploadRecord]:
         """Return a job's uploads, oldest first."""
+
+    def create_live_mission(
+        self, job_id: str, request: dict[str, Any], plan: dict[str, Any]
+    ) -> LiveMissionRecord:
+        """Persist a new live mission (status ``starting``)."""
+
+    def get_live_mission(self, mission_id: str) -> LiveMissionRecord | None:
+        """Return a live mission, or None."""
+
+    def update_live_mission(self, mission_id: str, **fields: Any) -> None:
+        """Change some fields of a live mission."""
+
+    def live_missions_with_status(self, *statuses: str) -> list[LiveMissionRecord]:
+        """Return the live missions in these states, oldest first."""
+
+    def create_live_update(self, mission_id: str, body: dict[str, Any]) -> LiveUpdateRecord:
+        """Persist a new update of a live mission (status ``queued``)."""
+
+    def update_live_update(self, update_id: str, **fields: Any) -> None:
+        """Change some fields of an update."""
+
+    def live_updates_of(self, mission_id: str) -> list[LiveUpdateRecord]:
+        """Return a live mission's updates, oldest first."""
+
+    def append_flown(self, mission_id: str, rows: list[FlownRow]) -> None:
+        """Append flown positions to a live mission's track."""
+
+    def flown_of(self, mission_id: str) -> list[FlownRow]:
+        """Return a live mission's flown positions, in the order heard."""
 
     def recover(self) -> tuple[list[str], list[str]]:
         """Handle what a dead process left running: return (re-queued, failed) job ids."""
@@ -116,13 +190,50 @@ CREATE TABLE IF NOT EXISTS uploads (
 );
 CREATE INDEX IF NOT EXISTS uploads_job ON uploads(job_id, created_at);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS live_missions (
+    id TEXT PRIMARY KEY,
+    job_id TEXT NOT NULL REFERENCES jobs(id),
+    status TEXT NOT NULL,
+    request TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    plan TEXT NOT NULL,
+    in_force TEXT,
+    state TEXT NOT NULL DEFAULT '{}',
+    finished_at REAL,
+    error TEXT
+);
+CREATE INDEX IF NOT EXISTS live_missions_status ON live_missions(status, created_at);
+CREATE TABLE IF NOT EXISTS live_updates (
+    id TEXT PRIMARY KEY,
+    mission_id TEXT NOT NULL REFERENCES live_missions(id),
+    status TEXT NOT NULL,
+    body TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    record TEXT
+);
+CREATE INDEX IF NOT EXISTS live_updates_mission ON live_updates(mission_id, created_at);
+CREATE TABLE IF NOT EXISTS live_flown (
+    mission_id TEXT NOT NULL REFERENCES live_missions(id),
+    n INTEGER NOT NULL,
+    time REAL NOT NULL,
+    plan_time_s REAL NOT NULL,
+    north_km REAL NOT NULL,
+    east_km REAL NOT NULL,
+    velocity_north_km_s REAL NOT NULL,
+    velocity_east_km_s REAL NOT NULL,
+    current_seq INTEGER NOT NULL,
+    vehicle_time_s REAL,
+    PRIMARY KEY (mission_id, n)
+);
 """
 #: PRAGMA user_version of the schema above. 1: before the version was kept (no meta table, no
-#: solver_output); each step of :data:`_MIGRATIONS` takes a store one version up.
-SCHEMA_VERSION = 2
+#: solver_output); 2: before live missions (their tables are new, made by the schema itself);
+#: each step of :data:`_MIGRATIONS` takes a store one version up.
+SCHEMA_VERSION = 3
 _MIGRATIONS = {
     1: "ALTER TABLE jobs ADD COLUMN solver_output TEXT;"
     "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);",
+    2: "",
 }
 #: Beside the database: the id of the store this data directory holds. A marker without its
 #: database (deleted, emptied) means the store was lost, not that this is a first start.
@@ -133,11 +244,16 @@ class StoreIntegrityError(RuntimeError):
     """The store on disk is missing, emptied, damaged, foreign or from a newer lowobs."""
 
 
-_JSON_FIELDS = {"scenario", "progress", "result", "request", "outcome"}
+_JSON_FIELDS = {
+    "scenario", "progress", "result", "request", "outcome", "plan", "in_force", "state", "body",
+    "record",
+}  # fmt: skip
 _COLUMNS = {
     "jobs": {"status", "scenario", "attempts", "started_at", "finished_at", "progress", "result",
              "error", "solver_output"},
     "uploads": {"status", "request", "finished_at", "outcome", "error"},
+    "live_missions": {"status", "plan", "in_force", "state", "finished_at", "error"},
+    "live_updates": {"status", "record"},
 }  # fmt: skip
 
 
@@ -304,6 +420,92 @@ class SQLiteStore:
         """Return a job's uploads, oldest first."""
         rows = self._query("SELECT * FROM uploads WHERE job_id = ? ORDER BY created_at", job_id)
         return [UploadRecord(**row) for row in rows]
+
+    def create_live_mission(
+        self, job_id: str, request: dict[str, Any], plan: dict[str, Any]
+    ) -> LiveMissionRecord:
+        """Persist a new live mission (status ``starting``; on disk before this returns)."""
+        mission = LiveMissionRecord(
+            uuid.uuid4().hex, job_id, "starting", request, time.time(), plan
+        )
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO live_missions (id, job_id, status, request, created_at, plan) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
+                (mission.id, job_id, mission.status, json.dumps(request), mission.created_at,
+                 json.dumps(plan)),
+            )  # fmt: skip
+        return mission
+
+    def get_live_mission(self, mission_id: str) -> LiveMissionRecord | None:
+        """Return a live mission, or None."""
+        rows = self._query("SELECT * FROM live_missions WHERE id = ?", mission_id)
+        return LiveMissionRecord(**rows[0]) if rows else None
+
+    def update_live_mission(self, mission_id: str, **fields: Any) -> None:
+        """Change some fields of a live mission."""
+        self._update("live_missions", mission_id, fields)
+
+    def live_missions_with_status(self, *statuses: str) -> list[LiveMissionRecord]:
+        """Return the live missions in these states, oldest first."""
+        marks = ", ".join("?" for _ in statuses)
+        rows = self._query(
+            f"SELECT * FROM live_missions WHERE status IN ({marks}) ORDER BY created_at",
+            *statuses,
+        )
+        return [LiveMissionRecord(**row) for row in rows]
+
+    def create_live_update(self, mission_id: str, body: dict[str, Any]) -> LiveUpdateRecord:
+        """Persist a new update (status ``queued``; on disk before this returns)."""
+        update = LiveUpdateRecord(uuid.uuid4().hex, mission_id, "queued", body, time.time())
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO live_updates (id, mission_id, status, body, created_at) "
+                "VALUES (?, ?, ?, ?, ?)",
+                (update.id, mission_id, update.status, json.dumps(body), update.created_at),
+            )
+        return update
+
+    def update_live_update(self, update_id: str, **fields: Any) -> None:
+        """Change some fields of an update."""
+        self._update("live_updates", update_id, fields)
+
+    def live_updates_of(self, mission_id: str) -> list[LiveUpdateRecord]:
+        """Return a live mission's updates, oldest first."""
+        rows = self._query(
+            "SELECT * FROM live_updates WHERE mission_id = ? ORDER BY created_at", mission_id
+        )
+        return [LiveUpdateRecord(**row) for row in rows]
+
+    def append_flown(self, mission_id: str, rows: list[FlownRow]) -> None:
+        """Append flown positions to a live mission's track (numbered after the last one)."""
+        if not rows:
+            return
+        with self._lock:
+            (last,) = self._db.execute(
+                "SELECT COALESCE(MAX(n), -1) FROM live_flown WHERE mission_id = ?", (mission_id,)
+            ).fetchone()
+            self._db.execute("BEGIN")  # one transaction (one sync to disk) per batch
+            try:
+                self._db.executemany(
+                    "INSERT INTO live_flown VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    [(mission_id, last + 1 + i, *row) for i, row in enumerate(rows)],
+                )
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+
+    def flown_of(self, mission_id: str) -> list[FlownRow]:
+        """Return a live mission's flown positions, in the order heard."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT time, plan_time_s, north_km, east_km, velocity_north_km_s, "
+                "velocity_east_km_s, current_seq, vehicle_time_s FROM live_flown "
+                "WHERE mission_id = ? ORDER BY n",
+                (mission_id,),
+            ).fetchall()
+        return [tuple(row) for row in rows]
 
     def recover(self) -> tuple[list[str], list[str]]:
         """Re-queue jobs a dead process left running (once), fail them after that.

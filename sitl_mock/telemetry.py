@@ -4,7 +4,8 @@ ATTITUDE 10 Hz, GLOBAL_POSITION_INT 5 Hz, VFR_HUD 2 Hz and MISSION_CURRENT 1 Hz 
 before that MISSION_CURRENT 1 Hz while it holds a mission; the wind estimate at 1 Hz throughout
 (ArduPilot's WIND, PX4's WIND_COV). (HEARTBEAT at 1 Hz is the link's.) The rates and
 ``time_boot_ms`` run on the vehicle's clock, as on ArduPilot SITL with ``--speedup``: a mock at
-time scale 40 sends 200 GLOBAL_POSITION_INT a wall second, 5 per second of its flight.
+time scale 40 sends 200 GLOBAL_POSITION_INT a wall second, 5 per second of its flight, and
+``time_boot_ms`` is its simulation's time (the vehicle's :meth:`clock_s`).
 """
 
 from __future__ import annotations
@@ -43,9 +44,13 @@ class Telemetry:
         geodetic: Callable[[], tuple[float, float, float] | None],
         autopilot: Autopilot = "ardupilot",
         time_scale: float = 1.0,
+        clock_s: Callable[[], float] | None = None,
     ) -> None:
         self.link, self.model, self.state, self.geodetic = link, model, state, geodetic
         self.autopilot, self.time_scale = autopilot, time_scale
+        boot = time.monotonic()
+        #: The vehicle's clock (s since boot) for ``time_boot_ms``; else wall time scaled.
+        self.clock_s = clock_s or (lambda: (time.monotonic() - boot) * time_scale)
 
     def send_wind(self) -> None:
         """Send the wind estimate as the autopilot does: WIND (blowing from) or WIND_COV."""
@@ -65,12 +70,10 @@ class Telemetry:
     def run(self, stop: threading.Event) -> None:
         """Publish every :data:`TICK_S` of the vehicle's clock until ``stop`` is set."""
         tick = 0
-        boot = time.monotonic()
         while not stop.wait(TICK_S / self.time_scale):
             tick += 1
-            vehicle_s = (time.monotonic() - boot) * self.time_scale
             try:
-                self.publish(tick, int(vehicle_s * 1000) & 0xFFFFFFFF)
+                self.publish(tick, int(self.clock_s() * 1000) & 0xFFFFFFFF)
             except OSError:
                 pass  # udpin before the peer is known
 

@@ -144,8 +144,15 @@ class MockVehicle:
             cfg.cruise_speed_m_s,
             (cfg.wind_north_m_s, cfg.wind_east_m_s),
         )
+        self._clock_s = 0.0
         self.telemetry = Telemetry(
-            self.link, self.model, self.state, self._geodetic, cfg.autopilot, cfg.time_scale
+            self.link,
+            self.model,
+            self.state,
+            self._geodetic,
+            cfg.autopilot,
+            cfg.time_scale,
+            self.clock_s,
         )
         #: The airspeed commanded (DO_CHANGE_SPEED type 0) and the ground-speed floor (type 1).
         self._target_airspeed_m_s = cfg.cruise_speed_m_s
@@ -445,17 +452,32 @@ class MockVehicle:
             time.sleep(0.05)
         return self.finished
 
+    def clock_s(self) -> float:
+        """Return the vehicle's clock: s since boot, on its simulation's time (``time_boot_ms``).
+
+        In flight it advances with the simulated steps, not with the wall time scaled: when the
+        simulation falls behind its time scale (a loaded machine), the clock falls behind with
+        it, as ArduPilot SITL's does, and stays the time the flight was flown on.
+        """
+        return self._clock_s
+
     def _fly(self) -> None:
         cfg = self.config
         next_record = 0.0
         wall_step = cfg.sim_step_s / cfg.time_scale
+        wall = time.monotonic()
         while not self._stop.is_set():
             if not self.state.flying:
                 self._stop.wait(0.02)
+                now = time.monotonic()
+                self._clock_s += (now - wall) * cfg.time_scale
+                wall = now
                 next_record = 0.0
                 continue
             started = time.monotonic()
             self._step(cfg.sim_step_s)
+            self._clock_s += cfg.sim_step_s
+            wall = time.monotonic()
             if self.model.sim_time_s + 1e-9 >= next_record:
                 self._record()
                 next_record += 1.0

@@ -6,8 +6,10 @@ import asyncio
 import os
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -183,3 +185,64 @@ class InProcessClient:
 
 #: An Authorization header that carries no token: overrides a client's default one.
 NO_AUTH = {"Authorization": ""}
+
+
+TOKEN = "test-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def free_tcp_port() -> int:
+    """Return a TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+@contextmanager
+def served(
+    data_dir: Path, allowlist: str = "", args: tuple[str, ...] = (), **env: str
+) -> Iterator[httpx.Client]:
+    """Run ``lowobs serve`` in a subprocess until the block ends (SIGTERM, then wait)."""
+    port = free_tcp_port()
+    environment = {
+        **os.environ, "LOWOBS_API_TOKEN": TOKEN, "LOWOBS_DATA_DIR": str(data_dir),
+        "LOWOBS_UPLOAD_ALLOWLIST": allowlist, "LOWOBS_WORKERS": "2", **env,
+    }  # fmt: skip
+    # The log goes to a file: a pipe nobody reads fills up and blocks the server (seen).
+    log = (data_dir / f"serve-{port}.log").open("w")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "serve", "--port", str(port), *args],
+        env=environment, stdout=log, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0, headers=AUTH)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if client.get("/readyz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert proc.poll() is None, (data_dir / f"serve-{port}.log").read_text()
+            time.sleep(0.2)
+        else:
+            raise AssertionError("the service did not become ready in 60 s")
+        client.headers["X-Test-Pid"] = str(proc.pid)
+        yield client
+    finally:
+        client.close()
+        stop_process(proc, timeout_s=20)
+        log.close()
+
+
+def poll_status(
+    client: httpx.Client, path: str, until: set[str], timeout_s: float
+) -> dict[str, Any]:
+    """GET ``path`` until its ``status`` is one of ``until`` or ``timeout_s`` passed."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        body: dict[str, Any] = client.get(path).json()
+        if body["status"] in until or time.monotonic() > deadline:
+            return body
+        time.sleep(0.2)

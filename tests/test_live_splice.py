@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 import shapely
 
+from planner.document import PlanDocument
 from planner.evaluation import score_track
 from planner.handover import point_beside
 from planner.mission import MissionPlan
 from service.cli import main
-from service.live.fly import UpdateSchedule, fly
+from service.live.fly import FlightReport, UpdateSchedule, fly
 from service.live.mission import HandoverLead
 from service.mavlink.upload import UploadRequest
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
@@ -37,6 +38,17 @@ LEAD_S = 400.0
 POPUP_AT_S = 500.0
 
 
+def _fly_on_the_mock(plan: PlanDocument, schedule: UpdateSchedule, until_s: float) -> FlightReport:
+    """Fly ``plan`` on a mock ArduPilot at :data:`TIME_SCALE` over UDP, applying ``schedule``."""
+    port = free_udp_port()
+    config = VehicleConfig(autopilot="ardupilot", time_scale=TIME_SCALE)
+    with MockVehicle(f"udpin:127.0.0.1:{port}", config):
+        return fly(
+            plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, until_s=until_s,
+            lead=HandoverLead(floor_s=LEAD_S),
+        )  # fmt: skip
+
+
 def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     fig9_plan: MissionPlan,
 ) -> None:
@@ -46,13 +58,7 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
         {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
             "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
     )  # fmt: skip
-    port = free_udp_port()
-    config = VehicleConfig(autopilot="ardupilot", time_scale=TIME_SCALE)
-    with MockVehicle(f"udpin:127.0.0.1:{port}", config):
-        report = fly(
-            plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, until_s=1350.0,
-            lead=HandoverLead(floor_s=LEAD_S),
-        )  # fmt: skip
+    report = _fly_on_the_mock(plan, schedule, until_s=1350.0)
     [record] = report.records
     assert record.outcome == "spliced", record.line()
     assert record.handover_time_s is not None and record.plan_time_s is not None
@@ -78,6 +84,45 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     print(
         f"{record.line()}; R4 exposure flown {flown_exposure:.1f} against {old_exposure:.1f} "
         "without the re-plan"
+    )
+
+
+def test_a_radar_removed_and_a_waypoint_moved_ahead_are_flown(fig9_plan: MissionPlan) -> None:
+    """Two updates in one flight: R2 (guarding T2) destroyed at 1000 s, W3 moved at 1450 s.
+
+    Without R2 the leg to T2 flies straighter: the vehicle reaches T2 earlier than the plan it
+    took off with (measured on its own clock). W3 moved 15 km and 15 km: the flown track passes
+    it within the plan's final radius.
+    """
+    plan = fig9_plan.to_document()
+    moved_w3 = (185.0, -55.0)
+    schedule = UpdateSchedule.model_validate({"updates": [
+        {"at_s": 1000.0, "id": "no-R2", "update": {"remove_radars": ["R2"]}},
+        {"at_s": 1450.0, "id": "W3", "update": {"move_waypoints": [
+            {"name": "W3", "north_km": moved_w3[0], "east_km": moved_w3[1]}]}},
+    ]})  # fmt: skip
+    report = _fly_on_the_mock(plan, schedule, until_s=2150.0)
+    removed, moved = report.records
+    assert removed.outcome == "spliced" and moved.outcome == "spliced", (
+        removed.line(), moved.line(),
+    )  # fmt: skip
+    assert removed.remainder_cost is not None and removed.old_remainder_cost is not None
+    assert removed.remainder_cost < removed.old_remainder_cost
+    assert report.track is not None
+    track = report.track
+    # T2 reached earlier than planned at take-off (1795 s).
+    t2 = next(p for p in plan.scenario.route if p.name == "T2")
+    d_t2 = np.hypot(track.north_km - t2.north_km, track.east_km - t2.east_km)
+    planned_t2_s = float(plan.legs[3].samples.t_s[-1])
+    flown_t2_s = float(track.t_s[int(np.argmin(d_t2))])
+    assert d_t2.min() < 0.5 and flown_t2_s < planned_t2_s - 20.0, (flown_t2_s, planned_t2_s)
+    # The moved W3 is reached.
+    reach_km = plan.scenario.solver.final_radius_km
+    d_w3 = np.hypot(track.north_km - moved_w3[0], track.east_km - moved_w3[1])
+    assert d_w3.min() <= reach_km + 0.1, (d_w3.min(), reach_km)
+    print(
+        f"{removed.line()}\n{moved.line()}\nT2 flown at {flown_t2_s:.0f} s against "
+        f"{planned_t2_s:.0f} s planned before; W3 passed at {d_w3.min() * 1000:.0f} m"
     )
 
 

@@ -9,73 +9,13 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
-import httpx
 import pytest
 
 from planner.scenario import load_scenario
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import NO_AUTH, free_udp_port, stop_process
-
-TOKEN = "test-token-0123456789"
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
-@contextmanager
-def served(
-    data_dir: Path, allowlist: str = "", args: tuple[str, ...] = (), **env: str
-) -> Iterator[httpx.Client]:
-    """Run ``lowobs serve`` in a subprocess until the block ends (SIGTERM, then wait)."""
-    port = _free_tcp_port()
-    environment = {
-        **os.environ, "LOWOBS_API_TOKEN": TOKEN, "LOWOBS_DATA_DIR": str(data_dir),
-        "LOWOBS_UPLOAD_ALLOWLIST": allowlist, "LOWOBS_WORKERS": "2", **env,
-    }  # fmt: skip
-    # The log goes to a file: a pipe nobody reads fills up and blocks the server (seen).
-    log = (data_dir / f"serve-{port}.log").open("w")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--port", str(port), *args],
-        env=environment, stdout=log, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0, headers=AUTH)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if client.get("/readyz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert proc.poll() is None, (data_dir / f"serve-{port}.log").read_text()
-            time.sleep(0.2)
-        else:
-            raise AssertionError("the service did not become ready in 60 s")
-        client.headers["X-Test-Pid"] = str(proc.pid)
-        yield client
-    finally:
-        client.close()
-        stop_process(proc, timeout_s=20)
-        log.close()
-
-
-def _poll(client: httpx.Client, path: str, until: set[str], timeout_s: float) -> dict[str, Any]:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        body: dict[str, Any] = client.get(path).json()
-        if body["status"] in until or time.monotonic() > deadline:
-            return body
-        time.sleep(0.2)
+from tests.conftest import AUTH, NO_AUTH, TOKEN, free_udp_port, poll_status, served
 
 
 def test_plan_upload_fly_and_history_survive_a_restart(tmp_path: Path) -> None:
@@ -88,7 +28,7 @@ def test_plan_upload_fly_and_history_survive_a_restart(tmp_path: Path) -> None:
             assert created.status_code == 202
             job_id = created.json()["id"]
             assert created.headers["Location"] == f"/v1/plans/{job_id}"
-            job = _poll(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
+            job = poll_status(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
             assert job["status"] == "succeeded", job
             assert job["progress"]["legs_done"] == job["progress"]["legs"] == 7  # 6 + to loiter
             metrics = job["result"]["metrics"]
@@ -109,7 +49,7 @@ def test_plan_upload_fly_and_history_survive_a_restart(tmp_path: Path) -> None:
             )  # fmt: skip
             assert started.status_code == 202
             upload_id = started.json()["id"]
-            upload = _poll(
+            upload = poll_status(
                 client, f"/v1/plans/{job_id}/uploads/{upload_id}", {"succeeded", "failed"}, 60
             )
             assert upload["status"] == "succeeded", upload
@@ -129,11 +69,11 @@ def test_a_job_survives_the_server_being_killed(tmp_path: Path) -> None:
     scenario = load_scenario("fig9").model_dump(mode="json")
     with served(tmp_path) as client:
         job_id = client.post("/v1/plans", json=scenario, headers=AUTH).json()["id"]
-        _poll(client, f"/v1/plans/{job_id}", {"running"}, 30)
+        poll_status(client, f"/v1/plans/{job_id}", {"running"}, 30)
         os.kill(int(client.headers["X-Test-Pid"]), signal.SIGKILL)
         time.sleep(0.5)
     with served(tmp_path) as client:
-        job = _poll(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
+        job = poll_status(client, f"/v1/plans/{job_id}", {"succeeded", "failed"}, 120)
         assert job["status"] == "succeeded"
         assert job["attempts"] == 2  # the interrupted run and the one after the restart
 
@@ -164,7 +104,7 @@ def test_auth_allowlist_and_bad_input(tmp_path: Path) -> None:
         )  # fmt: skip
         assert big.status_code == 413
         job_id = client.post("/v1/plans", json=scenario, headers=AUTH).json()["id"]
-        _poll(client, f"/v1/plans/{job_id}", {"succeeded"}, 60)
+        poll_status(client, f"/v1/plans/{job_id}", {"succeeded"}, 60)
         # Off the allowlist: 403, and no socket: nothing listens on that port to notice, so the
         # upload history must stay empty (no upload job was even created).
         listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -201,9 +141,9 @@ def test_cancel_and_full_queue(tmp_path: Path) -> None:
         assert time.monotonic() - started < 2.0
         assert client.delete(f"/v1/plans/{second}", headers=AUTH).status_code == 200
         assert client.get(f"/v1/plans/{second}").json()["status"] == "cancelled"
-        _poll(client, f"/v1/plans/{first}", {"running"}, 30)
+        poll_status(client, f"/v1/plans/{first}", {"running"}, 30)
         client.delete(f"/v1/plans/{first}", headers=AUTH)
-        job = _poll(client, f"/v1/plans/{first}", {"cancelled", "failed", "succeeded"}, 40)
+        job = poll_status(client, f"/v1/plans/{first}", {"cancelled", "failed", "succeeded"}, 40)
         assert job["status"] == "cancelled"
 
 
@@ -242,14 +182,14 @@ def test_the_demo_vehicle_lets_a_new_user_plan_and_upload_at_once(tmp_path: Path
         assert f'"connection": "{connection}"' in banner and "/uploads" in banner
         job = client.post("/v1/plans", json=load_scenario("fig8").model_dump(), headers=AUTH)
         assert job.status_code == 202
-        done = _poll(client, job.headers["location"], {"succeeded", "failed"}, 120)
+        done = poll_status(client, job.headers["location"], {"succeeded", "failed"}, 120)
         assert done["status"] == "succeeded"
         upload = client.post(
             f"{job.headers['location']}/uploads", json={"connection": connection, "start": True},
             headers=AUTH,
         )  # fmt: skip
         assert upload.status_code == 202, upload.text
-        result = _poll(
+        result = poll_status(
             client, f"{job.headers['location']}/uploads/{upload.json()['id']}",
             {"succeeded", "failed"}, 60,
         )  # fmt: skip

@@ -19,8 +19,9 @@ from fastapi.responses import JSONResponse
 
 from service.api.deps import ServiceState, token_scope
 from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
-from service.api.routes import missions, operations, plans, scenarios, uploads, vehicle
+from service.api.routes import live, missions, operations, plans, scenarios, uploads, vehicle
 from service.jobs import PlanningPool, QueueFullError
+from service.live.manager import LiveMissions
 from service.mavlink.conversion import ConversionError
 from service.settings import Settings
 from service.store import STORE_ERRORS, SQLiteStore, Store
@@ -48,6 +49,7 @@ def create_app(
     upload_queue = UploadQueue(
         store, on_finish=lambda upload_id, status: metrics.uploads.labels(status).inc()
     )
+    live_missions = LiveMissions(store, settings.signing_key)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -57,7 +59,11 @@ def create_app(
         for job_id in failed:
             log.warning("job failed: interrupted too often", extra={"job_id": job_id})
         pool.start()
+        for mission_id in live_missions.recover():
+            log.warning("live mission taken up again after a restart",
+                        extra={"mission_id": mission_id})  # fmt: skip
         yield
+        live_missions.shutdown()
         pool.shutdown()
         upload_queue.shutdown()
 
@@ -67,7 +73,7 @@ def create_app(
         summary="Low-observable trajectory planning and MAVLink mission upload",
         lifespan=lifespan,
     )
-    app.state.lowobs = ServiceState(settings, store, pool, upload_queue, metrics)
+    app.state.lowobs = ServiceState(settings, store, pool, upload_queue, metrics, live_missions)
     app.add_middleware(
         BodySizeLimit, limit=settings.max_request_bytes, timeout_s=settings.request_body_timeout_s
     )
@@ -79,7 +85,7 @@ def create_app(
     app.middleware("http")(
         request_context(metrics, lambda authorization: token_scope(settings, authorization))
     )
-    for module in (plans, missions, uploads, vehicle, scenarios, operations):
+    for module in (plans, missions, uploads, live, vehicle, scenarios, operations):
         app.include_router(module.router)
 
     @app.exception_handler(ConversionError)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import secrets
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Protocol, Self, TypeVar
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -14,6 +14,7 @@ from pydantic import SecretStr
 from planner.document import PlanDocument
 from service.api.observability import Metrics
 from service.jobs import PlanningPool
+from service.live.manager import LiveMissions
 from service.mavlink.connection import Connection, ConnectionStringError, shown
 from service.settings import Settings
 from service.store import JobRecord, Store
@@ -58,6 +59,7 @@ class ServiceState:
     pool: PlanningPool
     uploads: UploadQueue
     metrics: Metrics
+    live: LiveMissions
 
 
 async def _state(request: Request) -> ServiceState:
@@ -84,6 +86,7 @@ StoreDep = Annotated[Store, Depends(_part("store"))]
 PoolDep = Annotated[PlanningPool, Depends(_part("pool"))]
 UploadsDep = Annotated[UploadQueue, Depends(_part("uploads"))]
 MetricsDep = Annotated[Metrics, Depends(_part("metrics"))]
+LiveDep = Annotated[LiveMissions, Depends(_part("live"))]
 
 _bearer = HTTPBearer(auto_error=False)
 
@@ -142,6 +145,23 @@ def require_allowed(connection: str, settings: Settings) -> str:
             403, f"connection: {shown(connection)} is not on LOWOBS_UPLOAD_ALLOWLIST"
         )
     return normal
+
+
+class _HasConnection(Protocol):
+    connection: str
+
+    def model_copy(self, *, update: dict[str, Any]) -> Self: ...
+
+
+_Body = TypeVar("_Body", bound=_HasConnection)
+
+
+def with_allowed_connection(body: _Body, settings: Settings) -> _Body:
+    """Return ``body`` with its ``connection`` in normal form, if on the allowlist (else 403).
+
+    What a request body naming a vehicle goes through first, before anything is looked up.
+    """
+    return body.model_copy(update={"connection": require_allowed(body.connection, settings)})
 
 
 async def _allowed_query(connection: str, settings: SettingsDep) -> str:

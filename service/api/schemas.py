@@ -11,7 +11,14 @@ from planner.evaluation import FlightMetrics
 from planner.scenario import Scenario, StrictModel
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.items import Profile
-from service.store import JobRecord, JobStatus, UploadRecord
+from service.store import (
+    JobRecord,
+    JobStatus,
+    LiveMissionRecord,
+    LiveStatus,
+    LiveUpdateRecord,
+    UploadRecord,
+)
 
 
 class JobCreated(StrictModel):
@@ -150,3 +157,79 @@ class ScenarioImportView(StrictModel):
 
     scenario: Scenario
     notes: list[str]
+
+
+class LiveMissionIn(StrictModel):
+    """Which succeeded plan to fly live on which vehicle."""
+
+    plan_id: Annotated[str, Field(min_length=1, max_length=100)]
+    connection: Annotated[str, Field(examples=["udpout:127.0.0.1:14550"])]
+    profile: Profile = "ardupilot"
+    tolerance_m: Annotated[float, Field(gt=0, le=10_000)] = 100.0
+    #: The shortest lead of a handover ahead of the vehicle (mission seconds).
+    lead_floor_s: Annotated[float, Field(ge=0, le=3600)] = 30.0
+
+
+class LiveUpdateView(StrictModel):
+    """One update of a live mission and what its re-plan came to (``record``, when applied)."""
+
+    id: str
+    status: str
+    body: dict[str, Any]
+    created_at: float
+    record: dict[str, Any] | None
+
+    @classmethod
+    def of(cls, update: LiveUpdateRecord) -> LiveUpdateView:
+        """Return the view of a stored update."""
+        return cls(
+            id=update.id, status=update.status, body=update.body,
+            created_at=update.created_at, record=update.record,
+        )  # fmt: skip
+
+
+class LiveMissionView(StrictModel):
+    """A live mission: status, the vehicle's state, every update and its re-plan, the plan."""
+
+    id: str
+    job_id: str
+    status: LiveStatus
+    request: dict[str, Any]
+    created_at: float
+    finished_at: float | None
+    error: str | None
+    #: Position, velocity, current item, mission time, the flown exposure so far, link health.
+    state: dict[str, Any]
+    items_in_force: int | None
+    updates: list[LiveUpdateView]
+    plan: PlanDocument | None = None
+
+    @classmethod
+    def of(
+        cls, mission: LiveMissionRecord, updates: list[LiveUpdateRecord], with_plan: bool,
+        state: dict[str, Any] | None = None,
+    ) -> LiveMissionView:  # fmt: skip
+        """Return the view of a stored live mission (the plan in force only when asked for).
+
+        ``state``: the state as of now, for a mission being followed (else the stored one).
+        """
+        return cls(
+            id=mission.id, job_id=mission.job_id, status=mission.status,
+            request=mission.request, created_at=mission.created_at,
+            finished_at=mission.finished_at, error=mission.error,
+            state=mission.state if state is None else state,
+            items_in_force=(
+                None if mission.in_force is None else len(mission.in_force["items"])
+            ),
+            updates=[LiveUpdateView.of(u) for u in updates],
+            plan=PlanDocument.model_validate(mission.plan) if with_plan else None,
+        )  # fmt: skip
+
+
+class UpdateAccepted(StrictModel):
+    """The answer to POST /v1/missions/{id}/updates: the update's id, queued for its re-plan."""
+
+    id: str
+    mission_id: str
+    status: str
+    location: str

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -22,6 +22,7 @@ from planner.track import TrackSamples
 from planner.updates import MissionUpdate
 from service.live.mission import HandoverLead, LiveMission, ReplanRecord
 from service.mavlink.conversion import ConversionOptions
+from service.mavlink.items import MissionItem
 from service.mavlink.link import MavlinkLink
 from service.mavlink.upload import UploadRequest, upload_plan
 from service.mavlink.vehicle_state import VehicleState
@@ -71,6 +72,8 @@ class FlightReport:
     flown: FlightMetrics | None
     #: The flown track on the plan's clock (what ``flown`` scores).
     track: TrackSamples | None = None
+    #: The mission in force at the end: what the vehicle holds (as uploaded).
+    items: list[MissionItem] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-able summary: every re-plan, the flown track's score."""
@@ -117,7 +120,7 @@ def fly(
                 until_s is not None and now >= until_s
             ):
                 break
-        report.plan = live.plan
+        report.plan, report.items = live.plan, list(live.in_force.items)
         report.track = live.flown_track()
         report.flown = score_track(report.track, live.plan.scenario)
     return report

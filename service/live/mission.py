@@ -117,6 +117,8 @@ class FlownPoint:
     velocity_north_km_s: float
     velocity_east_km_s: float
     current_seq: int
+    #: The vehicle's own clock (GLOBAL_POSITION_INT's time since boot), None where not sent.
+    vehicle_time_s: float | None = None
 
 
 class LiveMission:
@@ -168,6 +170,7 @@ class LiveMission:
                 time.monotonic(), t, float(north), float(east),
                 (state.velocity_north_m_s or 0.0) / 1000.0,
                 (state.velocity_east_m_s or 0.0) / 1000.0, state.current_seq,
+                state.time_boot_s,
             )
         )  # fmt: skip
 
@@ -224,9 +227,14 @@ class LiveMission:
         points = sorted((p for p in self.flown if p.plan_time_s >= since_s), key=lambda p: p.wall_s)
         if len(points) < 2:
             raise ValueError("flown: fewer than 2 positions heard")
-        wall = np.array([p.wall_s for p in points])
-        # The vehicle's own clock (wall time scaled by the pace) orders and spaces the samples.
-        t = (wall - wall[0]) * self.pace() + points[0].plan_time_s
+        clock = [p.vehicle_time_s for p in points]
+        if all(c is not None for c in clock) and bool(np.all(np.diff(np.array(clock)) >= 0)):
+            # The vehicle's own clock spaces the samples: the mission's seconds as flown, at
+            # any time scale, through a loiter, across a gap in the telemetry.
+            t = np.array(clock) - np.array(clock)[0] + points[0].plan_time_s
+        else:  # no clock, or it was reset (a reboot): wall time at the measured pace
+            wall = np.array([p.wall_s for p in points])
+            t = (wall - wall[0]) * self.pace() + points[0].plan_time_s
         grid = np.arange(t[0], t[-1], MAX_SAMPLE_SPACING_S / 2)
         values = [
             np.interp(grid, t, [getattr(p, k) for p in points])
@@ -244,10 +252,18 @@ class LiveMission:
             self.on_record(record)
         return record
 
-    def apply(self, update: MissionUpdate, update_id: str) -> ReplanRecord:
-        """Re-plan for ``update`` and splice the result into the vehicle's mission, or keep it."""
+    def apply(
+        self, update: MissionUpdate, update_id: str, since_s: float | None = None
+    ) -> ReplanRecord:
+        """Re-plan for ``update`` and splice the result into the vehicle's mission, or keep it.
+
+        ``since_s``: when the update arrived (``time.monotonic()``), if it waited in a queue:
+        the wait is the record's first timing (``queued``).
+        """
         timings: dict[str, float] = {}
         clock = time.monotonic()
+        if since_s is not None:
+            timings["queued"] = clock - since_s
 
         def lap(step: str) -> None:
             nonlocal clock
@@ -277,13 +293,15 @@ class LiveMission:
             update_id, "kept", result.reason, now_s, handover.time_s, result.replanned,
             result.kept, timings, result.remainder_cost, result.old_remainder_cost,
         )  # fmt: skip
+        # Whatever becomes of the new mission, the threats in force are the new ones (the next
+        # update and the flown score need them); the plan flown changes only with a splice.
+        kept = (
+            result.document
+            if not result.replanned
+            else self.plan.model_copy(update={"scenario": scenario})
+        )
         if not result.accepted:
-            # The threats in force change all the same; the plan flown stays.
-            self.plan = (
-                result.document
-                if not result.replanned
-                else self.plan.model_copy(update={"scenario": scenario})
-            )
+            self.plan = kept
             return self._record(record)
         try:
             with self._listening():
@@ -292,6 +310,7 @@ class LiveMission:
                 spliced = splice_mission(self.in_force, remainder, handover.time_s)
         except (SpliceError, HandoverError, ValueError) as exc:
             record.outcome, record.reason = "failed", f"conversion: {exc}"
+            self.plan = kept
             return self._record(record)
         lap("convert")
         if (self.plan_time_now_s or now_s) >= handover.time_s:
@@ -299,6 +318,7 @@ class LiveMission:
                 "late",
                 "the vehicle reached the handover before the upload",
             )
+            self.plan = kept
             return self._record(record)
         client = MissionClient(self.link)
         previous = list(self.in_force.items)
@@ -310,6 +330,7 @@ class LiveMission:
         except (MavlinkError, VerificationError) as exc:
             restored = restore_mission(client, previous, self.options.profile)
             record.outcome, record.reason = "failed", f"{type(exc).__name__}: {exc}; {restored}"
+            self.plan = kept
             return self._record(record)
         current = self.state.current_seq if self.state.current_seq is not None else -1
         late = spliced.missed(current) or (self.plan_time_now_s or now_s) >= handover.time_s
@@ -317,6 +338,7 @@ class LiveMission:
             restored = restore_mission(client, previous, self.options.profile)
             record.outcome = "late"
             record.reason = f"the vehicle passed the handover (item {current}) first; {restored}"
+            self.plan = kept
             return self._record(record)
         try:
             if spliced.needs_set_current(current):
@@ -324,6 +346,7 @@ class LiveMission:
         except MavlinkError as exc:
             restored = restore_mission(client, previous, self.options.profile)
             record.outcome, record.reason = "failed", f"set current: {exc}; {restored}"
+            self.plan = kept
             return self._record(record)
         lap("handover")
         self.plan, self.in_force = result.document, spliced

@@ -9,11 +9,12 @@ from fastapi import APIRouter, Depends, HTTPException, Response
 from service.api.deps import (
     Authorized,
     JobDep,
+    LiveDep,
     PlanDep,
     SettingsDep,
     StoreDep,
     UploadsDep,
-    require_allowed,
+    with_allowed_connection,
 )
 from service.api.schemas import UploadIn, UploadView
 from service.api.strict_json import StrictJSONRoute
@@ -27,7 +28,7 @@ router = APIRouter(
 
 def _allowed(body: UploadIn, settings: SettingsDep) -> UploadIn:
     """Return the upload, if its connection is on the allowlist (checked before anything else)."""
-    return body.model_copy(update={"connection": require_allowed(body.connection, settings)})
+    return with_allowed_connection(body, settings)
 
 
 @router.post(
@@ -46,8 +47,15 @@ def create_upload(
     settings: SettingsDep,
     store: StoreDep,
     uploads: UploadsDep,
+    live: LiveDep,
 ) -> UploadView:
     """Upload the plan's mission to a vehicle on the allowlist (a job; poll its status)."""
+    following = live.active_on(body.connection)
+    if following is not None:
+        raise HTTPException(
+            409, f"connection: live mission {following!r} follows this vehicle; stop it first",
+            headers={"Location": f"/v1/missions/{following}"},
+        )  # fmt: skip
     request = UploadRequest(
         body.connection, body.profile, body.tolerance_m, body.verify, body.start,
         heartbeat_timeout_s=settings.upload_heartbeat_timeout_s,

@@ -14,7 +14,13 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Response
 
-from service.api.deps import AllowedConnection, Authorized, Readable, SettingsDep, require_allowed
+from service.api.deps import (
+    AllowedConnection,
+    Authorized,
+    Readable,
+    SettingsDep,
+    with_allowed_connection,
+)
 from service.api.schemas import CurrentItemIn, CurrentItemView, VehicleMissionView
 from service.api.strict_json import StrictJSONRoute
 from service.mavlink.files import to_wpl
@@ -96,7 +102,7 @@ def delete_vehicle_mission(
 
 
 def _allowed_body(body: CurrentItemIn, settings: SettingsDep) -> CurrentItemIn:
-    return body.model_copy(update={"connection": require_allowed(body.connection, settings)})
+    return with_allowed_connection(body, settings)
 
 
 @router.put(

@@ -156,6 +156,8 @@ def test_a_live_mission_replans_a_popup_and_survives_a_service_restart(
             # about 400 s of it unheard; the score joins the positions on either side).
             flown = body["state"]["flown"]
             time_now = body["state"]["plan_time_s"]
+            [gap] = body["state"]["link"]["gaps_s"]  # the restart, said as such
+            assert gap[0] < gap[1] and gap[1] - gap[0] > 40.0, gap
             # (Re-scored every 5 wall seconds: 200 mission seconds at 40x.)
             assert 0.0 <= time_now - flown["mission_time_s"] < 250.0, (flown, time_now)
             assert body["updates"] == [update]  # nothing recorded lost

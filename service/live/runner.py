@@ -117,6 +117,7 @@ class MissionRunner:
         self.reconnects = 0
         self._stop = threading.Event()
         self._detached = False
+        self._resumes: list[int] = []
         self._on_end = on_end
         self._flushed = 0
         self._state: dict[str, Any] = dict(record.state)
@@ -243,6 +244,7 @@ class MissionRunner:
                     HandoverLead(floor_s=self.request.lead_floor_s), self._replanned,
                 )  # fmt: skip
                 live.flown, live.records = restored, records
+                self._resumes.append(len(restored))  # where this link's positions begin
                 live.lead.measured_s = [r.total_s for r in records if r.outcome == "spliced"]
                 self.live = live
                 self._set_status("flying")
@@ -312,8 +314,18 @@ class MissionRunner:
                 "age_s": live.link.silent_for_s(),
                 "reconnects": self.reconnects,
                 "positions": len(live.flown),
+                "gaps_s": self._gaps(live),
             },
         }
+
+    def _gaps(self, live: LiveMission) -> list[list[float]]:
+        """Return the mission times no position was heard over (the service down, a lost link)."""
+        flown = live.flown
+        return [
+            [flown[i - 1].plan_time_s, flown[i].plan_time_s]
+            for i in self._resumes
+            if 0 < i < len(flown)
+        ]
 
     def _apply_next(self, live: LiveMission) -> None:
         try:

@@ -95,8 +95,13 @@ class Envelope:
             )
 
 
-def read_parameter(link: MavlinkLink, name: str, timeout_s: float = 1.5, tries: int = 3) -> float:
+def read_parameter(link: MavlinkLink, name: str, timeout_s: float = 0.75, tries: int = 6) -> float:
     """Return one parameter's value (PARAM_REQUEST_READ by name, the answer matched by name).
+
+    Six tries, as the mission protocol's first send and 5 retries: through a radio losing 20 %
+    each way a try fails 36 % of the time, and 3 tries left 5 % of the reads failing (a live
+    mission's start was refused so in CI); 6 leave 0.2 %, and a vehicle without the parameter
+    is still told apart in 4.5 s.
 
     Raises
     ------

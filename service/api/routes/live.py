@@ -106,7 +106,10 @@ def get_live_mission(
     mission: MissionDep, store: StoreDep, live: LiveDep, include_plan: bool = False
 ) -> LiveMissionView:
     """Return the mission's state, every update with its re-plan, and (asked) the plan in force."""
+    # The updates first, then the mission again: a runner writes a splice's mission before its
+    # record, so a record read here comes with the mission it made.
     updates = store.live_updates_of(mission.id)
+    mission = store.get_live_mission(mission.id) or mission
     return LiveMissionView.of(mission, updates, include_plan, live.state_of(mission.id))
 
 

@@ -13,8 +13,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
+from planner.arrays import FloatArray
 from planner.document import PlanDocument
+from planner.track import TrackSamples
 
 
 class HandoverError(ValueError):
@@ -50,6 +53,11 @@ class HandoverState:
         """Predicted ground speed."""
         return math.hypot(*self.velocity_km_s)
 
+    @property
+    def first_leg_ahead(self) -> int:
+        """Index of the first leg not yet begun at the handover (what an update may change)."""
+        return self.leg + 1
+
 
 def leg_at(plan: PlanDocument, time_s: float) -> int:
     """Return the index of the leg flown at mission time ``time_s``.
@@ -67,6 +75,20 @@ def leg_at(plan: PlanDocument, time_s: float) -> int:
             f"force [{starts[0]:.6g}, {end:.6g}) s"
         )
     return int(np.searchsorted(starts, time_s, side="right")) - 1
+
+
+def first_leg_ahead(plan: PlanDocument, time_s: float) -> int:
+    """Return the index of the first leg not yet begun at mission time ``time_s``.
+
+    0 before the plan starts, ``len(plan.legs)`` once it has ended: the legs whose route points
+    an update may still move (as :attr:`HandoverState.first_leg_ahead` at a handover).
+    """
+    if time_s < float(plan.legs[0].samples.t_s[0]):
+        return 0
+    try:
+        return leg_at(plan, time_s) + 1
+    except HandoverError:  # at or after the end
+        return len(plan.legs)
 
 
 def plan_offset_km(
@@ -114,3 +136,23 @@ def point_beside(plan: PlanDocument, time_s: float, right_km: float) -> tuple[fl
         float(state.north_km[0]) - right_km * math.sin(heading),
         float(state.east_km[0]) + right_km * math.cos(heading),
     )
+
+
+def distance_from_plan_in_force_m(
+    flown: TrackSamples, before: PlanDocument, after: PlanDocument, handover_s: float
+) -> FloatArray:
+    """Return each flown sample's distance (m) from the plan in force around a splice.
+
+    The plan in force is ``before`` up to ``handover_s`` and ``after`` from it, joined into one
+    path; a vehicle that jumps or loops at the splice shows as a large distance.
+    """
+    old = before.track().between(-np.inf, handover_s)
+    new = after.track().between(handover_s, np.inf)
+    path = shapely.LineString(
+        np.column_stack([
+            np.concatenate([old.north_km, new.north_km]),
+            np.concatenate([old.east_km, new.east_km]),
+        ])
+    )  # fmt: skip
+    out: FloatArray = 1000.0 * shapely.distance(path, shapely.points(flown.north_km, flown.east_km))
+    return out

@@ -361,7 +361,7 @@ def replan(
     plan
         The plan in force (its scenario the one before the update).
     scenario
-        The changed scenario (``apply_update(plan.scenario, update, handover.leg + 1)``).
+        The changed scenario (``apply_update(plan.scenario, update, handover.first_leg_ahead)``).
     update
         The change (its names say which radars changed).
     handover

@@ -4,12 +4,15 @@ The service uploads and starts the plan, follows the vehicle, takes a pop-up rad
 ``/updates``, re-plans and splices it (seen in the state and on the event stream), is stopped
 with SIGTERM while the vehicle flies and started again on the same data directory: it reads the
 vehicle's mission back, finds it is the one in force, and follows on with nothing recorded lost
-and nothing sent again. DELETE then leaves the vehicle flying.
+and nothing sent again. Killed with SIGKILL, the next process does the same from what was
+written. DELETE then leaves the vehicle flying.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -162,6 +165,27 @@ def test_a_live_mission_replans_a_popup_and_survives_a_service_restart(
             assert 0.0 <= time_now - flown["mission_time_s"] < 250.0, (flown, time_now)
             assert body["updates"] == [update]  # nothing recorded lost
             assert _accepted_uploads(vehicle) == uploads  # read back, nothing sent again
+            assert body["items_in_force"] == len(vehicle.mission)
+            positions = body["state"]["link"]["positions"]
+            time.sleep(2.5)  # a flush of the flown track (every 2 s) since that count
+            # SIGKILL: no shutdown at all. The next process has what was written, at most the
+            # last 2 s of telemetry short.
+            os.kill(int(client.headers["X-Test-Pid"]), signal.SIGKILL)
+            killed_at_s = time.monotonic()
+
+        with served(tmp_path, allowlist=connection) as client:
+            body = _wait(
+                client, path,
+                lambda b: b["status"] == "flying" and len(b["state"]["link"]["gaps_s"]) == 2,
+                60, "the mission followed after a SIGKILL",
+            )  # fmt: skip
+            print(f"SIGKILL to flying again: {time.monotonic() - killed_at_s:.1f} s")
+            state = body["state"]
+            assert state["link"]["positions"] > positions, (state["link"], positions)
+            first, second = state["link"]["gaps_s"]
+            assert first == gap and second[0] > gap[1] and second[1] > second[0], (gap, second)
+            assert body["updates"] == [update]
+            assert _accepted_uploads(vehicle) == uploads
             assert body["items_in_force"] == len(vehicle.mission)
             stopped = client.delete(path)
             assert stopped.status_code == 200 and stopped.json()["status"] == "stopped"

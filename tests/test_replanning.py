@@ -15,6 +15,7 @@ import pytest
 from planner.document import PlanDocument
 from planner.handover import (
     HandoverError,
+    first_leg_ahead,
     plan_offset_km,
     point_beside,
     predict_handover,
@@ -141,6 +142,10 @@ def test_handover_state_is_the_plan_at_that_time_shifted_by_the_drift(
     for outside in (-1.0, end):
         with pytest.raises(HandoverError, match="handover time_s"):
             predict_handover(fig9_document, outside)
+    # What an update may change: the legs not yet begun, from now or from a handover.
+    assert first_leg_ahead(fig9_document, t_s) == state.first_leg_ahead == 3
+    assert first_leg_ahead(fig9_document, -1.0) == 0
+    assert first_leg_ahead(fig9_document, end) == len(fig9_document.legs)
 
 
 def test_popup_radar_is_avoided_from_the_handover_on(

@@ -59,12 +59,16 @@ class LiveMissions:
         with self._lock:
             self._runners.pop(mission_id, None)
 
+    def _follower_of(self, connection: str) -> str | None:
+        """Return the id of the runner following ``connection`` (the caller holds the lock)."""
+        return next(
+            (i for i, r in self._runners.items() if r.request.connection == connection), None
+        )
+
     def active_on(self, connection: str) -> str | None:
         """Return the id of the live mission following ``connection``, if any."""
         with self._lock:
-            return next(
-                (i for i, r in self._runners.items() if r.request.connection == connection), None
-            )
+            return self._follower_of(connection)
 
     def start(self, job_id: str, plan: PlanDocument, request: LiveRequest) -> LiveMissionRecord:
         """Record a live mission of ``plan`` and start it (upload, verify, start, follow).
@@ -75,10 +79,7 @@ class LiveMissions:
             409 while another live mission follows the same vehicle.
         """
         with self._lock:
-            running = next(
-                (i for i, r in self._runners.items()
-                 if r.request.connection == request.connection), None,
-            )  # fmt: skip
+            running = self._follower_of(request.connection)
             if running is not None:
                 raise LiveMissionError(
                     f"connection: {request.connection!r} is followed by live mission "

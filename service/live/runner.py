@@ -20,11 +20,11 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, astuple, dataclass, field
 from typing import Any
 
 from planner.document import PlanDocument
-from planner.handover import HandoverError, leg_at
+from planner.handover import first_leg_ahead
 from planner.updates import MissionUpdate, apply_update
 from service.live.events import EventLog
 from service.live.mission import FlownPoint, HandoverLead, LiveMission, ReplanRecord
@@ -92,10 +92,17 @@ class StoredMission:
 
 
 def _flown_row(point: FlownPoint, wall_to_epoch_s: float) -> FlownRow:
-    return (
-        point.wall_s + wall_to_epoch_s, point.plan_time_s, point.north_km, point.east_km,
-        point.velocity_north_km_s, point.velocity_east_km_s, point.current_seq,
-        point.vehicle_time_s,
+    """Return a position as stored: its fields in order, on the wall clock (not monotonic)."""
+    wall_s, *rest = astuple(point)
+    return (wall_s + wall_to_epoch_s, *rest)
+
+
+def _flown_point(row: FlownRow, wall_to_epoch_s: float) -> FlownPoint:
+    """Return the position a stored row holds (the inverse of :func:`_flown_row`)."""
+    wall_s, plan_time_s, north_km, east_km, north_km_s, east_km_s, seq, vehicle_time_s = row
+    return FlownPoint(
+        wall_s - wall_to_epoch_s, plan_time_s, north_km, east_km, north_km_s, east_km_s,
+        int(seq), vehicle_time_s,
     )  # fmt: skip
 
 
@@ -117,10 +124,18 @@ class MissionRunner:
         self.reconnects = 0
         self._stop = threading.Event()
         self._detached = False
+        #: Where this process's links' positions begin in the flown track (gaps before them),
+        #: and the gaps earlier processes recorded in the state they stored.
         self._resumes: list[int] = []
+        self._earlier_gaps_s: list[list[float]] = list(
+            record.state.get("link", {}).get("gaps_s", [])
+        )
         self._on_end = on_end
         self._flushed = 0
         self._state: dict[str, Any] = dict(record.state)
+        #: The flown track's last score, and when each periodic step last ran (:meth:`_due`).
+        self._metrics: dict[str, Any] | None = self._state.get("flown")
+        self._last_s: dict[str, float] = {}
         # Positions are timed with the monotonic clock; the store keeps wall-clock times.
         self._wall_to_epoch_s = time.time() - time.monotonic()
         self._thread = threading.Thread(target=self._run, name=f"live-{self.id[:8]}", daemon=True)
@@ -219,16 +234,16 @@ class MissionRunner:
             return
         assert self.in_force is not None
         restored = [
-            FlownPoint(row[0] - self._wall_to_epoch_s, *row[1:6], int(row[6]), row[7])
-            for row in self.store.flown_of(self.id)
+            _flown_point(row, self._wall_to_epoch_s) for row in self.store.flown_of(self.id)
         ]
         self._flushed = len(restored)
+        updates = self.store.live_updates_of(self.id)
         records = [
             ReplanRecord(**{k: v for k, v in u.record.items() if k != "total_s"})
-            for u in self.store.live_updates_of(self.id)
+            for u in updates
             if u.record is not None
         ]
-        for update in self.store.live_updates_of(self.id):
+        for update in updates:
             if update.status == "queued":  # posted before a restart, not yet applied
                 self.updates.put((update.id, MissionUpdate.model_validate(update.body), 0.0))
         options = ConversionOptions(self.request.profile, self.request.tolerance_m)
@@ -265,8 +280,7 @@ class MissionRunner:
 
     def _watch(self, live: LiveMission) -> bool:
         """Follow until stopped or complete (True), or until the vehicle falls silent (False)."""
-        last_event = last_flush = last_score = 0.0
-        metrics: dict[str, Any] | None = self._state.get("flown")
+        self._last_s = dict.fromkeys(("score", "state", "flush"), 0.0)
         while not self._stop.is_set():
             try:
                 state = live.poll(0.1)
@@ -275,18 +289,8 @@ class MissionRunner:
                 self.events.publish("warning", {"message": f"vehicle silent: {exc}"})
                 self._flush()
                 return False
-            now = time.monotonic()
-            if now - last_score >= SCORE_S and len(live.flown) >= 2:
-                metrics, last_score = self._score(live), now
-            if now - last_event >= STATE_EVENT_S:
-                self._state = self._state_json(live, metrics)
-                self.events.publish("state", self._state)
-                last_event = now
-            if now - last_flush >= FLUSH_S:
-                self._flush()
-                last_flush = now
-            last = len(live.in_force.items) - 1
-            if state.current_seq == last and not self.updates.qsize():
+            self._report(live)
+            if state.current_seq == len(live.in_force.items) - 1 and not self.updates.qsize():
                 self._flush()
                 self._set_status("complete", state=self._state_json(live, self._score(live)))
                 return True
@@ -294,6 +298,24 @@ class MissionRunner:
         if self.status in ACTIVE_LIVE_STATUSES and not self._detached:
             self._set_status("stopped", "stopped by the operator; the vehicle flies on")
         return True
+
+    def _due(self, what: str, every_s: float) -> bool:
+        """Return whether ``what`` (score, state, flush) is due, and if so restart its period."""
+        now = time.monotonic()
+        if now - self._last_s[what] < every_s:
+            return False
+        self._last_s[what] = now
+        return True
+
+    def _report(self, live: LiveMission) -> None:
+        """Re-score the flown track, publish the state and write to the store, each when due."""
+        if len(live.flown) >= 2 and self._due("score", SCORE_S):
+            self._metrics = self._score(live)
+        if self._due("state", STATE_EVENT_S):
+            self._state = self._state_json(live, self._metrics)
+            self.events.publish("state", self._state)
+        if self._due("flush", FLUSH_S):
+            self._flush()
 
     def _score(self, live: LiveMission) -> dict[str, Any] | None:
         try:
@@ -319,9 +341,12 @@ class MissionRunner:
         }
 
     def _gaps(self, live: LiveMission) -> list[list[float]]:
-        """Return the mission times no position was heard over (the service down, a lost link)."""
+        """Return the mission times no position was heard over (the service down, a lost link).
+
+        Those of earlier processes first, as they stored them in the state.
+        """
         flown = live.flown
-        return [
+        return self._earlier_gaps_s + [
             [flown[i - 1].plan_time_s, flown[i].plan_time_s]
             for i in self._resumes
             if 0 < i < len(flown)
@@ -363,8 +388,5 @@ class MissionRunner:
         """Raise :class:`UpdateError` for an update that cannot apply to the plan in force."""
         live = self.live
         now_s = live.plan_time_now_s if live is not None else None
-        try:
-            ahead = leg_at(self.plan, now_s) + 1 if now_s is not None else 0
-        except HandoverError:
-            ahead = len(self.plan.legs)
+        ahead = first_leg_ahead(self.plan, now_s) if now_s is not None else 0
         apply_update(self.plan.scenario, update, ahead)

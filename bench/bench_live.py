@@ -27,11 +27,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-import shapely
 
 from planner.document import PlanDocument
 from planner.evaluation import score_track
-from planner.handover import point_beside
+from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.limits import limit_margins
 from planner.mission import plan_mission
 from planner.plots import draw_scenario
@@ -103,18 +102,8 @@ def main() -> None:
         # waypoint (bank-limited, so tighter where it flies slower), splice or not.
         unspliced = limit_margins(baseline.track.between(handover - 60.0, handover + 120.0),
                                   scenario.vehicle)  # fmt: skip
-        before = plan.track().between(0.0, handover)
-        after = report.plan.track().between(handover, END_S)
-        line = shapely.LineString(
-            np.column_stack([
-                np.concatenate([before.north_km, after.north_km]),
-                np.concatenate([before.east_km, after.east_km]),
-            ])
-        )  # fmt: skip
         near = report.track.between(handover - 120.0, handover + 300.0)
-        jump_m = 1000.0 * float(
-            np.max(shapely.distance(line, shapely.points(near.north_km, near.east_km)))
-        )
+        jump_m = float(np.max(distance_from_plan_in_force_m(near, plan, report.plan, handover)))
         less = 1.0 - flown.expected_detections / kept.expected_detections
         rows.append(
             (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m,

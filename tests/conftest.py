@@ -109,9 +109,9 @@ def _free_sitl_instance() -> int:
     raise RuntimeError("no free ArduPlane SITL instance port in 5770-6150")
 
 
-@pytest.fixture(scope="session")
-def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPlaneSitl]:
-    """One ArduPlane SITL for the session (its README: ../shared/ardupilot-sitl), or a skip."""
+@contextmanager
+def running_arduplane(workdir: Path) -> Iterator[ArduPlaneSitl]:
+    """Start ArduPlane SITL in ``workdir`` (its eeprom and logs), ready for a mission, or skip."""
     binary = arduplane_sitl_binary()
     if binary is None:
         pytest.skip(
@@ -122,7 +122,6 @@ def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPla
     from service.mavlink.link import MavlinkError, MavlinkLink
     from service.mavlink.protocol import MissionClient
 
-    workdir = tmp_path_factory.mktemp("arduplane")  # it writes eeprom.bin and logs here
     instance = _free_sitl_instance()
     home = (35.0, -117.0, 0.0)
     log = (workdir / "sitl.log").open("w")
@@ -150,6 +149,17 @@ def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPla
     finally:
         stop_process(proc, timeout_s=10)
         log.close()
+
+
+@pytest.fixture(scope="module")
+def arduplane_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ArduPlaneSitl]:
+    """ArduPlane SITL for the tests of one module (its README: ../shared/ardupilot-sitl), or a skip.
+
+    Started on the ground at its home, shared by the module's tests in their order, and stopped
+    after them: left running, it takes a quarter of a core from the rest of the suite.
+    """
+    with running_arduplane(tmp_path_factory.mktemp("arduplane")) as sitl:
+        yield sitl
 
 
 class InProcessClient:

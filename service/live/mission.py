@@ -227,14 +227,20 @@ class LiveMission:
         points = sorted((p for p in self.flown if p.plan_time_s >= since_s), key=lambda p: p.wall_s)
         if len(points) < 2:
             raise ValueError("flown: fewer than 2 positions heard")
+        # The clock is set where the vehicle starts along the plan (the last position still at
+        # the first one's plan time): a take-off and the climb out to the base before it come
+        # out at negative times, not as a delay of the whole mission (ArduPlane SITL: 70 s).
+        moved = next((i for i, p in enumerate(points) if p.plan_time_s > points[0].plan_time_s), 1)
+        anchor = points[moved - 1]
         clock = [p.vehicle_time_s for p in points]
         if all(c is not None for c in clock) and bool(np.all(np.diff(np.array(clock)) >= 0)):
             # The vehicle's own clock spaces the samples: the mission's seconds as flown, at
             # any time scale, through a loiter, across a gap in the telemetry.
-            t = np.array(clock) - np.array(clock)[0] + points[0].plan_time_s
+            assert anchor.vehicle_time_s is not None
+            t = np.array(clock) - anchor.vehicle_time_s + anchor.plan_time_s
         else:  # no clock, or it was reset (a reboot): wall time at the measured pace
             wall = np.array([p.wall_s for p in points])
-            t = (wall - wall[0]) * self.pace() + points[0].plan_time_s
+            t = (wall - anchor.wall_s) * self.pace() + anchor.plan_time_s
         grid = np.arange(t[0], t[-1], MAX_SAMPLE_SPACING_S / 2)
         values = [
             np.interp(grid, t, [getattr(p, k) for p in points])
@@ -280,7 +286,7 @@ class LiveMission:
             if math.hypot(*offset) > MAX_DRIFT_KM:
                 offset = (0.0, 0.0)
             handover = predict_handover(self.plan, now_s + self.lead.mission_s(self.pace()), offset)
-            scenario = apply_update(self.plan.scenario, update, handover.leg + 1)
+            scenario = apply_update(self.plan.scenario, update, handover.first_leg_ahead)
         except (HandoverError, UpdateError) as exc:
             return self._record(
                 ReplanRecord(update_id, "rejected", str(exc), now_s, timings_s=timings)

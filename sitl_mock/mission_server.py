@@ -1,9 +1,9 @@
 """The vehicle side of the MAVLink mission protocol (https://mavlink.io/en/services/mission.html).
 
-It drives uploads (requests each item, re-requests after ``item_timeout_s``, gives up after
-``retries`` tries with its mission unchanged), serves downloads, clears, sets the current item
-and answers the commands a ground station sends before a flight. What the vehicle does with a
-start command is the vehicle's (:class:`VehicleCommands`).
+It drives uploads (requests each item, re-requests after ``item_timeout_s``, gives up with its
+mission unchanged when no item has come for its autopilot's upload timeout), serves downloads,
+clears, sets the current item and answers the commands a ground station sends before a flight.
+What the vehicle does with a start command is the vehicle's (:class:`VehicleCommands`).
 """
 
 from __future__ import annotations
@@ -45,6 +45,9 @@ ACCEPTED_COMMANDS: dict[int, frozenset[int]] = {
     }),
     mavlink.MAV_MISSION_TYPE_RALLY: frozenset({mavlink.MAV_CMD_NAV_RALLY_POINT}),
 }  # fmt: skip
+#: No item for this long (s) and an upload is given up: ArduPilot's ``upload_timeout_ms``
+#: (MissionItemProtocol.h), PX4's ``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``.
+UPLOAD_TIMEOUT_S: dict[Autopilot, float] = {"ardupilot": 8.0, "px4": 5.0}
 #: Global frames the mock can fly (it has no terrain data).
 FLOWN_FRAMES = GLOBAL_FRAMES - TERRAIN_FRAMES
 _MISSION_MESSAGES = frozenset({
@@ -114,7 +117,8 @@ class _Upload:
     mission_type: int = 0
     items: list[MissionItem] = field(default_factory=list)
     last_request: float = 0.0
-    tries: int = 0
+    #: When the upload began or its last item came (the upload timeout counts from it).
+    last_received: float = field(default_factory=time.monotonic)
     #: The message that started or last fed the upload: where re-requests go.
     peer: Any = None
 
@@ -130,11 +134,12 @@ class MissionServer:
         autopilot: Autopilot,
         capacity: int,
         item_timeout_s: float,
-        retries: int,
+        upload_timeout_s: float,
         parameters: dict[str, float] | None = None,
     ) -> None:
         self.link, self.state, self.vehicle, self.autopilot = link, state, vehicle, autopilot
-        self.capacity, self.item_timeout_s, self.retries = capacity, item_timeout_s, retries
+        self.capacity, self.item_timeout_s = capacity, item_timeout_s
+        self.upload_timeout_s = upload_timeout_s
         #: What PARAM_REQUEST_READ by name answers (the envelope an upload checks).
         self.parameters = dict(parameters or {})
         self._upload: _Upload | None = None
@@ -227,19 +232,31 @@ class MissionServer:
             self._request(msg, 0)
 
     def check_upload_timeout(self) -> None:
-        """Re-request the awaited item after ``item_timeout_s``; give up after ``retries``."""
+        """Re-request the awaited item after ``item_timeout_s``; give up after the upload timeout.
+
+        The timeout counts from the last item received, as both autopilots count it. ArduPilot
+        then says MISSION_ACK OPERATION_CANCELLED (``MissionItemProtocol::update``), PX4 a
+        STATUSTEXT "Operation timeout" (``MavlinkMissionManager``).
+        """
         with self.state.lock:
             upload = self._upload
-            if upload is None or time.monotonic() - upload.last_request < self.item_timeout_s:
+            if upload is None:
                 return
-            upload.tries += 1
-            if upload.tries > self.retries:
+            now = time.monotonic()
+            if now - upload.last_received > self.upload_timeout_s:
                 self.state.events.append(
                     f"upload abandoned at item {len(upload.items)} (mission kept)"
                 )
                 self._upload = None
+                if self.autopilot == "ardupilot":
+                    self._ack(upload.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED,
+                              upload.mission_type)  # fmt: skip
+                else:
+                    self.link.send("statustext", mavlink.MAV_SEVERITY_CRITICAL,
+                                   b"Operation timeout")  # fmt: skip
                 return
-            self._request(upload.peer, len(upload.items))
+            if now - upload.last_request >= self.item_timeout_s:
+                self._request(upload.peer, len(upload.items))
 
     def _item_from(self, msg: Any) -> MissionItem:
         item = MissionItem.of(msg)
@@ -291,7 +308,7 @@ class MissionServer:
                 self._ack(msg, problem, mission_type)
                 return
             upload.items.append(item)
-            upload.tries = 0
+            upload.last_received = time.monotonic()
             if len(upload.items) < upload.count:
                 self._request(msg, len(upload.items))
                 return
@@ -306,15 +323,31 @@ class MissionServer:
     _on_mission_item = _on_mission_item_int
 
     # -- download, clear, current ------------------------------------------------------------
+    def _refuses_reading(self, msg: Any, mission_type: int) -> bool:
+        """ArduPilot DENIES reading a mission type while it is receiving one (until its timeout)."""
+        upload = self._upload
+        if (
+            self.autopilot == "ardupilot"
+            and upload is not None
+            and (upload.mission_type == mission_type)
+        ):
+            self._ack(msg, mavlink.MAV_MISSION_DENIED, mission_type)
+            return True
+        return False
+
     def _on_mission_request_list(self, msg: Any) -> None:
         mission_type = int(getattr(msg, "mission_type", 0))
         with self.state.lock:
+            if self._refuses_reading(msg, mission_type):
+                return
             self._send_to(msg, "mission_count", len(self._stored(mission_type)), mission_type)
 
     def _on_mission_request_int(self, msg: Any) -> None:
         state = self.state
         mission_type = int(getattr(msg, "mission_type", 0))
         with state.lock:
+            if self._refuses_reading(msg, mission_type):
+                return
             seq = int(msg.seq)
             stored = self._stored(mission_type)
             if not 0 <= seq < len(stored):

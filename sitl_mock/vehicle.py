@@ -42,6 +42,7 @@ from sitl_mock.mission_server import (
     NAV_COMMANDS,
     PX4_AUTO_LOITER,
     PX4_AUTO_MISSION,
+    UPLOAD_TIMEOUT_S,
     Autopilot,
     MissionServer,
     MissionState,
@@ -75,8 +76,15 @@ class VehicleConfig:
         Which way it points on the ground (a take-off climbs out along it).
     loiter_radius_m
         Where no item says: the radius it loiters at (ArduPlane's WP_LOITER_RAD).
-    item_timeout_s, retries
-        Re-request period during an upload, and how many re-requests before giving up.
+    item_timeout_s
+        Re-request period during an upload: PX4's 250 ms. ArduPilot re-requests after 1 s;
+        the mock keeps 250 ms for it too, since a lost request would otherwise cost a second
+        (a ground station that pushes the next item on a NACK recovers faster; ours does not
+        yet).
+    upload_timeout_s
+        No item for this long and the vehicle gives the upload up, keeping its mission; None:
+        its autopilot's (ArduPilot 8 s, ``MissionItemProtocol.h``; PX4 5 s,
+        ``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``).
     """
 
     autopilot: Autopilot = "ardupilot"
@@ -93,7 +101,7 @@ class VehicleConfig:
     home_heading_deg: float = 0.0
     loiter_radius_m: float = 80.0
     item_timeout_s: float = 0.25
-    retries: int = 5
+    upload_timeout_s: float | None = None
     sim_step_s: float = 0.2
     system_id: int = 1
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -133,9 +141,14 @@ class MockVehicle:
         )
         self.state = MissionState()
         names = ENVELOPE_PARAMETERS[cfg.autopilot]
+        upload_timeout_s = (
+            UPLOAD_TIMEOUT_S[cfg.autopilot]
+            if cfg.upload_timeout_s is None
+            else cfg.upload_timeout_s
+        )
         self.server = MissionServer(
             self.link, self.state, self, cfg.autopilot, cfg.capacity, cfg.item_timeout_s,
-            cfg.retries,
+            upload_timeout_s,
             {names.airspeed_min: cfg.airspeed_min_m_s, names.airspeed_max: cfg.airspeed_max_m_s,
              names.roll_limit_deg: cfg.max_bank_deg},
         )  # fmt: skip

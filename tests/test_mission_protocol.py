@@ -249,7 +249,7 @@ def test_an_upload_cut_off_midway_leaves_the_previous_mission() -> None:
     """The link dies during an upload: the uploader times out, the vehicle keeps what it had."""
     first, second = waypoints(10), waypoints(200)
     vehicle_port = free_udp_port()
-    config = VehicleConfig(item_timeout_s=0.02)
+    config = VehicleConfig(item_timeout_s=0.02, upload_timeout_s=0.1)
     with (
         MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", config) as vehicle,
         LossyRelay(vehicle_port, LossModel(loss=0.0, duplicate=0.0, reorder=0.0)) as relay,
@@ -265,7 +265,7 @@ def test_an_upload_cut_off_midway_leaves_the_previous_mission() -> None:
 
         with pytest.raises(MissionTimeoutError):
             client.upload(second, progress=cut)
-        time.sleep(0.3)  # the vehicle gives up after its own retries
+        time.sleep(0.3)  # the vehicle gives up after its own (shortened) upload timeout
         assert vehicle.mission == first
         assert any("abandoned" in event for event in vehicle.events)
 

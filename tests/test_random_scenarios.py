@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -58,7 +60,13 @@ def random_scenario(seed: int) -> Scenario:
 
 @pytest.fixture(scope="module")
 def plans() -> list[MissionPlan]:
-    return [plan_mission(random_scenario(seed)) for seed in range(SCENARIOS)]
+    # Two processes, one per core: the planner is single-threaded and the suite waits on it.
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_plan_seeded, range(SCENARIOS)))
+
+
+def _plan_seeded(seed: int) -> MissionPlan:
+    return plan_mission(random_scenario(seed))
 
 
 def _zone_free_route_exists(scenario: Scenario) -> bool:

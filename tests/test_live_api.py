@@ -113,6 +113,12 @@ def test_a_live_mission_replans_a_popup_and_survives_a_service_restart(
                 "the vehicle at the pop-up time",
             )  # fmt: skip
             assert flying["status"] == "flying" and flying["updates"] == []
+            # W1 was passed at 352 s: it cannot move any more (nothing recorded either).
+            passed = client.post(
+                f"{path}/updates",
+                json={"move_waypoints": [{"name": "W1", "north_km": 0.0, "east_km": 0.0}]},
+            )
+            assert passed.status_code == 422 and "route point ahead" in passed.text, passed.text
             posted = client.post(
                 f"{path}/updates",
                 json={"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]},

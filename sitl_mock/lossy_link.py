@@ -57,6 +57,9 @@ class LossyRelay:
     tamper
         Called on each datagram towards the vehicle, returns what to send instead: an attacker
         or a faulty radio that changes a message and re-signs its CRC (tests only).
+    drop_down
+        True for a datagram towards the ground station to lose: one reply lost exactly where a
+        test wants it (tests only).
     """
 
     def __init__(
@@ -66,9 +69,10 @@ class LossyRelay:
         seed: int = 0,
         listen_port: int = 0,
         tamper: Callable[[bytes], bytes] | None = None,
+        drop_down: Callable[[bytes], bool] | None = None,
     ) -> None:
         self.model = model or LossModel()
-        self.tamper = tamper
+        self.tamper, self.drop_down = tamper, drop_down
         self.stats = RelayStats()
         self._gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._gcs.bind(("127.0.0.1", listen_port))
@@ -139,5 +143,5 @@ class LossyRelay:
                 if sock is self._gcs:
                     self._gcs_addr = addr
                     self._forward("up", self.tamper(data) if self.tamper else data)
-                else:
+                elif self.drop_down is None or not self.drop_down(data):
                     self._forward("down", data)

@@ -48,6 +48,10 @@ ACCEPTED_COMMANDS: dict[int, frozenset[int]] = {
 #: No item for this long (s) and an upload is given up: ArduPilot's ``upload_timeout_ms``
 #: (MissionItemProtocol.h), PX4's ``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``.
 UPLOAD_TIMEOUT_S: dict[Autopilot, float] = {"ardupilot": 8.0, "px4": 5.0}
+#: The re-request period of an upload (s): ArduPilot's ``wp_recv_timeout_ms`` (1000 ms plus
+#: the link's stream slow-down, MissionItemProtocol::update), PX4's
+#: ``MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT``.
+REQUEST_TIMEOUT_S: dict[Autopilot, float] = {"ardupilot": 1.0, "px4": 0.25}
 #: Global frames the mock can fly (it has no terrain data).
 FLOWN_FRAMES = GLOBAL_FRAMES - TERRAIN_FRAMES
 _MISSION_MESSAGES = frozenset({

@@ -42,6 +42,7 @@ from sitl_mock.mission_server import (
     NAV_COMMANDS,
     PX4_AUTO_LOITER,
     PX4_AUTO_MISSION,
+    REQUEST_TIMEOUT_S,
     UPLOAD_TIMEOUT_S,
     Autopilot,
     MissionServer,
@@ -77,10 +78,7 @@ class VehicleConfig:
     loiter_radius_m
         Where no item says: the radius it loiters at (ArduPlane's WP_LOITER_RAD).
     item_timeout_s
-        Re-request period during an upload: PX4's 250 ms. ArduPilot re-requests after 1 s;
-        the mock keeps 250 ms for it too, since a lost request would otherwise cost a second
-        (a ground station that pushes the next item on a NACK recovers faster; ours does not
-        yet).
+        Re-request period during an upload; None: its autopilot's (ArduPilot 1 s, PX4 250 ms).
     upload_timeout_s
         No item for this long and the vehicle gives the upload up, keeping its mission; None:
         its autopilot's (ArduPilot 8 s, ``MissionItemProtocol.h``; PX4 5 s,
@@ -100,7 +98,7 @@ class VehicleConfig:
     wind_east_m_s: float = 0.0
     home_heading_deg: float = 0.0
     loiter_radius_m: float = 80.0
-    item_timeout_s: float = 0.25
+    item_timeout_s: float | None = None
     upload_timeout_s: float | None = None
     sim_step_s: float = 0.2
     system_id: int = 1
@@ -146,8 +144,12 @@ class MockVehicle:
             if cfg.upload_timeout_s is None
             else cfg.upload_timeout_s
         )
+        #: The upload re-request period, its autopilot's unless configured.
+        self.item_timeout_s = (
+            REQUEST_TIMEOUT_S[cfg.autopilot] if cfg.item_timeout_s is None else cfg.item_timeout_s
+        )
         self.server = MissionServer(
-            self.link, self.state, self, cfg.autopilot, cfg.capacity, cfg.item_timeout_s,
+            self.link, self.state, self, cfg.autopilot, cfg.capacity, self.item_timeout_s,
             upload_timeout_s,
             {names.airspeed_min: cfg.airspeed_min_m_s, names.airspeed_max: cfg.airspeed_max_m_s,
              names.roll_limit_deg: cfg.max_bank_deg},
@@ -253,7 +255,7 @@ class MockVehicle:
     def _serve(self) -> None:
         while not self._stop.is_set():
             try:
-                msg = self.link.recv(HANDLED, min(self.config.item_timeout_s, 0.05))
+                msg = self.link.recv(HANDLED, min(self.item_timeout_s, 0.05))
             except LinkTimeoutError:
                 self.server.check_upload_timeout()
                 continue

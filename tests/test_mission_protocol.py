@@ -124,7 +124,7 @@ def test_a_silent_vehicle_times_out_within_the_spec_retry_budget() -> None:
 
 def _lossy_run(seed: int, items: list[MissionItem]) -> tuple[bool, str, float]:
     vehicle_port = free_udp_port()
-    config = VehicleConfig()  # the spec's 250 ms re-request on the vehicle side
+    config = VehicleConfig()  # ArduPilot: a lost request is re-requested after 1 s
     with (
         MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", config) as vehicle,
         LossyRelay(vehicle_port, LossModel(loss=0.2, duplicate=0.05, reorder=0.05), seed) as relay,
@@ -381,3 +381,39 @@ def test_a_vehicle_that_re_requests_on_duplicates_gets_each_item_about_once() ->
     assert report.resends >= 1  # the late request did make the client re-send
     extra = vehicle.items_received - len(items)
     assert extra <= report.resends + 2, (extra, report.resends, report.duplicate_requests)
+
+
+def test_a_lost_request_on_a_nack_only_vehicle_is_recovered_by_the_client() -> None:
+    """ArduPilot NACKs an item it holds and re-requests a lost request only on its own timer.
+
+    The vehicle's request for item 6 is lost. The client's timer re-sends item 5, the vehicle
+    NACKs it, and the client sends item 6 unrequested, which the vehicle takes: it never has to
+    re-request (its timer here 5 s, so that only a recovery by the client fits the upload).
+    """
+    items = waypoints(20)
+    vehicle_port = free_udp_port()
+    requests_for_6: list[bytes] = []
+
+    def drop_first_request_for_6(data: bytes) -> bool:
+        # MAVLink 2: message id in bytes 7-9; MISSION_REQUEST_INT's seq leads its payload.
+        is_request = (
+            int.from_bytes(data[7:10], "little") == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT
+        )
+        if data[:1] == b"\xfd" and is_request and int.from_bytes(data[10:12], "little") == 6:
+            requests_for_6.append(data)
+            return len(requests_for_6) == 1
+        return False
+
+    config = VehicleConfig(item_timeout_s=5.0)
+    with (
+        MockVehicle(f"udpin:127.0.0.1:{vehicle_port}", config) as vehicle,
+        LossyRelay(
+            vehicle_port, LossModel(0.0, 0.0, 0.0), drop_down=drop_first_request_for_6
+        ) as relay,
+        MavlinkLink(f"udpout:127.0.0.1:{relay.listen_port}") as link,
+    ):
+        link.wait_heartbeat(5.0)
+        report = MissionClient(link).upload(items)
+    assert vehicle.mission == items
+    assert len(requests_for_6) == 1, "the vehicle had to re-request item 6"
+    assert report.pushed >= 1 and report.resends >= 1, report

@@ -147,6 +147,10 @@ class RoundTripTimer:
         return min(max(self.FACTOR * statistics.median(self.samples_s), t.min_item_s), t.item_s)
 
 
+#: After an INVALID_SEQUENCE NACK, how many items beyond the last one requested are sent.
+PUSH_WINDOW = 3
+
+
 @dataclass
 class TransferReport:
     """What a transfer took."""
@@ -154,6 +158,8 @@ class TransferReport:
     items: int
     resends: int = 0
     duplicate_requests: int = 0
+    #: Items sent unrequested after an INVALID_SEQUENCE NACK (a lost request, on ArduPilot).
+    pushed: int = 0
     duration_s: float = 0.0
     log: list[str] = field(default_factory=list)
 
@@ -267,8 +273,10 @@ class MissionClient:
             self.link.send, "mission_count", ts, tc, count, self.mission_type
         )
         last()
-        served: set[int] = set()
+        served: set[int] = set()  # the items the vehicle has requested
         sent_at_s: dict[int, float] = {}  # the last send of each item, re-sends included
+        pushed_at_s: dict[int, float] = {}  # items sent unrequested, after a NACK
+        last_push_s = -math.inf
 
         def send_item(item: MissionItem) -> None:
             self._send_item(item)
@@ -297,29 +305,46 @@ class MissionClient:
                 continue
             if msg.get_type() == "MISSION_ACK":
                 if msg.type == mavlink.MAV_MISSION_ACCEPTED:
-                    if count == 0 or count - 1 in served:
+                    if count == 0 or count - 1 in served or count - 1 in pushed_at_s:
                         report.duration_s = time.monotonic() - started
                         return report
                     raise MissionProtocolError(
                         f"upload: ACCEPTED after {len(served)} of {count} items"
                     )
                 if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and served:
-                    report.log.append("INVALID_SEQUENCE NACK for a duplicate item, continuing")
+                    # ArduPilot NACKs an item it did not ask for and re-requests a lost request
+                    # only after 1 s. The NACK most often answers our re-send of an item it
+                    # already holds: it waits for a later one, which we cannot tell (a pushed
+                    # item may have been taken, its request lost), so the few after the last
+                    # one requested go now, in order and unrequested (it takes any item whose
+                    # seq it expects). At most once per re-send period.
+                    first = max(served) + 1
+                    now = time.monotonic()
+                    if first < count and now - last_push_s >= self.timer.item_timeout_s:
+                        last_push_s = now
+                        for seq in range(first, min(first + PUSH_WINDOW, count)):
+                            pushed_at_s[seq] = now
+                            send_item(items[seq])
+                            report.pushed += 1
+                        report.log.append(f"INVALID_SEQUENCE NACK: items from {first} pushed")
                     continue
                 raise MissionRejectedError("upload", int(msg.type))
             seq = int(msg.seq)
             if not 0 <= seq < count:
                 raise MissionProtocolError(f"upload: vehicle requested item {seq} of {count}")
-            if seq in served:
-                report.duplicate_requests += 1
+            if seq in served or seq in pushed_at_s:
+                report.duplicate_requests += seq in served
                 if time.monotonic() - sent_at_s[seq] < self.timeouts.item_s:
                     # Sent within the vehicle's shortest re-request time: the item is on its
-                    # way and this request crossed it, or echoes a re-send (a vehicle that
-                    # re-requests on a duplicate). Answering it again would send every later
-                    # item twice; a lost item is re-sent by our own timer.
+                    # way and this request crossed it (or a push), or echoes a re-send (a
+                    # vehicle that re-requests on a duplicate). Answering it again would send
+                    # every later item twice; a lost item is re-sent by our own timer.
                     report.log.append(f"request for item {seq} again, just sent: not re-sent")
-                    # Our re-send timer still counts from the last send of the item in flight.
-                    in_flight_s = time.monotonic() - max(sent_at_s.values())
+                    # All the same it is the item the vehicle waits for: the one our timer
+                    # re-sends, counting from its last send.
+                    served.add(seq)
+                    last = partial(send_item, items[seq])
+                    in_flight_s = time.monotonic() - sent_at_s[seq]
                     wait_s = max(self.timer.item_timeout_s - in_flight_s, 1e-3)
                     continue
             served.add(seq)

@@ -7,10 +7,10 @@ following when it stopped), then follows the vehicle with a
 in the order received.
 
 What is recorded survives a restart: the mission (plan in force, items in force, last state),
-each update with its re-plan's record, and the flown track (written in batches every
-:data:`FLUSH_S`). A vehicle that falls silent is reconnected to, and its mission read back before
-anything is sent to it; one that holds a mission other than the one in force is left alone
-(``diverged``).
+each update with its re-plan's record, and the flown track (:class:`service.live.flown.FlownLog`,
+written in batches every :data:`FLUSH_S`). A vehicle that falls silent is reconnected to, and
+its mission read back before anything is sent to it; one that holds a mission other than the
+one in force is left alone (``diverged``).
 """
 
 from __future__ import annotations
@@ -20,20 +20,21 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, astuple, dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from planner.document import PlanDocument
 from planner.handover import first_leg_ahead
 from planner.updates import MissionUpdate, apply_update
 from service.live.events import EventLog
-from service.live.mission import FlownPoint, HandoverLead, LiveMission, ReplanRecord
+from service.live.flown import FlownLog
+from service.live.mission import HandoverLead, LiveMission, ReplanRecord
 from service.mavlink.conversion import ConversionError, ConversionOptions, Waypoint
 from service.mavlink.items import MissionItem, Profile
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
 from service.mavlink.upload import UploadRequest, upload_plan
-from service.store import ACTIVE_LIVE_STATUSES, FlownRow, LiveMissionRecord, LiveStatus, Store
+from service.store import ACTIVE_LIVE_STATUSES, LiveMissionRecord, LiveStatus, Store
 
 log = logging.getLogger("lowobs.live")
 
@@ -91,21 +92,6 @@ class StoredMission:
         )
 
 
-def _flown_row(point: FlownPoint, wall_to_epoch_s: float) -> FlownRow:
-    """Return a position as stored: its fields in order, on the wall clock (not monotonic)."""
-    wall_s, *rest = astuple(point)
-    return (wall_s + wall_to_epoch_s, *rest)
-
-
-def _flown_point(row: FlownRow, wall_to_epoch_s: float) -> FlownPoint:
-    """Return the position a stored row holds (the inverse of :func:`_flown_row`)."""
-    wall_s, plan_time_s, north_km, east_km, north_km_s, east_km_s, seq, vehicle_time_s = row
-    return FlownPoint(
-        wall_s - wall_to_epoch_s, plan_time_s, north_km, east_km, north_km_s, east_km_s,
-        int(seq), vehicle_time_s,
-    )  # fmt: skip
-
-
 class MissionRunner:
     """Follows one vehicle for one live mission, in its own thread (see the module's doc)."""
 
@@ -124,20 +110,12 @@ class MissionRunner:
         self.reconnects = 0
         self._stop = threading.Event()
         self._detached = False
-        #: Where this process's links' positions begin in the flown track (gaps before them),
-        #: and the gaps earlier processes recorded in the state they stored.
-        self._resumes: list[int] = []
-        self._earlier_gaps_s: list[list[float]] = list(
-            record.state.get("link", {}).get("gaps_s", [])
-        )
+        self.flown_log = FlownLog(store, record.id, record.state)
         self._on_end = on_end
-        self._flushed = 0
         self._state: dict[str, Any] = dict(record.state)
         #: The flown track's last score, and when each periodic step last ran (:meth:`_due`).
         self._metrics: dict[str, Any] | None = self._state.get("flown")
         self._last_s: dict[str, float] = {}
-        # Positions are timed with the monotonic clock; the store keeps wall-clock times.
-        self._wall_to_epoch_s = time.time() - time.monotonic()
         self._thread = threading.Thread(target=self._run, name=f"live-{self.id[:8]}", daemon=True)
 
     @property
@@ -233,10 +211,7 @@ class MissionRunner:
         if self.in_force is None and not self._upload_and_start():
             return
         assert self.in_force is not None
-        restored = [
-            _flown_point(row, self._wall_to_epoch_s) for row in self.store.flown_of(self.id)
-        ]
-        self._flushed = len(restored)
+        restored = self.flown_log.restore()
         updates = self.store.live_updates_of(self.id)
         records = [
             ReplanRecord(**{k: v for k, v in u.record.items() if k != "total_s"})
@@ -259,7 +234,7 @@ class MissionRunner:
                     HandoverLead(floor_s=self.request.lead_floor_s), self._replanned,
                 )  # fmt: skip
                 live.flown, live.records = restored, records
-                self._resumes.append(len(restored))  # where this link's positions begin
+                self.flown_log.resume(restored)
                 live.lead.measured_s = [r.total_s for r in records if r.outcome == "spliced"]
                 self.live = live
                 self._set_status("flying")
@@ -336,21 +311,9 @@ class MissionRunner:
                 "age_s": live.link.silent_for_s(),
                 "reconnects": self.reconnects,
                 "positions": len(live.flown),
-                "gaps_s": self._gaps(live),
+                "gaps_s": self.flown_log.gaps_s(live.flown),
             },
         }
-
-    def _gaps(self, live: LiveMission) -> list[list[float]]:
-        """Return the mission times no position was heard over (the service down, a lost link).
-
-        Those of earlier processes first, as they stored them in the state.
-        """
-        flown = live.flown
-        return self._earlier_gaps_s + [
-            [flown[i - 1].plan_time_s, flown[i].plan_time_s]
-            for i in self._resumes
-            if 0 < i < len(flown)
-        ]
 
     def _apply_next(self, live: LiveMission) -> None:
         try:
@@ -378,9 +341,7 @@ class MissionRunner:
         live = self.live
         if live is None:
             return
-        new = live.flown[self._flushed :]
-        self.store.append_flown(self.id, [_flown_row(p, self._wall_to_epoch_s) for p in new])
-        self._flushed += len(new)
+        self.flown_log.write(live.flown)
         self.store.update_live_mission(self.id, state=self._state)
 
     # -- updates -----------------------------------------------------------------------------

@@ -13,11 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import shapely
 
 from planner.document import PlanDocument
 from planner.evaluation import score_track
-from planner.handover import point_beside
+from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.mission import MissionPlan
 from service.cli import main
 from service.live.fly import FlightReport, UpdateSchedule, fly
@@ -67,11 +66,13 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     assert set(record.timings_s) == {"predict", "solve", "convert", "upload", "verify", "handover"}
     assert report.track is not None
     flown = report.track.between(record.handover_time_s, 1350.0)
-    # After the handover the vehicle flies the new remainder, within its waypoints' tolerance.
-    new = report.plan.track()
-    line = shapely.LineString(np.column_stack([new.north_km, new.east_km]))
-    deviation_km = shapely.distance(line, shapely.points(flown.north_km, flown.east_km))
-    assert deviation_km.max() < 0.2, deviation_km.max()
+    # Around the splice and after it the vehicle keeps to the plan in force (the old one up to
+    # the handover, the new one after it), within 200 m: measured against the path, not against
+    # the new plan from the handover's time on (a vehicle 1 s behind the plan's clock is 250 m
+    # short of the handover point then: seen 220 m in CI).
+    around = report.track.between(record.handover_time_s - 120.0, 1350.0)
+    away_m = distance_from_plan_in_force_m(around, plan, report.plan, record.handover_time_s)
+    assert away_m.max() < 200.0, away_m.max()
     # Its exposure to the new radar, scored on the tables from the flown track, against the
     # plan in force's over the same mission time.
     scenario = report.plan.scenario
@@ -83,7 +84,8 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     assert flown_exposure <= 0.3 * old_exposure, (flown_exposure, old_exposure, record.line())
     print(
         f"{record.line()}; R4 exposure flown {flown_exposure:.1f} against {old_exposure:.1f} "
-        "without the re-plan"
+        f"without the re-plan; at most {away_m.max():.0f} m from the plan in force (at "
+        f"{around.t_s[int(np.argmax(away_m))]:.0f} s)"
     )
 
 

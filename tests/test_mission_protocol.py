@@ -137,7 +137,8 @@ def _lossy_run(seed: int, items: list[MissionItem]) -> tuple[bool, str, float]:
             client.upload(items)
             verify(client, items)
         except Exception as exc:  # reported per seed below
-            return False, f"seed {seed}: {exc!r}; vehicle: {vehicle.events[-3:]}", 0.0
+            held = len(vehicle.mission)
+            return False, f"seed {seed}: {exc!r}; vehicle: {vehicle.events[-3:]}, {held} held", 0.0
         ok = vehicle.mission == items and relay.stats.dropped > 100 and relay.stats.reordered > 10
         return ok, f"seed {seed}: stats {relay.stats}", time.monotonic() - started
 

@@ -47,6 +47,10 @@ CommandResult = enum.IntEnum(  # type: ignore[misc]
 
 #: Re-sends of one message over a live but lossy link before giving up.
 MAX_RESENDS_PER_MESSAGE = 100
+#: And for at least this long (s): ArduPilot waits 8 s for an item before it gives an upload up,
+#: re-requesting every second, so a vehicle heard but not answering for less may still answer
+#: (through 20 % loss two re-requests in a row were lost: 2 s; the 1.5 s budget gave up).
+MIN_HEARD_BUDGET_S = 8.0
 
 
 def _result_name(results: Any, value: int) -> str:
@@ -206,9 +210,9 @@ class MissionClient:
         ``spec_timeout_s`` (default ``timeout_s``). A timeout spends one of the spec's retries
         only while the vehicle is silent; while its heartbeats and telemetry keep coming, a
         timeout means a lost datagram, and the message is re-sent without spending a retry, up to
-        :data:`MAX_RESENDS_PER_MESSAGE` times and for at least ``retries + 1`` spec timeouts. A
-        silent vehicle therefore fails after ``retries + 1`` spec timeouts, as the spec says, and
-        a lossy link is ridden out.
+        :data:`MAX_RESENDS_PER_MESSAGE` times and for at least ``retries + 1`` spec timeouts and
+        :data:`MIN_HEARD_BUDGET_S`. A silent vehicle therefore fails after ``retries + 1`` spec
+        timeouts, as the spec says, and a lossy link is ridden out.
         """
         spec_s = timeout_s if spec_timeout_s is None else spec_timeout_s
         silent_timeouts = 0
@@ -227,7 +231,7 @@ class MissionClient:
                         f"silent through {self.timeouts.retries} retries of {spec_s:.3g} s"
                     ) from None
                 resends += 1
-                budget_s = (self.timeouts.retries + 1) * spec_s
+                budget_s = max((self.timeouts.retries + 1) * spec_s, MIN_HEARD_BUDGET_S)
                 heard = self.link.silent_for_s() < self.timeouts.reply_s
                 if (
                     heard
@@ -282,6 +286,13 @@ class MissionClient:
             self._send_item(item)
             sent_at_s[item.seq] = time.monotonic()
 
+        def resend() -> None:
+            last()
+            # The last item pushed: the vehicle may hold every item and its ACK be lost; the
+            # repeated last item draws the ACK again where the vehicle re-sends it (PX4, mock).
+            if count - 1 in pushed_at_s and count - 1 not in served:
+                send_item(items[count - 1])
+
         awaited = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
         wait_s, spec_s = self.timeouts.reply_s, self.timeouts.reply_s
         sent_at, last_seq = time.monotonic(), None  # the count's answer is not a round trip
@@ -290,7 +301,7 @@ class MissionClient:
             # the item is re-sent when it expires: the vehicle re-requests too, so one lost
             # datagram costs one short timeout rather than the vehicle's whole retry budget.
             resends_before = report.resends
-            msg = self._exchange("upload", last, awaited, wait_s, report, spec_s)
+            msg = self._exchange("upload", resend, awaited, wait_s, report, spec_s)
             # A round trip is an item answered by the next request (or the ACK), without a
             # re-send (Karn's rule) and without a duplicate or stale request in between.
             if report.resends == resends_before and last_seq is not None:

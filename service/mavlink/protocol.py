@@ -281,6 +281,7 @@ class MissionClient:
         sent_at_s: dict[int, float] = {}  # the last send of each item, re-sends included
         pushed_at_s: dict[int, float] = {}  # items sent unrequested, after a NACK
         last_push_s = -math.inf
+        awaited_seq = -1  # the latest item requested: the one the re-send timer repeats
 
         def send_item(item: MissionItem) -> None:
             self._send_item(item)
@@ -354,14 +355,16 @@ class MissionClient:
                     # All the same it is the item the vehicle waits for: the one our timer
                     # re-sends, counting from its last send.
                     served.add(seq)
-                    last = partial(send_item, items[seq])
+                    if seq >= awaited_seq:  # never back to an earlier item (a stale request)
+                        awaited_seq, last = seq, partial(send_item, items[seq])
                     in_flight_s = time.monotonic() - sent_at_s[seq]
                     wait_s = max(self.timer.item_timeout_s - in_flight_s, 1e-3)
                     continue
             served.add(seq)
             item = items[seq]
-            last = partial(send_item, item)
-            last()
+            send_item(item)
+            if seq >= awaited_seq:  # a late request for an earlier item is answered, once
+                awaited_seq, last = seq, partial(send_item, item)
             sent_at, last_seq = time.monotonic(), seq
             wait_s, spec_s = self.timer.item_timeout_s, self.timeouts.item_s
             if progress:

@@ -19,7 +19,7 @@ from pydantic.dataclasses import dataclass as pydantic_dataclass
 
 from planner.arrays import FloatArray
 from planner.detection import PD_CAP, engagement_masked_pd
-from planner.geometry import radar_geometry
+from planner.geometry import RadarGeometry, radar_geometry
 from planner.guidance import load_guidance
 from planner.limits import LimitMargins, limit_margins
 from planner.scenario import Radar, Scenario, Vehicle
@@ -84,6 +84,15 @@ class DetectionProfile:
         return out
 
 
+def radar_geometry_along(samples: TrackSamples, radar: Radar, altitude_km: float) -> RadarGeometry:
+    """Return the radar's aspect, elevation and ranges at every sample of a level flight."""
+    return radar_geometry(
+        samples.north_km, samples.east_km, altitude_km,
+        samples.velocity_north_km_s, samples.velocity_east_km_s,
+        radar.north_km, radar.east_km, radar.up_km,
+    )  # fmt: skip
+
+
 def detection_profile(
     samples: TrackSamples, radars: list[Radar], altitude_km: float
 ) -> DetectionProfile:
@@ -92,11 +101,7 @@ def detection_profile(
     shape = (len(radars), samples.t_s.size)
     signature, pd, horizontal = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     for k, radar in enumerate(radars):
-        geo = radar_geometry(
-            samples.north_km, samples.east_km, altitude_km,
-            samples.velocity_north_km_s, samples.velocity_east_km_s,
-            radar.north_km, radar.east_km, radar.up_km,
-        )  # fmt: skip
+        geo = radar_geometry_along(samples, radar, altitude_km)
         signature[k] = table.signature(geo.elevation_rad, geo.azimuth_rad)
         pd[k] = engagement_masked_pd(
             table.pd(signature[k], geo.slant_range_km),

@@ -417,6 +417,7 @@ def _serve_banner(base: str, settings: Settings, demo_port: int | None) -> str:
     auth = '-H "Authorization: Bearer $LOWOBS_API_TOKEN"'
     lines = [
         f"lowobs serving on {base} (data in {settings.data_dir}); API docs: {base}/docs",
+        f"  operator map: open {base}/ in a browser (it asks for the token once per tab)",
         f"  built-in scenarios: curl {auth} {base}/v1/scenarios",
     ]
     if not settings.api_token:

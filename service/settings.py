@@ -62,6 +62,16 @@ class Settings(PlannerSettings):
         (``LOWOBS_NEW_STORE``): without it a deleted or emptied database stops the start-up.
     log_level
         Level of the JSON logs.
+    map_tiles_url
+        The operator map's base map from a local tile server (``LOWOBS_MAP_TILES_URL``), a
+        Leaflet URL template with ``{z}``, ``{x}`` and ``{y}``; None: the built-in offline map
+        (Natural Earth coastlines and borders under a graticule).
+    map_pmtiles_path
+        The base map from an offline raster tile archive (``LOWOBS_MAP_PMTILES_PATH``, a
+        ``.pmtiles`` file), served to the page at ``/map/tiles.pmtiles``; wins over
+        :attr:`map_tiles_url`.
+    map_attribution
+        Attribution shown under a tile base map (``LOWOBS_MAP_ATTRIBUTION``).
     """
 
     model_config = SettingsConfigDict(env_prefix="LOWOBS_", extra="ignore", populate_by_name=True)
@@ -82,6 +92,9 @@ class Settings(PlannerSettings):
     vehicle_signing_passphrases: dict[str, SecretStr] = Field(default_factory=dict)
     log_level: str = "INFO"
     new_store: bool = False
+    map_tiles_url: str | None = None
+    map_pmtiles_path: Path | None = None
+    map_attribution: Annotated[str, Field(max_length=500)] = ""
 
     def signing_key(self, connection: str | None = None) -> bytes | None:
         """Return the MAVLink 2 signing key for ``connection`` (None: unsigned).
@@ -118,6 +131,25 @@ class Settings(PlannerSettings):
                 f"{info.field_name}: got {size} characters, expected at least "
                 f"{MIN_TOKEN_CHARS} (make one: python3 -c 'import secrets; "
                 "print(secrets.token_hex(16))')"
+            )
+        return value
+
+    @field_validator("map_tiles_url")
+    @classmethod
+    def _tile_template(cls, value: str | None) -> str | None:
+        if value is not None and not all(key in value for key in ("{z}", "{x}", "{y}")):
+            raise ValueError(
+                f"map_tiles_url: got {value!r}, expected a URL template with {{z}}, {{x}} and "
+                "{y}, e.g. http://127.0.0.1:8081/tiles/{z}/{x}/{y}.png"
+            )
+        return value
+
+    @field_validator("map_pmtiles_path")
+    @classmethod
+    def _pmtiles_file(cls, value: Path | None) -> Path | None:
+        if value is not None and (value.suffix != ".pmtiles" or not value.is_file()):
+            raise ValueError(
+                f"map_pmtiles_path: got {str(value)!r}, expected an existing .pmtiles file"
             )
         return value
 

@@ -16,10 +16,20 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from service.api.deps import ServiceState, token_scope
 from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
-from service.api.routes import live, missions, operations, plans, scenarios, uploads, vehicle
+from service.api.routes import (
+    live,
+    missions,
+    operations,
+    plans,
+    scenarios,
+    uploads,
+    vehicle,
+    web,
+)  # fmt: skip
 from service.jobs import PlanningPool, QueueFullError
 from service.live.manager import LiveMissions
 from service.mavlink.conversion import ConversionError
@@ -85,8 +95,9 @@ def create_app(
     app.middleware("http")(
         request_context(metrics, lambda authorization: token_scope(settings, authorization))
     )
-    for module in (plans, missions, uploads, live, vehicle, scenarios, operations):
+    for module in (plans, missions, uploads, live, vehicle, scenarios, operations, web):
         app.include_router(module.router)
+    app.mount("/static", StaticFiles(directory=web.STATIC_DIR), name="static")
 
     @app.exception_handler(ConversionError)
     async def conversion_refused(request: Request, exc: ConversionError) -> JSONResponse:

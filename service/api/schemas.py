@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
+from planner.arrays import FloatArray
+from planner.crossings import zone_crossings
 from planner.document import PlanDocument
-from planner.evaluation import FlightMetrics
+from planner.evaluation import FlightMetrics, detection_profile
 from planner.scenario import Scenario, StrictModel
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.items import Profile
@@ -233,3 +236,107 @@ class UpdateAccepted(StrictModel):
     mission_id: str
     status: str
     location: str
+
+
+class MapLegView(StrictModel):
+    """One leg as the operator's map draws it: the 1 s samples, their PND and the leg's figures.
+
+    ``pnd`` is the probability of not being detected at each sample (Eq. 16, every radar, on
+    the reference tables), what the track is coloured by. ``from_name``/``to_name`` are the
+    route points at the leg's ends (None where a leg ends elsewhere: a loiter's exit point).
+    """
+
+    index: int
+    status: str
+    from_name: str | None
+    to_name: str | None
+    time_s: float
+    length_km: float
+    expected_detections: float
+    time_in_zones_s: float
+    speed_max_ratio: float | None
+    speed_min_ratio: float | None
+    turn_radius_ratio: float | None
+    t_s: list[float]
+    north_km: list[float]
+    east_km: list[float]
+    pnd: list[float]
+
+
+class CrossingView(StrictModel):
+    """A zone-edge crossing (:class:`planner.crossings.ZoneCrossing`)."""
+
+    radar: str
+    kind: Literal["entry", "exit"]
+    t_s: float
+    north_km: float
+    east_km: float
+    aspect_deg: float
+    aspect: Literal["nose-in", "tail-out", "beam"]
+
+
+class MapView(StrictModel):
+    """A succeeded plan for the operator's map (local km: the page projects them on WGS84)."""
+
+    plan_id: str
+    scenario: Scenario
+    legs: list[MapLegView]
+    crossings: list[CrossingView]
+    expected_detections: float
+    straight_line_expected_detections: float
+    mission_time_s: float
+    path_length_km: float
+
+    @classmethod
+    def of(cls, plan_id: str, plan: PlanDocument) -> MapView:
+        """Score every leg's samples on the reference tables and find its zone crossings."""
+        scenario = plan.scenario
+        altitude_km = scenario.vehicle.altitude_km
+        legs, crossings = [], []
+        for leg in plan.legs:
+            samples = leg.track()
+            pnd = detection_profile(samples, scenario.radars, altitude_km).pnd
+            limits = leg.metrics.limits
+            legs.append(
+                MapLegView(
+                    index=leg.index, status=leg.status,
+                    from_name=_route_point_at(scenario, samples.north_km[0], samples.east_km[0]),
+                    to_name=_route_point_at(scenario, samples.north_km[-1], samples.east_km[-1]),
+                    time_s=leg.metrics.mission_time_s, length_km=leg.metrics.path_length_km,
+                    expected_detections=leg.metrics.expected_detections,
+                    time_in_zones_s=leg.metrics.time_in_zones_s,
+                    speed_max_ratio=limits.speed_max_ratio if limits else None,
+                    speed_min_ratio=limits.speed_min_ratio if limits else None,
+                    turn_radius_ratio=(
+                        limits.turn_radius_ratio
+                        if limits and limits.curvature_ratio > 0 else None
+                    ),
+                    t_s=_rounded(samples.t_s, 2), north_km=_rounded(samples.north_km, 4),
+                    east_km=_rounded(samples.east_km, 4), pnd=_rounded(pnd, 6),
+                )
+            )  # fmt: skip
+            crossings += [
+                CrossingView(**c.__dict__)
+                for c in zone_crossings(samples, scenario.radars, altitude_km)
+            ]
+        return cls(
+            plan_id=plan_id, scenario=scenario, legs=legs, crossings=crossings,
+            expected_detections=plan.metrics.expected_detections,
+            straight_line_expected_detections=plan.straight_line_metrics.expected_detections,
+            mission_time_s=plan.metrics.mission_time_s, path_length_km=plan.metrics.path_length_km,
+        )  # fmt: skip
+
+
+#: A leg's end is named after a route point this close to it.
+ROUTE_POINT_MATCH_KM = 0.5
+
+
+def _route_point_at(scenario: Scenario, north_km: float, east_km: float) -> str | None:
+    for point in scenario.route:
+        if math.hypot(point.north_km - north_km, point.east_km - east_km) <= ROUTE_POINT_MATCH_KM:
+            return point.name or None
+    return None
+
+
+def _rounded(values: FloatArray, digits: int) -> list[float]:
+    return [round(float(v), digits) for v in values]

@@ -20,7 +20,7 @@ from service.api.deps import (
     UploadsDep,
     with_allowed_connection,
 )
-from service.api.schemas import LiveMissionIn, LiveMissionView, UpdateAccepted
+from service.api.schemas import LiveMissionIn, LiveMissionView, MapView, UpdateAccepted
 from service.api.strict_json import StrictJSONRoute
 from service.live.manager import LiveMissionError
 from service.live.runner import LiveRequest
@@ -111,6 +111,12 @@ def get_live_mission(
     updates = store.live_updates_of(mission.id)
     mission = store.get_live_mission(mission.id) or mission
     return LiveMissionView.of(mission, updates, include_plan, live.state_of(mission.id))
+
+
+@router.get("/{mission_id}/map", response_model=MapView)
+def get_live_mission_map(mission: MissionDep) -> MapView:
+    """Return the plan in force for the operator's map (as ``GET /v1/plans/{id}/map``)."""
+    return MapView.of(mission.job_id, PlanDocument.model_validate(mission.plan))
 
 
 @router.get("/{mission_id}/events", response_class=EventSourceResponse)

@@ -9,7 +9,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Response
 
 from service.api.deps import PlanDep, Readable
-from service.api.schemas import MissionView
+from service.api.schemas import MapView, MissionView
 from service.api.strict_json import StrictJSONRoute
 from service.mavlink.conversion import ConversionOptions, convert_plan
 from service.mavlink.files import EXPORT_FORMATS, export_text
@@ -67,3 +67,13 @@ def export_plan(
 def _saved_as(plan_id: str, extension: str) -> dict[str, str]:
     """Content-Disposition, so that a browser saves the file under a name of its own."""
     return {"Content-Disposition": f'attachment; filename="lowobs-{plan_id}.{extension}"'}
+
+
+@router.get("/map", response_model=MapView)
+def get_map(plan: PlanDep, plan_id: str) -> MapView:
+    """Return the plan for the operator's map.
+
+    Each leg's 1 s samples with their PND (reference tables), its figures and limit margins,
+    and every zone crossing with its aspect.
+    """
+    return MapView.of(plan_id, plan)

@@ -55,6 +55,12 @@ def _target(connection: str, settings: SettingsDep) -> VehicleTarget:
     )
 
 
+@router.get("/connections")
+def list_connections(settings: SettingsDep) -> list[str]:
+    """List the connections on the upload allowlist (the vehicles uploads may target)."""
+    return list(settings.upload_allowlist)
+
+
 @contextmanager
 def _answered() -> Iterator[None]:
     """Turn the vehicle's typed errors into HTTP ones, with their messages."""

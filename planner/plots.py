@@ -12,9 +12,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
+from planner.crossings import zone_crossings
 from planner.evaluation import FlightMetrics, detection_profile, score_track
+from planner.geodesy import geodetic_to_local, local_to_geodetic
 from planner.mission import MissionPlan
 from planner.rendering import literal, rendered
 from planner.scenario import Scenario
@@ -55,6 +58,94 @@ def draw_scenario(ax: Any, scenario: Scenario) -> None:
         )
 
 
+#: Marker colours of the zone crossings (the operator map's too).
+CROSSING_COLOURS = {"nose-in": "#1b5e20", "tail-out": "#4a148c", "beam": "#e65100"}
+#: Graticule steps tried (degrees), the first that gives at most this many lines per axis.
+GRATICULE_STEPS_DEG = (0.1, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0)
+GRATICULE_MAX_LINES = 8
+
+
+def draw_crossings(ax: Any, samples: TrackSamples, scenario: Scenario) -> None:
+    """Mark where the track crosses zone edges: nose-in entries, tail-out exits, beam."""
+    for crossing in zone_crossings(samples, scenario.radars, scenario.vehicle.altitude_km):
+        ax.plot(
+            crossing.east_km, crossing.north_km, "o", ms=7, mfc="white", mew=2,
+            mec=CROSSING_COLOURS[crossing.aspect], zorder=5,
+        )  # fmt: skip
+
+
+def draw_graticule(ax: Any, scenario: Scenario) -> None:
+    """Latitude/longitude lines over the km plot, labelled in degrees where they meet the axes.
+
+    The scenario frame is azimuthal equidistant about the origin, so the lines are curves: the
+    bottom and left axes are labelled where each meets them, and km stay on the top and right.
+    """
+    origin = scenario.origin
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    edge_e = np.concatenate(
+        [np.linspace(x0, x1, 60), np.full(60, x1), np.linspace(x1, x0, 60), np.full(60, x0)]
+    )
+    edge_n = np.concatenate(
+        [np.full(60, y0), np.linspace(y0, y1, 60), np.full(60, y1), np.linspace(y1, y0, 60)]
+    )
+    edge = local_to_geodetic(origin, edge_n, edge_e)
+    lat_range = (float(edge.lat_deg.min()), float(edge.lat_deg.max()))
+    lon_range = (float(edge.lon_deg.min()), float(edge.lon_deg.max()))
+    span = max(lat_range[1] - lat_range[0], lon_range[1] - lon_range[0])
+    step = next((s for s in GRATICULE_STEPS_DEG if span / s <= GRATICULE_MAX_LINES), 10.0)
+    digits = 2 if step < 0.5 else 1
+    line = {"color": "0.6", "lw": 0.6, "zorder": 0}
+    y_ticks, y_labels, x_ticks, x_labels = [], [], [], []
+    for lat in np.arange(np.ceil(lat_range[0] / step) * step, lat_range[1], step):
+        lons = np.linspace(lon_range[0], lon_range[1], 200)
+        north, east, _ = geodetic_to_local(origin, np.full(lons.size, lat), lons)
+        ax.plot(east, north, **line)
+        if east.min() <= x0 <= east.max():
+            y_ticks.append(float(np.interp(x0, east, north)))
+            y_labels.append(f"{lat:.{digits}f}°")
+    for lon in np.arange(np.ceil(lon_range[0] / step) * step, lon_range[1], step):
+        lats = np.linspace(lat_range[0], lat_range[1], 200)
+        north, east, _ = geodetic_to_local(origin, lats, np.full(lats.size, lon))
+        ax.plot(east, north, **line)
+        if north.min() <= y0 <= north.max():
+            x_ticks.append(float(np.interp(y0, north, east)))
+            x_labels.append(f"{lon:.{digits}f}°")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_xticks(x_ticks, x_labels)
+    ax.set_yticks(y_ticks, y_labels)
+    ax.set(xlabel="longitude (WGS84)", ylabel="latitude (WGS84)")
+    identity = (lambda v: v, lambda v: v)
+    ax.secondary_xaxis("top", functions=identity).set_xlabel("east of the origin (km)")
+    ax.secondary_yaxis("right", functions=identity).set_ylabel("north of the origin (km)")
+
+
+def legend_handles() -> list[Line2D]:
+    """Return the legend entries of a plan figure (proxies: the track is a coloured collection)."""
+    return [
+        Line2D([], [], color="#1a9850", lw=2.5, label="planned track (colour: PND)"),
+        Line2D([], [], color="grey", ls=":", lw=1, label="straight route"),
+        Line2D([], [], color="firebrick", ls="--", lw=1.2, label="engagement zone"),
+        Line2D([], [], color="firebrick", marker="^", ls="", ms=9, label="radar"),
+        Line2D([], [], color="k", marker="s", ls="", ms=5, label="route point"),
+        *(
+            Line2D(
+                [],
+                [],
+                marker="o",
+                ls="",
+                ms=7,
+                mfc="white",
+                mew=2,
+                mec=colour,
+                label=f"{aspect} crossing",
+            )
+            for aspect, colour in CROSSING_COLOURS.items()
+        ),
+    ]
+
+
 def plot_mission(plan: MissionPlan, path: Path) -> Path:
     """Plot a mission: ground track coloured by PND, radars, zones, route; PND and s over time."""
     return plot_flight(plan.scenario, plan.samples, path, plan.metrics, plan.straight_line_metrics)
@@ -84,18 +175,26 @@ def plot_flight(
     lines = LineCollection(list(segments), cmap="RdYlGn", norm=Normalize(0, 1), lw=2.5)
     lines.set_array(pnd[:-1])
     ax.add_collection(lines)
-    fig.colorbar(lines, ax=ax, label="PND (reference evaluator)", shrink=0.8)
+    fig.colorbar(lines, ax=ax, label="PND (reference evaluator)", shrink=0.8, pad=0.1)
+    draw_crossings(ax, samples, scenario)
     ax.set_aspect("equal")
     ax.autoscale_view()
-    ax.set(xlabel="east (km)", ylabel="north (km)")
+    ax.margins(0.05)
+    draw_graticule(ax, scenario)
     m, s = metrics, straight_line_metrics
     ax.set_title(
         f"{literal(scenario.name)} ({scenario.guidance}): P(detect) {m.detection_probability:.3g} "
         f"(straight {s.detection_probability:.3g}), {m.mission_time_s:.0f} s, "
         f"{m.path_length_km:.0f} km"
     )
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
+    # Below the map, so that it never hides the track.
+    ax.legend(
+        handles=legend_handles(),
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.09),
+        ncols=4,
+        fontsize=8,
+    )
     ax_t.plot(samples.t_s, pnd, color="seagreen", label="PND")
     ax_t.set(xlabel="mission time (s)", ylabel="PND", ylim=(-0.02, 1.02))
     ax_s = ax_t.twinx()
@@ -117,4 +216,4 @@ def plot_flight(
     return path
 
 
-__all__ = ["plot_flight", "plot_mission"]
+__all__ = ["draw_graticule", "legend_handles", "plot_flight", "plot_mission"]

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 from planner.arrays import FloatArray
+from planner.geodesy import geodetic_to_local, local_to_geodetic
 from planner.scenario import Origin
 from service.mavlink.dialect import mavlink
 from service.mavlink.envelope import ENVELOPE_PARAMETERS
-from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
 from service.mavlink.items import MissionItem
 from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
 from sitl_mock.flight import AirframeLimits, FixedWingModel

@@ -21,13 +21,13 @@ import shapely
 
 from planner.ends import flown_route
 from planner.evaluation import score_track
+from planner.geodesy import geodetic_to_local
 from planner.mission import MissionPlan
 from planner.scenario import Origin
 from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.conversion import MissionConversion, convert_plan
 from service.mavlink.dialect import mavlink
-from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MissionItem
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions

@@ -17,12 +17,12 @@ import shapely
 from pymavlink import mavwp
 
 from planner.evaluation import score_track
+from planner.geodesy import geodetic_to_local
 from planner.mission import MissionPlan
 from planner.scenario import Origin
 from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.envelope import EnvelopeError
-from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.upload import ProfileMismatchError, UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port

@@ -13,11 +13,11 @@ import pytest
 import shapely
 from pymavlink import mavwp
 
+from planner.geodesy import geodetic_to_local, local_to_geodetic
 from planner.mission import MissionPlan
 from planner.scenario import Origin
 from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan, read_plan
 from service.mavlink.files import export_text, to_geojson, to_qgc_plan, to_wpl
-from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
 from service.mavlink.items import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LOITER_UNLIM,

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from planner.ends import clear_loiter_point, flown_route
+from planner.geodesy import geodetic_to_local
 from planner.mission import MissionPlan
 from planner.scenario import Scenario, load_scenario
 from service.mavlink.conversion import ConversionOptions, convert_plan
-from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.geofence import (
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_RALLY_POINT,

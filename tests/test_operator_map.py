@@ -260,8 +260,8 @@ def test_the_pages_frame_is_the_planners_to_a_millimetre_at_500_km(
     operator_map: tuple[Page, Any],
 ) -> None:
     """The page projects with Karney's geodesics, the service with pymap3d's Vincenty."""
+    from planner.geodesy import local_to_geodetic
     from planner.scenario import Origin
-    from service.mavlink.geodesy import local_to_geodetic
 
     page, _ = operator_map
     origin = {"lat_deg": 35.0, "lon_deg": -117.0}

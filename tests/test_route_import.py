@@ -16,13 +16,13 @@ import numpy as np
 import pymap3d
 import pytest
 
+from planner.geodesy import geodetic_to_local, local_to_geodetic
 from planner.mission import MissionPlan, plan_mission
 from planner.scenario import Scenario, load_scenario
 from service.cli import main
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
 from service.mavlink.files import export_text
-from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
 from service.mavlink.route_import import (
     RouteImportError,
     format_of,

@@ -34,13 +34,13 @@ import numpy as np
 
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, score_track
+from planner.geodesy import geodetic_to_local
 from planner.handover import HandoverError, plan_offset_km, predict_handover
 from planner.replanning import remainder_plan, replan
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples
 from planner.updates import MissionUpdate, UpdateError, apply_update
 from service.live.progress import plan_time_s
 from service.mavlink.conversion import ConversionOptions, convert_plan, waypoint_seqs
-from service.mavlink.geodesy import geodetic_to_local
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, VerificationError, verify
 from service.mavlink.splice import MissionInForce, SpliceError, splice_mission

@@ -25,9 +25,9 @@ from pydantic import ValidationError
 from planner.document import PlanDocument
 from planner.ends import Loiter, flown_route
 from planner.evaluation import FlightMetrics, score_track
+from planner.geodesy import local_to_geodetic
 from planner.scenario import Scenario, validation_problems
 from planner.track import TrackSamples
-from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.geofence import Geofence, geofence
 from service.mavlink.items import (
     ARDUPILOT_MAX_ACCEPTANCE_M,

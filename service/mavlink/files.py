@@ -11,10 +11,10 @@ import numpy as np
 import simplekml
 
 from planner.document import PlanDocument
+from planner.geodesy import local_to_geodetic
 from planner.scenario import Origin, Radar
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.dialect import mavlink
-from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import BASE_FRAMES, MAV_CMD_NAV_WAYPOINT, MissionItem
 
 ExportFormat = Literal["wpl", "plan", "geojson", "kml"]

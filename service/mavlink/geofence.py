@@ -17,9 +17,9 @@ import numpy as np
 
 from planner.document import PlanDocument
 from planner.ends import Loiter
+from planner.geodesy import local_to_geodetic
 from planner.scenario import Radar
 from service.mavlink.dialect import mavlink
-from service.mavlink.geodesy import local_to_geodetic
 from service.mavlink.items import MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MissionItem
 
 MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION: int = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION

@@ -24,9 +24,9 @@ from typing import Any, Literal
 
 from pydantic import ValidationError
 
+from planner.geodesy import geodetic_to_local, local_to_geodetic
 from planner.scenario import Origin, Scenario
 from service.mavlink.dialect import mavlink
-from service.mavlink.geodesy import geodetic_to_local, local_to_geodetic
 
 __all__ = [
     "IMPORT_FORMATS", "ImportedRoute", "RouteImportError", "import_scenario", "read_route",

@@ -13,7 +13,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -21,7 +25,7 @@ from urllib.parse import urlsplit
 import pytest
 
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import TOKEN, free_udp_port, served
+from tests.conftest import TOKEN, free_tcp_port, free_udp_port, served, stop_process
 
 playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 
@@ -45,6 +49,13 @@ FIRST_PAINT_MAX_MS = 1500.0
 WAIT_MS = 60_000
 
 
+def _screenshots(default: Path) -> Path:
+    """Where screenshots go: ``LOWOBS_SCREENSHOTS``, else the test's temporary folder."""
+    shots = Path(os.environ.get("LOWOBS_SCREENSHOTS") or default)
+    shots.mkdir(parents=True, exist_ok=True)
+    return shots
+
+
 class Page:
     """The page under test, with the requests it made and its screenshots."""
 
@@ -66,18 +77,25 @@ class Page:
 
 
 @pytest.fixture(scope="module")
-def operator_map(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Page, Any]]:
+def playwright() -> Iterator[Any]:
+    """Playwright's driver for the module (one per thread: the sync API cannot nest)."""
+    with playwright_api.sync_playwright() as driver:
+        yield driver
+
+
+@pytest.fixture(scope="module")
+def operator_map(
+    tmp_path_factory: pytest.TempPathFactory, playwright: Any
+) -> Iterator[tuple[Page, Any]]:
     """A served lowobs with a mock vehicle on its allowlist, and Chromium on its page."""
     data_dir = tmp_path_factory.mktemp("operator-map")
-    shots = Path(os.environ.get("LOWOBS_SCREENSHOTS") or data_dir)
-    shots.mkdir(parents=True, exist_ok=True)
+    shots = _screenshots(data_dir)
     port = free_udp_port()
     connection = f"udpout:127.0.0.1:{port}"
     config = VehicleConfig(autopilot="ardupilot", time_scale=TIME_SCALE)
     with (
         MockVehicle(f"udpin:127.0.0.1:{port}", config) as vehicle,
         served(data_dir, allowlist=connection) as client,
-        playwright_api.sync_playwright() as playwright,
     ):
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
@@ -143,54 +161,11 @@ def test_the_page_plans_fig9_draws_it_and_downloads_the_plan(
     assert document["fileType"] == "Plan" and document["mission"]["items"]
 
 
-def test_the_plan_is_flown_on_the_mock_vehicle_and_the_aircraft_moves_on_the_map(
-    operator_map: tuple[Page, Any],
-) -> None:
-    page, vehicle = operator_map
-    p = page.page
-    assert page.count("path.lo-track") > 0, "runs after fig9 was planned on the page"
-    connection = p.locator("#connection")
-    assert connection.locator("option").count() == 1  # the service's allowlist, not typed
-    p.locator("#upload").click()
-    p.locator(".lo-aircraft").wait_for(state="attached")
-    first = p.evaluate("() => state.liveTrack.getLatLngs().length")
-    p.wait_for_function(f"() => state.liveTrack.getLatLngs().length >= {first} + 4", timeout=60_000)
-    start, end = p.evaluate(
-        "() => { const t = state.liveTrack.getLatLngs(); return [t[0], t[t.length - 1]]; }"
-    )
-    # The aircraft moved (0.25 km/s at 40x: several km within a few state events).
-    assert abs(end["lat"] - start["lat"]) + abs(end["lng"] - start["lng"]) > 1e-3, (start, end)
-    assert p.locator("#live-item").inner_text() not in (
-        "",
-        "\u2013",
-    )  # an en dash: nothing heard yet
-    assert "scans" in p.locator("#live-exposure").inner_text()
-    page.shot("5-fig9-flying")
-    # The vehicle flies what the page uploaded: the item the page shows is the vehicle's own.
-    assert vehicle.mission and vehicle.current >= 1
-
-    # A pop-up radar by a click, 12 km east of the middle of leg T1 -> W2 (ahead of the vehicle).
-    p.keyboard.press("x")
-    x, y = p.evaluate(
-        """() => {
-          const leg = state.plan.legs[2], i = Math.floor(leg.t_s.length / 2);
-          const ll = toLatLng(state.plan.scenario.origin, leg.north_km[i], leg.east_km[i] + 12);
-          const pt = map.latLngToContainerPoint(ll);
-          const box = document.getElementById('map').getBoundingClientRect();
-          return [box.left + pt.x, box.top + pt.y];
-        }"""
-    )
-    p.mouse.click(x, y)
-    p.locator(".lo-replan", has_text="spliced").wait_for(timeout=90_000)
-    radars = p.evaluate("() => state.plan.scenario.radars.map(r => r.name)")
-    assert "P4" in radars, radars  # the plan in force now holds the pop-up, and is drawn
-    assert page.count(".lo-radar") == 4
-    page.shot("6-fig9-popup-replanned")
-
-
 def test_the_first_map_paints_within_1_5_s_of_the_page_load(
     operator_map: tuple[Page, Any],
 ) -> None:
+    # Before the live flight: measured with the service and the vehicle idle, not beside a
+    # mission the service follows.
     page, _ = operator_map
     paints_ms, detailed_ms = [], []
     for _ in range(3):
@@ -213,6 +188,59 @@ def test_the_first_map_paints_within_1_5_s_of_the_page_load(
     assert all(d >= p for d, p in zip(detailed_ms, paints_ms, strict=True))
 
 
+def test_the_plan_is_flown_on_the_mock_vehicle_and_the_aircraft_moves_on_the_map(
+    operator_map: tuple[Page, Any],
+) -> None:
+    page, vehicle = operator_map
+    p = page.page
+    assert page.count("path.lo-track") > 0, "runs after fig9 was planned on the page"
+    connection = p.locator("#connection")
+    assert connection.locator("option").count() == 1  # the service's allowlist, not typed
+    p.locator("#upload").click()
+    p.locator(".lo-aircraft").wait_for(state="attached")
+    first = p.evaluate("() => lowobs.state.liveTrack.getLatLngs().length")
+    p.wait_for_function(
+        f"() => lowobs.state.liveTrack.getLatLngs().length >= {first} + 4", timeout=60_000
+    )
+    start, end = p.evaluate(
+        "() => { const t = lowobs.state.liveTrack.getLatLngs(); return [t[0], t[t.length - 1]]; }"
+    )
+    # The aircraft moved (0.25 km/s at 40x: several km within a few state events).
+    assert abs(end["lat"] - start["lat"]) + abs(end["lng"] - start["lng"]) > 1e-3, (start, end)
+    assert p.locator("#live-item").inner_text() not in (
+        "",
+        "\u2013",
+    )  # an en dash: nothing heard yet
+    assert "scans" in p.locator("#live-exposure").inner_text()
+    page.shot("5-fig9-flying")
+    # The vehicle flies what the page uploaded: the item the page shows is the vehicle's own.
+    assert vehicle.mission and vehicle.current >= 1
+
+    # A pop-up radar by a click, 12 km east of the middle of leg T1 -> W2 (ahead of the vehicle).
+    p.keyboard.press("x")
+    x, y = p.evaluate(
+        """() => {
+          const { state, map, toLatLng } = lowobs;
+          const leg = state.plan.legs[2], i = Math.floor(leg.t_s.length / 2);
+          const ll = toLatLng(state.plan.scenario.origin, leg.north_km[i], leg.east_km[i] + 12);
+          const pt = map.latLngToContainerPoint(ll);
+          const box = document.getElementById('map').getBoundingClientRect();
+          return [box.left + pt.x, box.top + pt.y];
+        }"""
+    )
+    p.mouse.click(x, y)
+    p.locator(".lo-replan", has_text="spliced").wait_for(timeout=90_000)
+    # Then the page fetches the plan in force (which holds the pop-up) and draws it.
+    p.wait_for_function(
+        "() => lowobs.state.plan.scenario.radars.some(r => r.name === 'P4')", timeout=30_000
+    )
+    assert page.count(".lo-radar") == 4
+    page.shot("6-fig9-popup-replanned")
+    # Stop following: the service lets the vehicle go (and the later tests run beside no mission).
+    p.locator("#stop-live").click()
+    p.locator("#upload-status", has_text="stopped").wait_for()
+
+
 def test_a_radar_added_by_a_click_is_in_the_next_plan(operator_map: tuple[Page, Any]) -> None:
     page, _ = operator_map
     _open(page, "fig7")
@@ -226,8 +254,74 @@ def test_a_radar_added_by_a_click_is_in_the_next_plan(operator_map: tuple[Page, 
     _plan(page)
     page.shot("3-fig7-radar-added")
     # The plan's scenario is the edited one: its map view carries the new radar.
-    added = p.evaluate("state.plan.scenario.radars.map(r => r.name)")
+    added = p.evaluate("() => lowobs.state.plan.scenario.radars.map(r => r.name)")
     assert len(added) == radars + 1, added
+
+
+def test_radars_are_dragged_and_deleted_and_a_scenario_file_is_opened(
+    operator_map: tuple[Page, Any], tmp_path: Path
+) -> None:
+    from planner.scenario import load_scenario
+
+    page, _ = operator_map
+    _open(page, "fig7")
+    p = page.page
+    before = p.evaluate("() => lowobs.state.scenario.radars[0]")
+    marker = p.locator(".lo-radar").first.bounding_box()
+    assert marker is not None
+    x, y = marker["x"] + marker["width"] / 2, marker["y"] + marker["height"] / 2
+    p.mouse.move(x, y)
+    p.mouse.down()
+    p.mouse.move(x + 40, y, steps=5)
+    p.mouse.move(x + 80, y, steps=5)
+    p.mouse.up()
+    p.wait_for_function(
+        f"() => Math.abs(lowobs.state.scenario.radars[0].east_km - {before['east_km']}) > 1"
+    )
+    after = p.evaluate("() => lowobs.state.scenario.radars[0]")
+    # 80 px to the east: the radar moved east (by the map's scale), hardly north.
+    assert after["east_km"] - before["east_km"] > 5.0, (before, after)
+    assert abs(after["north_km"] - before["north_km"]) < 0.05 * (
+        after["east_km"] - before["east_km"]
+    )
+    # Select the other radar and delete it with the key.
+    p.locator(".lo-radar").nth(1).click()
+    assert "Radar R2" in p.locator("#selected").inner_text()
+    p.keyboard.press("Delete")
+    assert page.count(".lo-radar") == 1 and page.count("path.lo-zone") == 1
+
+    path = tmp_path / "mine.json"
+    scenario = load_scenario("fig8").model_copy(update={"name": "from-a-file"})
+    path.write_text(scenario.model_dump_json())
+    p.set_input_files("#scenario-file", str(path))
+    p.wait_for_function("() => lowobs.state.scenario.name === 'from-a-file'")
+    assert page.count(".lo-radar") == len(scenario.radars)
+
+
+def test_the_page_follows_a_dark_system_and_fits_a_tablet(operator_map: tuple[Page, Any]) -> None:
+    page, _ = operator_map
+    context = page.browser.new_context(viewport={"width": 768, "height": 1024}, color_scheme="dark")
+    try:
+        tablet = context.new_page()
+        tablet.goto(page.base_url + "/")
+        tablet.wait_for_function(
+            "() => performance.getEntriesByName('lowobs:first-map-paint').length > 0"
+        )
+        background = tablet.evaluate("() => getComputedStyle(document.body).backgroundColor")
+        assert background == "rgb(21, 24, 28)", background  # the dark palette's --bg
+        view = tablet.locator("#map").bounding_box()
+        panel = tablet.locator("#panel").bounding_box()
+        assert view is not None and panel is not None
+        # Map above, panel below it, both the page's width: nothing off to the side.
+        assert (
+            view["width"] >= 760
+            and view["height"] >= 500
+            and panel["y"] >= view["y"] + view["height"] - 1
+        )
+        assert panel["width"] >= 760
+        tablet.screenshot(path=str(page.shots / "map-8-tablet-dark.png"))
+    finally:
+        context.close()
 
 
 def test_a_refused_plan_shows_the_services_message_beside_its_field(
@@ -268,7 +362,8 @@ def test_the_pages_frame_is_the_planners_to_a_millimetre_at_500_km(
     points = [(500.0, 0.0), (-353.6, 353.6), (120.0, -480.0), (0.2, 0.1)]
     for north_km, east_km in points:
         ll, back = page.page.evaluate(
-            "([o, n, e]) => { const ll = toLatLng(o, n, e); return [ll, toLocalKm(o, ll)]; }",
+            "([o, n, e]) => {"
+            " const ll = lowobs.toLatLng(o, n, e); return [ll, lowobs.toLocalKm(o, ll)]; }",
             [origin, north_km, east_km],
         )
         expected = local_to_geodetic(Origin(**origin), north_km, east_km)
@@ -276,3 +371,78 @@ def test_the_pages_frame_is_the_planners_to_a_millimetre_at_500_km(
         assert abs(ll["lat"] - float(expected.lat_deg)) < 1e-8, (north_km, east_km, ll)
         assert abs(ll["lng"] - float(expected.lon_deg)) < 1e-8, (north_km, east_km, ll)
         assert abs(back["north_km"] - north_km) < 1e-6 and abs(back["east_km"] - east_km) < 1e-6
+
+
+@contextmanager
+def _isolated_netns() -> Iterator[str]:
+    """A network namespace with nothing but its own loopback (up), deleted afterwards."""
+    name = f"lowobs-map-{os.getpid()}"
+    subprocess.run(["ip", "netns", "add", name], check=True)
+    try:
+        subprocess.run(["ip", "netns", "exec", name, "ip", "link", "set", "lo", "up"], check=True)
+        yield name
+    finally:
+        subprocess.run(["ip", "netns", "delete", name], check=False)
+
+
+@contextmanager
+def _served_in(netns: str, data_dir: Path) -> Iterator[str]:
+    """``lowobs serve`` inside ``netns``; yields its base URL (reachable from there only)."""
+    port = free_tcp_port()
+    env = {**os.environ, "LOWOBS_API_TOKEN": TOKEN, "LOWOBS_DATA_DIR": str(data_dir),
+           "LOWOBS_WORKERS": "1"}  # fmt: skip
+    inside = ["ip", "netns", "exec", netns]
+    log = (data_dir / "serve.log").open("w")
+    proc = subprocess.Popen(
+        [*inside, sys.executable, "-m", "service.cli", "serve", "--port", str(port)],
+        env=env, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    probe = f"import urllib.request; urllib.request.urlopen('http://127.0.0.1:{port}/readyz')"
+    try:
+        deadline = time.monotonic() + 60
+        while subprocess.run(
+            [*inside, sys.executable, "-c", probe], capture_output=True
+        ).returncode:
+            assert proc.poll() is None and time.monotonic() < deadline, (
+                data_dir / "serve.log"
+            ).read_text()
+            time.sleep(0.3)
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        stop_process(proc, timeout_s=20)
+        log.close()
+
+
+@pytest.mark.skipif(
+    os.geteuid() != 0 or shutil.which("ip") is None,
+    reason="needs root and iproute2's ip to make a network namespace",
+)
+def test_the_page_plans_with_no_network_but_its_own_loopback(
+    tmp_path: Path, playwright: Any
+) -> None:
+    """Server and browser in a namespace whose only interface is lo: no host but 127.0.0.1."""
+    assert CHROMIUM is not None
+    with _isolated_netns() as netns, _served_in(netns, tmp_path) as base_url:
+        wrapper = tmp_path / "chromium-in-netns"
+        # Playwright talks to Chromium over pipes, which cross the namespace with the process.
+        wrapper.write_text(f'#!/bin/sh\nexec ip netns exec {netns} {CHROMIUM} "$@"\n')
+        wrapper.chmod(0o755)
+        # No --host-resolver-rules here: the namespace itself is the cut.
+        args = [a for a in CHROMIUM_ARGS if not a.startswith("--host-resolver-rules")]
+        browser = playwright.chromium.launch(executable_path=str(wrapper), args=args)
+        try:
+            page = Page(browser.new_page(viewport=VIEWPORT), base_url, _screenshots(tmp_path))
+            failed: list[str] = []
+            page.page.on("requestfailed", lambda request: failed.append(request.url))
+            page.page.set_default_timeout(WAIT_MS)
+            _open(page, "fig7")
+            _plan(page)
+            page.page.wait_for_function(
+                "() => performance.getEntriesByName('lowobs:detailed-map-paint').length > 0"
+            )
+            page.shot("7-offline-netns")
+            assert failed == [], failed
+            hosts = {urlsplit(u).hostname for u in page.requests if u.startswith("http")}
+            assert hosts == {"127.0.0.1"}, hosts
+        finally:
+            browser.close()

@@ -44,7 +44,7 @@ def test_the_page_needs_no_token_and_allows_this_origin_only(tmp_path: Path) -> 
         config = page.text.split('name="lowobs-base-map" content="')[1].split('"')[0]
         assert "natural-earth" in config and TOKEN not in page.text
         assert "land-110m.json" in page.headers["link"]
-        js = client.request("GET", "/static/app.js", headers={"Authorization": ""})
+        js = client.request("GET", "/static/js/api.js", headers={"Authorization": ""})
         assert js.status_code == 200 and "Authorization" in js.text
         # The API still asks for its token.
         assert (

@@ -1,0 +1,103 @@
+/* Vehicles: upload to an allowlisted connection, follow the live mission, pop-up radars. */
+import { api } from "./api.js";
+import { overlay } from "./basemap.js";
+import { guarded } from "./messages.js";
+import { drawPlan } from "./plan.js";
+import { pointName } from "./scenario.js";
+import { state } from "./state.js";
+
+export async function loadConnections() {
+  const select = document.getElementById("connection");
+  const connections = await api("/v1/vehicle/connections");
+  select.replaceChildren(...connections.map((c) => new Option(c, c)));
+  if (!connections.length) select.append(new Option("none on the allowlist", ""));
+}
+
+export async function uploadAndFly() {
+  const connection = document.getElementById("connection").value;
+  if (!state.planId) throw new Error("plan: plan the scenario first");
+  if (!connection) throw new Error("connection: the service's upload allowlist is empty");
+  const status = document.getElementById("upload-status");
+  status.textContent = "uploading…";
+  const mission = await api("/v1/missions", { method: "POST", json: { plan_id: state.planId, connection } });
+  status.textContent = `live mission ${mission.id}: ${mission.status}`;
+  guarded(() => followLive(mission.id)); // runs as long as the stream: not awaited here
+}
+
+async function followLive(missionId) {
+  if (state.live) state.live.abort();
+  const controller = new AbortController();
+  state.live = { id: missionId, abort: () => controller.abort() };
+  document.getElementById("live").hidden = false;
+  overlay.flight.clearLayers();
+  const flown = L.polyline([], { className: "lo-flown", color: "#111", weight: 2 }).addTo(overlay.flight);
+  state.liveTrack = flown;
+  const aircraft = L.marker([0, 0], {
+    interactive: false,
+    icon: L.divIcon({ className: "lo-aircraft", iconSize: [16, 20], html: '<div class="lo-aircraft-icon"></div>' }),
+  });
+  // EventSource cannot send an Authorization header: read the stream through fetch.
+  const response = await api(`/v1/missions/${missionId}/events`, { raw: true });
+  const reader = response.body.pipeThrough(new TextDecoderStream()).getReader();
+  controller.signal.addEventListener("abort", () => reader.cancel());
+  let buffer = "";
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) break;
+    // SSE lines may end in CRLF; a chunk ending in a lone CR waits for its LF.
+    buffer = (buffer + value).replace(/\r\n/g, "\n");
+    let cut;
+    while ((cut = buffer.indexOf("\n\n")) >= 0) {
+      const block = buffer.slice(0, cut);
+      buffer = buffer.slice(cut + 2);
+      const event = /^event: (.*)$/m.exec(block);
+      const data = block.split("\n").filter((l) => l.startsWith("data:")).map((l) => l.slice(5).trim()).join("\n");
+      if (data) onLiveEvent(event ? event[1] : "message", JSON.parse(data), flown, aircraft);
+    }
+  }
+}
+
+function onLiveEvent(kind, data, flown, aircraft) {
+  if (kind === "state" && data.vehicle && data.vehicle.lat_deg !== null) {
+    const v = data.vehicle;
+    const ll = L.latLng(v.lat_deg, v.lon_deg);
+    flown.addLatLng(ll);
+    aircraft.setLatLng(ll).addTo(overlay.flight);
+    const el = aircraft.getElement();
+    if (el && v.heading_deg !== null) el.firstChild.style.transform = `rotate(${v.heading_deg}deg)`;
+    document.getElementById("live-item").textContent = v.current_seq ?? "–";
+    document.getElementById("live-time").textContent =
+      data.plan_time_s !== null ? `${data.plan_time_s.toFixed(0)} s into the plan` : "–";
+    document.getElementById("live-exposure").textContent =
+      data.flown ? `${data.flown.expected_detections.toFixed(2)} scans` : "–";
+  } else if (kind === "replan") {
+    const line = document.createElement("div");
+    line.className = "lo-replan";
+    line.textContent = `re-plan of ${data.update_id}: ${data.outcome} (${data.reason})`;
+    document.getElementById("live-replans").append(line);
+    if (data.outcome === "spliced") guarded(drawLivePlan);
+  } else if (kind === "status") {
+    document.getElementById("upload-status").textContent = `live mission ${state.live.id}: ${data.status}`;
+  }
+}
+
+async function drawLivePlan() {
+  // The plan in force after a splice, through the same map view as a planned job.
+  state.plan = await api(`/v1/missions/${state.live.id}/map`);
+  drawPlan(state.plan);
+}
+
+export async function stopFollowing() {
+  if (!state.live) return;
+  const mission = await api(`/v1/missions/${state.live.id}`, { method: "DELETE" });
+  state.live.abort();
+  document.getElementById("upload-status").textContent =
+    `live mission ${mission.id}: ${mission.status} (the vehicle flies on with what it holds)`;
+}
+
+export async function addPopupRadar(km) {
+  if (!state.live) throw new Error("pop-up radar: no live mission on this page");
+  const name = pointName("P", state.scenario.radars);
+  await api(`/v1/missions/${state.live.id}/updates`, { method: "POST", json: { add_radars: [{ name, ...km }] } });
+  state.scenario.radars.push({ name, ...km });
+}

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -126,11 +127,20 @@ def _open(page: Page, scenario: str = "fig9") -> None:
     p.wait_for_function("() => document.querySelectorAll('.lo-radar').length > 0")
 
 
-def _plan(page: Page) -> None:
+def _plan(page: Page) -> list[str]:
+    """Plan the open scenario and wait for its track; return the status lines shown meanwhile."""
+    page.page.evaluate(
+        """() => { window.statusLines = [];
+          const line = document.getElementById('status');
+          new MutationObserver(() => statusLines.push(line.textContent))
+            .observe(line, {childList: true, characterData: true, subtree: true}); }"""
+    )
     page.page.locator("#plan").click()
     page.page.wait_for_function(
         "() => document.querySelectorAll('path.lo-track').length > 0", timeout=120_000
     )
+    lines: list[str] = page.page.evaluate("() => statusLines")
+    return lines
 
 
 def test_the_page_plans_fig9_draws_it_and_downloads_the_plan(
@@ -144,8 +154,10 @@ def test_the_page_plans_fig9_draws_it_and_downloads_the_plan(
     assert page.count(".lo-radar") == 3 and page.count("path.lo-zone") == 3
     assert page.count(".lo-route") == 7 and page.count("path.lo-straight") == 1
 
-    _plan(page)
+    shown = _plan(page)
     page.shot("2-fig9-planned")
+    # The job's progress was shown while it ran (fig9: seven legs, several starts each).
+    assert any(re.fullmatch(r"running leg [1-7] of 7, start \d+ of \d+", s) for s in shown), shown
     rows = p.locator("#legs tbody tr")
     assert rows.count() == 7, p.locator("#legs").inner_text()
     assert "succeeded" in rows.nth(0).inner_text()
@@ -446,3 +458,110 @@ def test_the_page_plans_with_no_network_but_its_own_loopback(
             assert hosts == {"127.0.0.1"}, hosts
         finally:
             browser.close()
+
+
+def _solid_png(rgb: tuple[int, int, int]) -> bytes:
+    """A 256 x 256 tile of one colour, as PNG."""
+    import io
+
+    import matplotlib.image
+    import numpy as np
+
+    out = io.BytesIO()
+    matplotlib.image.imsave(out, np.full((256, 256, 3), rgb, dtype=np.uint8), format="png")
+    return out.getvalue()
+
+
+@contextmanager
+def _tile_server(tile: bytes) -> Iterator[tuple[str, list[str]]]:
+    """A local tile server (every tile the same); yields its URL template and the paths asked."""
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    asked: list[str] = []
+
+    class Tiles(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            asked.append(self.path)
+            self.send_response(200)
+            self.send_header("Content-Type", "image/png")
+            self.send_header("Content-Length", str(len(tile)))
+            self.end_headers()
+            self.wfile.write(tile)
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Tiles)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_port}/tiles/{{z}}/{{x}}/{{y}}.png", asked
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def _write_pmtiles(path: Path, tile: bytes) -> None:
+    """A raster archive of zoom 6 over the US south-west (the page's first view)."""
+    from pmtiles.tile import Compression, TileType, zxy_to_tileid
+    from pmtiles.writer import Writer
+
+    with path.open("wb") as f:
+        writer = Writer(f)
+        ids = sorted(zxy_to_tileid(6, x, y) for x in range(4, 20) for y in range(20, 32))
+        for tile_id in ids:
+            writer.write_tile(tile_id, tile)
+        writer.finalize(
+            {
+                "tile_type": TileType.PNG, "tile_compression": Compression.NONE,
+                "min_lon_e7": -1350000000, "min_lat_e7": 250000000,
+                "max_lon_e7": -900000000, "max_lat_e7": 450000000,
+                "center_zoom": 6, "center_lon_e7": -1170000000, "center_lat_e7": 350000000,
+            },
+            {"attribution": "test tiles"},
+        )  # fmt: skip
+
+
+def _tiles_drawn(page: Page, base_url: str, requests: list[Any] | None = None) -> Any:
+    """Open the page in a fresh context; return it once Leaflet has drawn tiles."""
+    context = page.browser.new_context(viewport=VIEWPORT)
+    fresh = context.new_page()
+    if requests is not None:
+        fresh.on("request", requests.append)
+    fresh.goto(base_url + "/")
+    fresh.wait_for_function(
+        "() => document.querySelectorAll('.leaflet-tile-pane img.leaflet-tile-loaded').length > 0"
+    )
+    return context, fresh
+
+
+def test_a_tile_server_or_a_pmtiles_archive_is_the_base_map(
+    operator_map: tuple[Page, Any], tmp_path: Path
+) -> None:
+    page, _ = operator_map
+    tile = _solid_png((200, 220, 190))
+    for name in ("tiles", "pmtiles"):
+        (tmp_path / name).mkdir()
+    with (
+        _tile_server(tile) as (template, asked),
+        served(
+            tmp_path / "tiles", LOWOBS_MAP_TILES_URL=template, LOWOBS_MAP_ATTRIBUTION="test tiles"
+        ) as client,
+    ):
+        context, fresh = _tiles_drawn(page, str(client.base_url))
+        # Leaflet asked the operator's server for the first view's zoom-6 tiles, and nothing
+        # of the built-in map was loaded.
+        assert asked and all(re.fullmatch(r"/tiles/6/\d+/\d+\.png", a) for a in asked), asked
+        assert "test tiles" in fresh.locator(".leaflet-control-attribution").inner_text()
+        context.close()
+    archive = tmp_path / "base.pmtiles"
+    _write_pmtiles(archive, tile)
+    requests: list[Any] = []
+    with served(tmp_path / "pmtiles", LOWOBS_MAP_PMTILES_PATH=str(archive)) as client:
+        context, fresh = _tiles_drawn(page, str(client.base_url), requests)
+        fresh.screenshot(path=str(page.shots / "map-9-pmtiles-base.png"))
+        context.close()
+    # The archive was read by range requests, not downloaded whole.
+    ranges = [r.headers.get("range", "") for r in requests if r.url.endswith(".pmtiles")]
+    assert ranges and all(r.startswith("bytes=") for r in ranges), ranges

@@ -153,12 +153,27 @@ def test_schemathesis_finds_no_server_error(tmp_path: Path) -> None:
     The stateful phase (chains of calls along links) is left out: it queued planning jobs for
     10 minutes without an end in sight; the three phases run here send about a thousand requests.
     It found a real 500 when first run: squares of 1e297 km coordinates overflowing in validation,
-    now bounded fields.
+    now bounded fields. The vehicle verbs answer 504 by design when the vehicle on the allowlist
+    (here a discard port) is silent, and 502 when one refuses: those two are allowed there, and
+    only there (schemathesis learns the allowlisted connection from ``/v1/vehicle/connections``).
     """
     schemathesis = Path(sys.executable).with_name("st")
+    vehicle_verbs = [
+        "GET /v1/vehicle/mission", "DELETE /v1/vehicle/mission",
+        "PUT /v1/vehicle/mission/current", "GET /v1/vehicle/state",
+    ]  # fmt: skip
+    (tmp_path / "schemathesis.toml").write_text(
+        "".join(
+            f'[[operations]]\ninclude-name = "{verb}"\n'
+            'checks.not_a_server_error.expected-statuses = ["2xx", "3xx", "4xx", "502", "504"]\n'
+            for verb in vehicle_verbs
+        )
+    )
     with served(
         tmp_path, allowlist="udpout:127.0.0.1:9", LOWOBS_JOB_TIME_LIMIT_S="5",
         LOWOBS_QUEUE_SIZE="2",
+        # Each request to the silent vehicle waits this long for its heartbeat (10 s default).
+        LOWOBS_UPLOAD_HEARTBEAT_TIMEOUT_S="0.5",
     ) as client:  # fmt: skip
         run = subprocess.run(
             [

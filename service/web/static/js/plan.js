@@ -16,8 +16,9 @@ export async function planScenario() {
     const view = await api(`/v1/plans/${job.id}?include_result=false`);
     const p = view.progress || {};
     if (view.status === "running" || view.status === "queued") {
-      const legs = p.legs_total ? `leg ${Math.min((p.legs_done ?? 0) + 1, p.legs_total)} of ${p.legs_total}` : "";
-      const starts = p.starts_total ? `, start ${p.starts_done ?? 0} of ${p.starts_total}` : "";
+      // The job's progress (service/jobs.py): leg (1-based), legs, starts_done, starts.
+      const legs = p.legs ? `leg ${p.leg ?? (p.legs_done ?? 0) + 1} of ${p.legs}` : "";
+      const starts = p.starts ? `, start ${p.starts_done ?? 0} of ${p.starts}` : "";
       setStatus(`${view.status} ${legs}${starts}`);
       await new Promise((r) => setTimeout(r, POLL_MS));
       continue;

@@ -3,8 +3,8 @@
 The paper's low-observable flights enter a zone nose-in (the radar dead ahead, where the
 signature is smallest) and leave it tail-out; an operator checks that on the map. A crossing is
 found between two samples whose horizontal ranges straddle the zone's radius, interpolated
-linearly, with the aspect (:func:`planner.geometry.radar_geometry`'s azimuth: 0 nose-on, 180
-tail-on) at the sample nearer the edge.
+linearly, with the aspect (:func:`planner.evaluation.radar_geometry_along`'s azimuth: 0
+nose-on, 180 tail-on) at the sample nearer the edge.
 """
 
 from __future__ import annotations

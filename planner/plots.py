@@ -15,6 +15,7 @@ from matplotlib.colors import Normalize
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
+from planner.arrays import FloatArray
 from planner.crossings import zone_crossings
 from planner.evaluation import FlightMetrics, detection_profile, score_track
 from planner.geodesy import geodetic_to_local, local_to_geodetic
@@ -95,26 +96,30 @@ def draw_graticule(ax: Any, scenario: Scenario) -> None:
     span = max(lat_range[1] - lat_range[0], lon_range[1] - lon_range[0])
     step = next((s for s in GRATICULE_STEPS_DEG if span / s <= GRATICULE_MAX_LINES), 10.0)
     digits = 2 if step < 0.5 else 1
-    line = {"color": "0.6", "lw": 0.6, "zorder": 0}
-    y_ticks, y_labels, x_ticks, x_labels = [], [], [], []
-    for lat in np.arange(np.ceil(lat_range[0] / step) * step, lat_range[1], step):
-        lons = np.linspace(lon_range[0], lon_range[1], 200)
-        north, east, _ = geodetic_to_local(origin, np.full(lons.size, lat), lons)
-        ax.plot(east, north, **line)
-        if east.min() <= x0 <= east.max():
-            y_ticks.append(float(np.interp(x0, east, north)))
-            y_labels.append(f"{lat:.{digits}f}°")
-    for lon in np.arange(np.ceil(lon_range[0] / step) * step, lon_range[1], step):
-        lats = np.linspace(lat_range[0], lat_range[1], 200)
-        north, east, _ = geodetic_to_local(origin, lats, np.full(lats.size, lon))
-        ax.plot(east, north, **line)
-        if north.min() <= y0 <= north.max():
-            x_ticks.append(float(np.interp(y0, north, east)))
-            x_labels.append(f"{lon:.{digits}f}°")
+    ticks: dict[str, tuple[list[float], list[str]]] = {"x": ([], []), "y": ([], [])}
+
+    def values(span: tuple[float, float]) -> FloatArray:
+        out: FloatArray = np.arange(np.ceil(span[0] / step) * step, span[1], step)
+        return out
+
+    # Parallels meet the left edge (east = x0), meridians the bottom (north = y0).
+    lines = [
+        ("y", lat, np.full(200, lat), np.linspace(*lon_range, 200)) for lat in values(lat_range)
+    ]
+    lines += [
+        ("x", lon, np.linspace(*lat_range, 200), np.full(200, lon)) for lon in values(lon_range)
+    ]
+    for axis, degrees, lats, lons in lines:
+        north, east, _ = geodetic_to_local(origin, lats, lons)
+        ax.plot(east, north, color="0.6", lw=0.6, zorder=0)
+        along, across, edge = (east, north, x0) if axis == "y" else (north, east, y0)
+        if along.min() <= edge <= along.max():
+            ticks[axis][0].append(float(np.interp(edge, along, across)))
+            ticks[axis][1].append(f"{degrees:.{digits}f}°")
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
-    ax.set_xticks(x_ticks, x_labels)
-    ax.set_yticks(y_ticks, y_labels)
+    ax.set_xticks(*ticks["x"])
+    ax.set_yticks(*ticks["y"])
     ax.set(xlabel="longitude (WGS84)", ylabel="latitude (WGS84)")
     identity = (lambda v: v, lambda v: v)
     ax.secondary_xaxis("top", functions=identity).set_xlabel("east of the origin (km)")

@@ -29,7 +29,7 @@ from service.api.routes import (
     uploads,
     vehicle,
     web,
-)  # fmt: skip
+)
 from service.jobs import PlanningPool, QueueFullError
 from service.live.manager import LiveMissions
 from service.mavlink.conversion import ConversionError

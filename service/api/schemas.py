@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field
 
 from planner.arrays import FloatArray
-from planner.crossings import zone_crossings
+from planner.crossings import ZoneCrossing, zone_crossings
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, detection_profile
 from planner.scenario import Scenario, StrictModel
@@ -263,25 +263,13 @@ class MapLegView(StrictModel):
     pnd: list[float]
 
 
-class CrossingView(StrictModel):
-    """A zone-edge crossing (:class:`planner.crossings.ZoneCrossing`)."""
-
-    radar: str
-    kind: Literal["entry", "exit"]
-    t_s: float
-    north_km: float
-    east_km: float
-    aspect_deg: float
-    aspect: Literal["nose-in", "tail-out", "beam"]
-
-
 class MapView(StrictModel):
     """A succeeded plan for the operator's map (local km: the page projects them on WGS84)."""
 
     plan_id: str
     scenario: Scenario
     legs: list[MapLegView]
-    crossings: list[CrossingView]
+    crossings: list[ZoneCrossing]
     expected_detections: float
     straight_line_expected_detections: float
     mission_time_s: float
@@ -315,10 +303,7 @@ class MapView(StrictModel):
                     east_km=_rounded(samples.east_km, 4), pnd=_rounded(pnd, 6),
                 )
             )  # fmt: skip
-            crossings += [
-                CrossingView(**c.__dict__)
-                for c in zone_crossings(samples, scenario.radars, altitude_km)
-            ]
+            crossings += zone_crossings(samples, scenario.radars, altitude_km)
         return cls(
             plan_id=plan_id, scenario=scenario, legs=legs, crossings=crossings,
             expected_detections=plan.metrics.expected_detections,

@@ -273,22 +273,24 @@ class MissionClient:
         count = len(items)
         report = TransferReport(count)
         started = time.monotonic()
-        last: Callable[[], None] = partial(
-            self.link.send, "mission_count", ts, tc, count, self.mission_type
-        )
-        last()
+        send_count = partial(self.link.send, "mission_count", ts, tc, count, self.mission_type)
+        send_count()
         served: set[int] = set()  # the items the vehicle has requested
         sent_at_s: dict[int, float] = {}  # the last send of each item, re-sends included
         pushed_at_s: dict[int, float] = {}  # items sent unrequested, after a NACK
         last_push_s = -math.inf
-        awaited_seq = -1  # the latest item requested: the one the re-send timer repeats
+        # The latest item requested: what the re-send timer repeats (-1: the count).
+        awaited_seq = -1
 
         def send_item(item: MissionItem) -> None:
             self._send_item(item)
             sent_at_s[item.seq] = time.monotonic()
 
         def resend() -> None:
-            last()
+            if awaited_seq < 0:
+                send_count()
+            else:
+                send_item(items[awaited_seq])
             # The last item pushed: the vehicle may hold every item and its ACK be lost; the
             # repeated last item draws the ACK again where the vehicle re-sends it (PX4, mock).
             if count - 1 in pushed_at_s and count - 1 not in served:
@@ -355,16 +357,15 @@ class MissionClient:
                     # All the same it is the item the vehicle waits for: the one our timer
                     # re-sends, counting from its last send.
                     served.add(seq)
-                    if seq >= awaited_seq:  # never back to an earlier item (a stale request)
-                        awaited_seq, last = seq, partial(send_item, items[seq])
+                    awaited_seq = max(awaited_seq, seq)  # never back to an earlier item
                     in_flight_s = time.monotonic() - sent_at_s[seq]
                     wait_s = max(self.timer.item_timeout_s - in_flight_s, 1e-3)
                     continue
             served.add(seq)
             item = items[seq]
             send_item(item)
-            if seq >= awaited_seq:  # a late request for an earlier item is answered, once
-                awaited_seq, last = seq, partial(send_item, item)
+            # A late request for an earlier item is answered, once: the timer stays ahead.
+            awaited_seq = max(awaited_seq, seq)
             sent_at, last_seq = time.monotonic(), seq
             wait_s, spec_s = self.timer.item_timeout_s, self.timeouts.item_s
             if progress:

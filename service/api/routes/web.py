@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import html
 import json
+from functools import cache
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -30,7 +31,8 @@ def content_security_policy(settings: Settings) -> str:
     """Return the page's CSP: this origin, and for images the configured tile server's."""
     tiles = ""
     if settings.map_tiles_url is not None and settings.map_pmtiles_path is None:
-        parts = urlsplit(settings.map_tiles_url.replace("{s}", "a"))
+        # A {s} subdomain template (a., b., c.) is any subdomain of that host.
+        parts = urlsplit(settings.map_tiles_url.replace("{s}", "*"))
         tiles = f" {parts.scheme}://{parts.netloc}"
     return (
         "default-src 'self'; script-src 'self'; object-src 'none'; base-uri 'none'; "
@@ -57,11 +59,17 @@ def base_map(settings: Settings) -> dict[str, str]:
     }
 
 
+@cache
+def _page_template() -> str:
+    """Return the page as shipped, read once (it is part of the package)."""
+    return PAGE.read_text()
+
+
 @router.get("/", include_in_schema=False)
 def operator_map(settings: SettingsDep) -> HTMLResponse:
     """Serve the operator's map page, with its base map's settings in it."""
     config = base_map(settings)
-    page = PAGE.read_text().replace(
+    page = _page_template().replace(
         "<!--base-map-->",
         f'<meta name="lowobs-base-map" content="{html.escape(json.dumps(config))}">',
     )

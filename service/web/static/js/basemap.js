@@ -1,5 +1,5 @@
 /* The map and its base map: offline Natural Earth land and borders under a graticule, or the operator's tiles. */
-export const map = L.map("map", { zoomSnap: 0.25, preferCanvas: false, worldCopyJump: true });
+export const map = L.map("map", { zoomSnap: 0.25, worldCopyJump: true });
 const baseRenderer = L.canvas({ padding: 0.2 });
 export const overlay = {
   graticule: L.layerGroup().addTo(map),
@@ -13,7 +13,7 @@ export const overlay = {
 L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
 map.setView([35, -117], 6);
 
-export function cssVar(name) {
+function cssVar(name) {
   return getComputedStyle(document.documentElement).getPropertyValue(name).trim();
 }
 

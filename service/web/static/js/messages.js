@@ -3,7 +3,7 @@ import { ApiError } from "./api.js";
 
 export function showError(error) {
   const box = document.getElementById("error");
-  box.textContent = error instanceof ApiError || error instanceof Error ? error.message : String(error);
+  box.textContent = error instanceof Error ? error.message : String(error);
   box.hidden = false;
   if (error instanceof ApiError) markFields(error.fields);
 }

@@ -3,8 +3,9 @@
 A re-plan starts from the state the vehicle will be in at the handover time, not from where it
 is: re-planning and uploading take time, and a plan that starts behind the vehicle would send
 it back. The state is the plan in force's leg trajectory at that time (position and velocity,
-the same boundary the legs already chain on), shifted by the offset between the vehicle's last
-reported position and the plan at the report's time (the drift, assumed to persist).
+the same boundary the legs already chain on), shifted by an offset: where the vehicle will be
+instead (a live mission gives the point of the waypoint line it flies, a chord's sagitta off the
+curve).
 """
 
 from __future__ import annotations
@@ -35,11 +36,11 @@ class HandoverState:
     leg
         Index of the plan's leg flown then (its end is the route point ``leg + 1``).
     position_km
-        Predicted (north, east), the drift included.
+        Predicted (north, east), the offset included.
     velocity_km_s
         Predicted (north, east) velocity (the plan's).
     offset_km
-        The drift added to the plan's position.
+        The offset added to the plan's position.
     """
 
     time_s: float
@@ -94,7 +95,7 @@ def first_leg_ahead(plan: PlanDocument, time_s: float) -> int:
 def plan_offset_km(
     plan: PlanDocument, time_s: float, position_km: tuple[float, float]
 ) -> tuple[float, float]:
-    """Return the reported position minus the plan's position at the report's time."""
+    """Return ``position_km`` minus the plan's position at mission time ``time_s``."""
     leg = plan.legs[leg_at(plan, time_s)]
     planned = leg.leg_trajectory().position_km(time_s)
     return float(position_km[0] - planned[0]), float(position_km[1] - planned[1])
@@ -112,7 +113,7 @@ def predict_handover(
     time_s
         The handover's mission time (within the plan).
     offset_km
-        The vehicle's drift from the plan (:func:`plan_offset_km` of its last report).
+        Where the vehicle will be then, from the plan's position (:func:`plan_offset_km`).
     """
     index = leg_at(plan, time_s)
     state = plan.legs[index].leg_trajectory().eval(np.array([time_s]))

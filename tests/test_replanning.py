@@ -111,7 +111,7 @@ def test_apply_update_changes_what_it_names_and_nothing_else(fig9_document: Plan
     assert changed.solver == scenario.solver and changed.vehicle == scenario.vehicle
 
 
-def test_handover_state_is_the_plan_at_that_time_shifted_by_the_drift(
+def test_handover_state_is_the_plan_at_that_time_shifted_by_the_offset(
     fig9_document: PlanDocument,
 ) -> None:
     leg = fig9_document.legs[2]

@@ -8,7 +8,8 @@ update into a new mission on the vehicle or leaves it the old one:
 1. **predict**: the vehicle's plan time from its position (:mod:`service.live.progress`); the
    handover that far ahead that re-planning and uploading fit before it
    (:class:`HandoverLead`: the slowest of the last re-plans, at the vehicle's measured pace, with
-   a floor); the state there from the plan in force, shifted by the vehicle's drift;
+   a floor); the state there from the plan in force, moved onto the waypoint line the vehicle
+   flies (where it is when its plan time reads the handover's);
 2. **solve**: :func:`planner.replanning.replan` on the changed scenario;
 3. **convert**: the remainder from the handover as items, spliced after the items in force
    (:mod:`service.mavlink.splice`);
@@ -39,7 +40,7 @@ from planner.handover import HandoverError, plan_offset_km, predict_handover
 from planner.replanning import remainder_plan, replan
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples
 from planner.updates import MissionUpdate, UpdateError, apply_update
-from service.live.progress import plan_time_s
+from service.live.progress import line_position_km, plan_time_s
 from service.mavlink.conversion import ConversionOptions, convert_plan, waypoint_seqs
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, VerificationError, verify
@@ -48,9 +49,6 @@ from service.mavlink.upload import restore_mission
 from service.mavlink.vehicle_state import VehicleState, VehicleStateWatcher
 
 Outcome = Literal["spliced", "kept", "rejected", "late", "failed"]
-#: A drift larger than this is not the vehicle flying beside its plan but a wrong position
-#: estimate (or a vehicle off its mission): it is reported, not added to the handover.
-MAX_DRIFT_KM = 1.0
 
 
 @dataclass
@@ -280,12 +278,17 @@ class LiveMission:
         now_s = self.plan_time_now_s
         if now_s is None:
             return self._record(ReplanRecord(update_id, "failed", "no position heard yet"))
-        here = self.flown[-1]
+        handover_s = now_s + self.lead.mission_s(self.pace())
+        # The vehicle flies the waypoint line, not the plan's curve, and its plan time is read
+        # off that line: when it reads the handover's time, the vehicle is on the line there.
+        # The report's own offset from the curve does not persist to the handover (the chord's
+        # sagitta where it was; measured 90 m to the left at 500 s on fig9, which, carried to
+        # the handover 400 s on, started the re-plan beside the line and the vehicle swung
+        # 120-280 m out to join it).
+        on_line = line_position_km(self.in_force.waypoints, handover_s)
         try:
-            offset = plan_offset_km(self.plan, now_s, (here.north_km, here.east_km))
-            if math.hypot(*offset) > MAX_DRIFT_KM:
-                offset = (0.0, 0.0)
-            handover = predict_handover(self.plan, now_s + self.lead.mission_s(self.pace()), offset)
+            offset = plan_offset_km(self.plan, handover_s, on_line)
+            handover = predict_handover(self.plan, handover_s, offset)
             scenario = apply_update(self.plan.scenario, update, handover.first_leg_ahead)
         except (HandoverError, UpdateError) as exc:
             return self._record(

@@ -1,13 +1,15 @@
-"""Where along the mission in force a vehicle is, as the plan's mission time.
+"""Where along the mission in force a vehicle is, as the plan's mission time, and back.
 
 The vehicle flies the waypoint polyline, not the plan's clock: it may run early or late. Its
 plan time is read off its position: projected onto the segment it flies (from the waypoint
 before its current item to that item), and interpolated between the two waypoints' planned
-times. That is the time a handover is counted from.
+times. That is the time a handover is counted from; :func:`line_position_km` is the inverse,
+where on the polyline the vehicle is when its plan time reads a given time.
 """
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 
 from service.mavlink.conversion import Waypoint
@@ -42,3 +44,23 @@ def plan_time_s(
     along = ((north_km - a.north_km) * dn + (east_km - a.east_km) * de) / length_sq
     along = min(max(along, 0.0), 1.0)
     return a.t_s + along * (b.t_s - a.t_s)
+
+
+def line_position_km(waypoints: Sequence[Waypoint], time_s: float) -> tuple[float, float]:
+    """Return the point of the waypoint polyline whose plan time is ``time_s`` (north, east).
+
+    The inverse of :func:`plan_time_s` on a segment: interpolated between the two waypoints'
+    planned times, clamped to the first and last waypoints.
+    """
+    times = [w.t_s for w in waypoints]
+    if time_s <= times[0]:
+        return waypoints[0].north_km, waypoints[0].east_km
+    if time_s >= times[-1]:
+        return waypoints[-1].north_km, waypoints[-1].east_km
+    ahead = bisect.bisect_right(times, time_s)
+    a, b = waypoints[ahead - 1], waypoints[ahead]
+    along = (time_s - a.t_s) / (b.t_s - a.t_s)
+    return (
+        a.north_km + along * (b.north_km - a.north_km),
+        a.east_km + along * (b.east_km - a.east_km),
+    )

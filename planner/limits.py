@@ -12,7 +12,7 @@ import numpy as np
 from pydantic.dataclasses import dataclass as pydantic_dataclass
 from scipy.signal import find_peaks
 
-from planner.arrays import FloatArray
+from planner.arrays import FloatArray, IntArray
 from planner.scenario import Vehicle
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples, curvature_per_km
 
@@ -90,7 +90,7 @@ def limit_margins(
 
 def limit_breaches(
     speed_km_s: FloatArray, curvature_per_km_: FloatArray, vehicle: Vehicle, most: int
-) -> FloatArray:
+) -> IntArray:
     """Return the indices of the worst separate breaches of a sampled flight (at most ``most``).
 
     A breach is a local peak of the relative excess over a bound: speed above the maximum or
@@ -113,5 +113,5 @@ def limit_breaches(
         peaks, _ = find_peaks(padded, height=tolerance)
         found += [(float(excess[i - 1]), int(i - 1)) for i in peaks]
     found.sort(reverse=True)
-    out: FloatArray = np.array(sorted({i for _, i in found[:most]}), dtype=int)
+    out: IntArray = np.array(sorted({i for _, i in found[:most]}), dtype=np.intp)
     return out

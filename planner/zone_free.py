@@ -119,7 +119,8 @@ def _bitangents(a: Disk, b: Disk) -> list[tuple[float, float]]:
 
 
 def _on(disk: Disk, angle: float) -> FloatArray:
-    return disk.centre + disk.radius_km * np.array([math.cos(angle), math.sin(angle)])
+    out: FloatArray = disk.centre + disk.radius_km * np.array([math.cos(angle), math.sin(angle)])
+    return out
 
 
 def _arc(disk: Disk, start: float, sweep: float) -> FloatArray:

@@ -66,7 +66,8 @@ def test_compiled_functions_equal_the_graph_and_the_hessian_matches_differences(
     def lagrangian_gradient(z: np.ndarray) -> np.ndarray:
         gf = np.asarray(grad_f(z, par)[1]).ravel()
         jg = np.asarray(ca.densify(jac_g(z, par)[1]))
-        return gf + jg.T @ lam_g
+        out: np.ndarray = gf + jg.T @ lam_g
+        return out
 
     hess = np.asarray(ca.densify(ca.external("nlp_hess_l", str(tr.library))(x, par, 1.0, lam_g)))
     hess = np.triu(hess) + np.triu(hess, 1).T if np.allclose(np.tril(hess, -1), 0) else hess

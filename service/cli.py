@@ -158,9 +158,11 @@ def _upload(args: argparse.Namespace) -> int:
             restore_on_failure=args.restore, restart=args.restart,
             check_envelope=args.envelope_check,
         )  # fmt: skip
-        with tqdm(desc="uploading", unit="item") as bar:
+        with tqdm(desc="mission", unit="item") as bar:
 
-            def progress(done: int, total: int) -> None:
+            def progress(stage: str, done: int, total: int) -> None:
+                if bar.desc != stage:  # one bar, its count restarted for each transfer
+                    bar.set_description(stage, refresh=False)
                 bar.total = total
                 bar.n = done
                 bar.refresh()

@@ -56,6 +56,8 @@ class UploadRecord:
     finished_at: float | None = None
     outcome: dict[str, Any] | None = None
     error: str | None = None
+    #: The transfer under way: {"stage", "done", "total"} ({} before the first item).
+    progress: dict[str, Any] = field(default_factory=dict)
 
 
 LiveStatus = Literal[
@@ -186,7 +188,8 @@ CREATE TABLE IF NOT EXISTS uploads (
     created_at REAL NOT NULL,
     finished_at REAL,
     outcome TEXT,
-    error TEXT
+    error TEXT,
+    progress TEXT NOT NULL DEFAULT '{}'
 );
 CREATE INDEX IF NOT EXISTS uploads_job ON uploads(job_id, created_at);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -228,12 +231,14 @@ CREATE TABLE IF NOT EXISTS live_flown (
 """
 #: PRAGMA user_version of the schema above. 1: before the version was kept (no meta table, no
 #: solver_output); 2: before live missions (their tables are new, made by the schema itself);
-#: each step of :data:`_MIGRATIONS` takes a store one version up.
-SCHEMA_VERSION = 3
+#: 3: before an upload's progress was kept; each step of :data:`_MIGRATIONS` takes a store one
+#: version up.
+SCHEMA_VERSION = 4
 _MIGRATIONS = {
     1: "ALTER TABLE jobs ADD COLUMN solver_output TEXT;"
     "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);",
     2: "",
+    3: "ALTER TABLE uploads ADD COLUMN progress TEXT NOT NULL DEFAULT '{}';",
 }
 #: Beside the database: the id of the store this data directory holds. A marker without its
 #: database (deleted, emptied) means the store was lost, not that this is a first start.
@@ -251,7 +256,7 @@ _JSON_FIELDS = {
 _COLUMNS = {
     "jobs": {"status", "scenario", "attempts", "started_at", "finished_at", "progress", "result",
              "error", "solver_output"},
-    "uploads": {"status", "request", "finished_at", "outcome", "error"},
+    "uploads": {"status", "request", "finished_at", "outcome", "error", "progress"},
     "live_missions": {"status", "plan", "in_force", "state", "finished_at", "error"},
     "live_updates": {"status", "record"},
 }  # fmt: skip

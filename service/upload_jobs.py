@@ -15,7 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 from planner.document import PlanDocument
 from service.mavlink.conversion import ConversionError
 from service.mavlink.link import MavlinkError
-from service.mavlink.upload import UploadRequest, upload_plan
+from service.mavlink.upload import ThrottledProgress, UploadRequest, UploadStage, upload_plan
 from service.store import Store, UploadRecord
 
 log = logging.getLogger("lowobs.uploads")
@@ -92,8 +92,15 @@ class UploadQueue:
 
     def _upload(self, upload_id: str, plan: PlanDocument, request: UploadRequest) -> None:
         self.store.update_upload(upload_id, status="running")
+
+        def progress(stage: UploadStage, done: int, total: int) -> None:
+            self.store.update_upload(
+                upload_id, progress={"stage": stage, "done": done, "total": total}
+            )
+
         try:
-            outcome = upload_plan(plan, request)
+            # Throttled: each store write is a synced transaction; 5 a second follow a transfer.
+            outcome = upload_plan(plan, request, ThrottledProgress(progress))
         except (MavlinkError, ConversionError, OSError, ValueError) as exc:
             self.store.update_upload(
                 upload_id, status="failed", finished_at=time.time(),

@@ -170,6 +170,9 @@ def test_a_vehicles_mission_is_read_set_and_cleared_through_the_api(
     ) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert done["status"] == "succeeded", done["error"]
+    # The last transfer (the rally point's read-back), counted to its end.
+    rally = done["outcome"]["rally_items"]
+    assert done["progress"] == {"stage": "rally verify", "done": rally, "total": rally} and rally
     query = {"connection": connection}
 
     held = api.request("GET", "/v1/vehicle/mission", params=query)

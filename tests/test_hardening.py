@@ -11,6 +11,7 @@ import stat
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -559,7 +560,9 @@ def test_a_store_from_another_data_directory_or_a_newer_lowobs_is_refused(tmp_pa
 def test_a_store_from_before_the_schema_version_is_migrated_with_its_jobs(tmp_path: Path) -> None:
     """A version-1 store (no meta table, no solver_output) opens with every job in it."""
     legacy = tmp_path / "lowobs.sqlite3"
-    version_1 = _SCHEMA.replace(",\n    solver_output TEXT", "")
+    version_1 = _SCHEMA.replace(",\n    solver_output TEXT", "").replace(
+        _UPLOAD_PROGRESS, _NO_UPLOAD_PROGRESS
+    )
     version_1 = version_1.split("CREATE TABLE IF NOT EXISTS meta")[0]
     with sqlite3.connect(legacy) as db:
         db.executescript(version_1)
@@ -571,6 +574,39 @@ def test_a_store_from_before_the_schema_version_is_migrated_with_its_jobs(tmp_pa
     job = store.get_job("old")
     assert job is not None and job.status == "succeeded" and job.solver_output is None
     assert (tmp_path / "lowobs.store-id").read_text().strip() == store.store_id
+
+
+#: The column version 4 added to the uploads table.
+_UPLOAD_PROGRESS = (
+    ",\n    progress TEXT NOT NULL DEFAULT '{}'\n);\nCREATE INDEX IF NOT EXISTS uploads_job"
+)
+_NO_UPLOAD_PROGRESS = "\n);\nCREATE INDEX IF NOT EXISTS uploads_job"
+
+
+def test_a_version_3_store_keeps_its_uploads_and_gains_their_progress(tmp_path: Path) -> None:
+    database = tmp_path / "lowobs.sqlite3"
+    assert _UPLOAD_PROGRESS in _SCHEMA
+    with sqlite3.connect(database) as db:
+        db.executescript(_SCHEMA.replace(_UPLOAD_PROGRESS, _NO_UPLOAD_PROGRESS))
+        db.execute("INSERT INTO meta (key, value) VALUES ('store_id', 'v3')")
+        db.execute(
+            "INSERT INTO jobs (id, status, scenario, created_at) VALUES ('j', 'succeeded', '{}', 1)"
+        )
+        db.execute(
+            "INSERT INTO uploads (id, job_id, status, request, created_at) "
+            "VALUES ('u', 'j', 'succeeded', '{}', 2)"
+        )
+        db.execute("PRAGMA user_version=3")
+    (tmp_path / "lowobs.store-id").write_text("v3")
+    store = SQLiteStore(database)
+    upload = store.get_upload("u")
+    assert upload is not None and upload.status == "succeeded" and upload.progress == {}
+    store.update_upload("u", progress={"stage": "mission", "done": 3, "total": 9})
+    assert store.get_upload("u") == replace(
+        upload, progress={"stage": "mission", "done": 3, "total": 9}
+    )
+    with sqlite3.connect(database) as db:
+        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 4
 
 
 def test_solver_output_goes_with_its_job_not_into_the_service_log(

@@ -32,6 +32,7 @@ from service.mavlink.protocol import (
     compare_missions,
     verify,
 )
+from service.mavlink.upload import ThrottledProgress, UploadRequest, upload_plan
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port
@@ -418,3 +419,43 @@ def test_a_lost_request_on_a_nack_only_vehicle_is_recovered_by_the_client() -> N
     assert vehicle.mission == items
     assert len(requests_for_6) == 1, "the vehicle had to re-request item 6"
     assert report.pushed >= 1 and report.resends >= 1, report
+
+
+def test_an_upload_reports_every_transfer_item_by_item(fig7_plan: MissionPlan) -> None:
+    """The stages in their order, each counted 1..n of its own transfer, as the mock saw it.
+
+    The second upload of two, so that the vehicle holds a mission to back up first.
+    """
+    heard: list[tuple[str, int, int]] = []
+    plan, port = fig7_plan.to_document(), free_udp_port()
+    request = UploadRequest(f"udpout:127.0.0.1:{port}")
+    with MockVehicle(f"udpin:127.0.0.1:{port}") as vehicle:
+        upload_plan(plan, request)
+        before = len(vehicle.mission)
+        outcome = upload_plan(plan, request, lambda *call: heard.append(call))
+        held = len(vehicle.mission)
+    stages = list(dict.fromkeys(stage for stage, _, _ in heard))
+    assert stages == [
+        "backup", "mission", "verify", "fence", "fence verify", "rally", "rally verify",
+    ]  # fmt: skip
+    totals = {"backup": before, "mission": outcome.items, "verify": held,
+              "fence": outcome.fence_items, "fence verify": outcome.fence_items,
+              "rally": outcome.rally_items, "rally verify": outcome.rally_items}  # fmt: skip
+    assert min(totals.values()) > 0, totals
+    for stage in stages:
+        counts = [(done, total) for s, done, total in heard if s == stage]
+        assert counts == [(k, totals[stage]) for k in range(1, totals[stage] + 1)], stage
+
+
+def test_throttled_progress_passes_on_the_ends_of_each_stage() -> None:
+    passed: list[tuple[str, int, int]] = []
+    throttled = ThrottledProgress(lambda *call: passed.append(call), interval_s=3600.0)
+    for stage, total in (("mission", 5), ("verify", 5)):
+        for done in range(1, total + 1):
+            throttled(stage, done, total)  # type: ignore[arg-type]
+    assert passed == [("mission", 1, 5), ("mission", 5, 5), ("verify", 1, 5), ("verify", 5, 5)]
+    every = ThrottledProgress(lambda *call: passed.append(call), interval_s=0.0)
+    passed.clear()
+    for done in range(1, 4):
+        every("mission", done, 3)
+    assert passed == [("mission", 1, 3), ("mission", 2, 3), ("mission", 3, 3)]

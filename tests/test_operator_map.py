@@ -25,6 +25,7 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from service.mavlink.dialect import mavlink
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import TOKEN, free_tcp_port, free_udp_port, served, stop_process
 
@@ -200,16 +201,57 @@ def test_the_first_map_paints_within_1_5_s_of_the_page_load(
     assert all(d >= p for d, p in zip(detailed_ms, paints_ms, strict=True))
 
 
+def _planned(operator_map: tuple[Page, Any]) -> tuple[Page, Any, Any]:
+    """The page, its vehicle and Playwright's page, for the tests after fig9 was planned."""
+    page, vehicle = operator_map
+    assert page.count("path.lo-track") > 0, "runs after fig9 was planned on the page"
+    return page, vehicle, page.page
+
+
+def test_an_upload_to_the_vehicle_shows_its_progress_and_ends_verified(
+    operator_map: tuple[Page, Any],
+) -> None:
+    page, vehicle, p = _planned(operator_map)
+    # Every text the progress line shows, as it changes (loopback is fast: 200 ms polls see few).
+    p.evaluate(
+        """() => {
+          const text = document.getElementById('upload-progress-text');
+          window.progressSeen = [];
+          new MutationObserver(() => window.progressSeen.push(text.textContent))
+            .observe(text, { childList: true, characterData: true, subtree: true });
+        }"""
+    )
+    p.keyboard.press("Shift+U")
+    p.locator("#upload-status", has_text="uploaded to").wait_for(timeout=60_000)
+    status = p.locator("#upload-status").inner_text()
+    items = len(vehicle.mission)
+    # ArduPilot's home slot is item 0 of the vehicle's mission and of the upload alike.
+    assert f": {items} items, verified" in status, (status, items)
+    rally = len(vehicle.state.others[mavlink.MAV_MISSION_TYPE_RALLY])
+    assert p.locator("#upload-progress-text").inner_text() == (
+        f"reading the rally point back: {rally}/{rally} items"
+    )
+    assert p.evaluate("() => { const b = document.getElementById('upload-progress'); "
+                      "return b.value === b.max; }")  # fmt: skip
+    order = ["reading the vehicle", "sending the mission", "reading it back", "sending the fence",
+             "reading the fence", "sending the rally", "reading the rally"]  # fmt: skip
+    seen = [next(i for i, o in enumerate(order) if t.startswith(o))
+            for t in p.evaluate("() => window.progressSeen")]  # fmt: skip
+    assert seen and seen == sorted(seen), seen  # stages only ever move forward
+    assert not vehicle.armed and not vehicle.state.flying, "an upload alone starts nothing"
+    page.shot("4b-fig9-uploaded")
+
+
 def test_the_plan_is_flown_on_the_mock_vehicle_and_the_aircraft_moves_on_the_map(
     operator_map: tuple[Page, Any],
 ) -> None:
-    page, vehicle = operator_map
-    p = page.page
-    assert page.count("path.lo-track") > 0, "runs after fig9 was planned on the page"
+    page, vehicle, p = _planned(operator_map)
     connection = p.locator("#connection")
     assert connection.locator("option").count() == 1  # the service's allowlist, not typed
     p.locator("#upload").click()
     p.locator(".lo-aircraft").wait_for(state="attached")
+    # The live mission's own upload, item by item on its event stream, to the last transfer.
+    p.locator("#upload-progress-text", has_text="reading the rally point back").wait_for()
     first = p.evaluate("() => lowobs.state.liveTrack.getLatLngs().length")
     p.wait_for_function(
         f"() => lowobs.state.liveTrack.getLatLngs().length >= {first} + 4", timeout=60_000

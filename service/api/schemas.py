@@ -14,6 +14,7 @@ from planner.evaluation import FlightMetrics, detection_profile
 from planner.scenario import Scenario, StrictModel
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.items import Profile
+from service.mavlink.upload import UploadStage
 from service.store import (
     JobRecord,
     JobStatus,
@@ -78,8 +79,16 @@ class UploadIn(StrictModel):
     restore_on_failure: bool = True
 
 
+class TransferProgressView(StrictModel):
+    """How far the transfer under way has come (items of this stage's transfer)."""
+
+    stage: UploadStage
+    done: int
+    total: int
+
+
 class UploadView(StrictModel):
-    """An upload: request, status and outcome."""
+    """An upload: request, status, progress and outcome."""
 
     id: str
     job_id: str
@@ -89,11 +98,15 @@ class UploadView(StrictModel):
     finished_at: float | None
     outcome: dict[str, Any] | None
     error: str | None
+    #: The last transfer heard of (None before the first item): each of the mission, its
+    #: read-back, fence and rally, counted in items.
+    progress: TransferProgressView | None
 
     @classmethod
     def of(cls, upload: UploadRecord) -> UploadView:
         """Return the view of a stored upload."""
-        return cls(**upload.__dict__)
+        fields = {**upload.__dict__, "progress": upload.progress or None}
+        return cls(**fields)
 
 
 class MissionView(StrictModel):

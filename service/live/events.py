@@ -1,6 +1,7 @@
 """A live mission's events, numbered, for the ground stations that follow it.
 
-Kinds: ``state`` (telemetry summary), ``upload``, ``update``, ``replan``, ``status``, ``warning``.
+Kinds: ``state`` (telemetry summary), ``upload_progress`` (stage, items done and in all, as the
+first upload goes), ``upload``, ``update``, ``replan``, ``status``, ``warning``.
 A subscriber reads what came after the last id it saw, so one that reconnects with
 ``Last-Event-ID`` misses nothing still kept.
 """

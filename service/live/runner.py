@@ -33,7 +33,7 @@ from service.mavlink.conversion import ConversionError, ConversionOptions, Waypo
 from service.mavlink.items import MissionItem, Profile
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, compare_missions
-from service.mavlink.upload import UploadRequest, upload_plan
+from service.mavlink.upload import ThrottledProgress, UploadRequest, UploadStage, upload_plan
 from service.store import ACTIVE_LIVE_STATUSES, LiveMissionRecord, LiveStatus, Store
 
 log = logging.getLogger("lowobs.live")
@@ -166,8 +166,12 @@ class MissionRunner:
             verify=True, start=True, key=self.request.key,
             heartbeat_timeout_s=self.request.heartbeat_timeout_s,
         )  # fmt: skip
+
+        def progress(stage: UploadStage, done: int, total: int) -> None:
+            self.events.publish("upload_progress", {"stage": stage, "done": done, "total": total})
+
         try:
-            outcome = upload_plan(self.plan, request)
+            outcome = upload_plan(self.plan, request, ThrottledProgress(progress))
         except (MavlinkError, ConversionError, OSError, ValueError) as exc:
             self._set_status("failed", f"upload: {type(exc).__name__}: {exc}")
             return False

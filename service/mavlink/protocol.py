@@ -530,14 +530,17 @@ def compare_missions(
 
 
 def verify(
-    client: MissionClient, sent: Sequence[MissionItem], profile: Profile | None = None
+    client: MissionClient,
+    sent: Sequence[MissionItem],
+    profile: Profile | None = None,
+    progress: TransferProgress | None = None,
 ) -> list[MissionItem]:
     """Download the vehicle's mission and raise :class:`VerificationError` if it differs.
 
     "Differs" as :func:`compare_missions` says for the autopilot of ``profile``: the vehicle
-    holds this mission, in the form that autopilot stores it.
+    holds this mission, in the form that autopilot stores it. ``progress`` follows the download.
     """
-    received = client.download()
+    received = client.download(progress)
     problems = compare_missions(sent, received, profile)
     if problems:
         shown = "; ".join(problems[:5])

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from planner.document import PlanDocument
 from service.mavlink.conversion import (
@@ -28,6 +29,42 @@ from service.mavlink.protocol import (
 )
 from service.mavlink.speeds import STILL_AIR, read_wind
 from service.mavlink.vehicle_state import VehicleState
+
+#: The transfers of one upload, in the order they happen: the vehicle's mission read first (to
+#: restore it on failure), the new one sent, read back, then the fence and rally points, each
+#: sent and read back.
+UploadStage = Literal[
+    "backup", "mission", "verify", "fence", "fence verify", "rally", "rally verify"
+]
+#: Called with (stage, items done, items in the stage's transfer) as an upload goes.
+UploadProgress = Callable[[UploadStage, int, int], None]
+
+
+class ThrottledProgress:
+    """An :data:`UploadProgress` that passes on a few calls: each stage's first and last.
+
+    In between at most one call per ``interval_s``: for listeners that store or send every
+    call (a 700-item mission sent and read back is 1400 calls in 2 s on loopback).
+    """
+
+    def __init__(self, progress: UploadProgress, interval_s: float = 0.2) -> None:
+        self.progress, self.interval_s = progress, interval_s
+        self._stage: UploadStage | None = None
+        self._at_s = -float("inf")
+
+    def __call__(self, stage: UploadStage, done: int, total: int) -> None:
+        """Pass the call on if it starts or ends a stage, or ``interval_s`` has passed."""
+        now = time.monotonic()
+        if stage != self._stage or done >= total or now - self._at_s >= self.interval_s:
+            self._stage, self._at_s = stage, now
+            self.progress(stage, done, total)
+
+
+def _staged(progress: UploadProgress | None, stage: UploadStage) -> TransferProgress | None:
+    """Return the transfer callback that reports ``stage`` to ``progress`` (None for none)."""
+    if progress is None:
+        return None
+    return lambda done, total: progress(stage, done, total)
 
 
 class ProfileMismatchError(MavlinkError):
@@ -161,9 +198,11 @@ def restore_mission(client: MissionClient, previous: list[MissionItem], profile:
 
 
 def upload_plan(
-    plan: PlanDocument, request: UploadRequest, progress: TransferProgress | None = None
+    plan: PlanDocument, request: UploadRequest, progress: UploadProgress | None = None
 ) -> UploadOutcome:
     """Convert ``plan`` for ``request.profile`` and upload it; verify and start if asked.
+
+    ``progress`` hears every item of every transfer, with its :data:`UploadStage`.
 
     Raises
     ------
@@ -193,13 +232,15 @@ def upload_plan(
             airspeeds = [c.airspeed_m_s for c in conversion.speed_commands]
             read_envelope(link, request.profile).check(plan, airspeeds)
         client = MissionClient(link, request.timeouts)
-        previous = client.download() if request.restore_on_failure else None
+        previous = (
+            client.download(_staged(progress, "backup")) if request.restore_on_failure else None
+        )
         t0 = time.monotonic()
         try:
-            report = client.upload(conversion.items, progress)
+            report = client.upload(conversion.items, _staged(progress, "mission"))
             upload_s = time.monotonic() - t0
             if request.verify:
-                verify(client, conversion.items, request.profile)
+                verify(client, conversion.items, request.profile, _staged(progress, "verify"))
         except (VerificationError, MissionTimeoutError, MissionProtocolError) as exc:
             if previous is None:
                 raise
@@ -208,12 +249,15 @@ def upload_plan(
         rally: list[MissionItem] = []
         if request.geofence and conversion.geofence is not None:
             fence, rally = conversion.geofence.fence_items, conversion.geofence.rally_items
-            for mission_type, items in ((MAV_MISSION_TYPE_FENCE, fence),
-                                        (MAV_MISSION_TYPE_RALLY, rally)):  # fmt: skip
+            transfers: list[tuple[int, list[MissionItem], UploadStage, UploadStage]] = [
+                (MAV_MISSION_TYPE_FENCE, fence, "fence", "fence verify"),
+                (MAV_MISSION_TYPE_RALLY, rally, "rally", "rally verify"),
+            ]
+            for mission_type, items, stage, check in transfers:
                 other = MissionClient(link, request.timeouts, mission_type=mission_type)
-                other.upload(items)
+                other.upload(items, _staged(progress, stage))
                 if request.verify:
-                    verify(other, items, request.profile)
+                    verify(other, items, request.profile, _staged(progress, check))
         if request.start:
             first = 1 if request.profile == "ardupilot" else 0
             client.set_current(first)

@@ -13,10 +13,52 @@ export async function loadConnections() {
   if (!connections.length) select.append(new Option("none on the allowlist", ""));
 }
 
-export async function uploadAndFly() {
+function chosenConnection() {
   const connection = document.getElementById("connection").value;
   if (!state.planId) throw new Error("plan: plan the scenario first");
   if (!connection) throw new Error("connection: the service's upload allowlist is empty");
+  return connection;
+}
+
+const STAGES = {
+  backup: "reading the vehicle's mission", mission: "sending the mission", verify: "reading it back",
+  fence: "sending the fence", "fence verify": "reading the fence back",
+  rally: "sending the rally point", "rally verify": "reading the rally point back",
+};
+
+function showProgress(progress) {
+  // One transfer at a time, counted in its own items (the service's stage, done, total).
+  document.getElementById("upload-progress-line").hidden = false;
+  const bar = document.getElementById("upload-progress");
+  bar.max = Math.max(progress.total, 1);
+  bar.value = progress.done;
+  document.getElementById("upload-progress-text").textContent =
+    `${STAGES[progress.stage] || progress.stage}: ${progress.done}/${progress.total} items`;
+}
+
+const sleep = (ms) => new Promise((resolve) => { setTimeout(resolve, ms); });
+
+export async function upload() {
+  // Upload and verify only (the vehicle is not started): a job on the service, polled.
+  const connection = chosenConnection();
+  const status = document.getElementById("upload-status");
+  status.textContent = "upload queued…";
+  let job = await api(`/v1/plans/${state.planId}/uploads`, { method: "POST", json: { connection } });
+  while (job.status === "queued" || job.status === "running") {
+    if (job.progress) showProgress(job.progress);
+    status.textContent = `upload ${job.id}: ${job.status}`;
+    await sleep(200);
+    job = await api(`/v1/plans/${state.planId}/uploads/${job.id}`);
+  }
+  if (job.progress) showProgress(job.progress);
+  if (job.status === "failed") throw new Error(`upload to ${connection}: ${job.error}`);
+  const o = job.outcome;
+  status.textContent = `uploaded to ${connection}: ${o.items} items${o.verified ? ", verified" : ""}` +
+    `, ${o.fence_items} fence and ${o.rally_items} rally items, in ${o.upload_s.toFixed(2)} s`;
+}
+
+export async function uploadAndFly() {
+  const connection = chosenConnection();
   const status = document.getElementById("upload-status");
   status.textContent = "uploading…";
   const mission = await api("/v1/missions", { method: "POST", json: { plan_id: state.planId, connection } });
@@ -70,6 +112,8 @@ function onLiveEvent(kind, data, flown, aircraft) {
       data.plan_time_s !== null ? `${data.plan_time_s.toFixed(0)} s into the plan` : "–";
     document.getElementById("live-exposure").textContent =
       data.flown ? `${data.flown.expected_detections.toFixed(2)} scans` : "–";
+  } else if (kind === "upload_progress") {
+    showProgress(data);
   } else if (kind === "replan") {
     const line = document.createElement("div");
     line.className = "lo-replan";

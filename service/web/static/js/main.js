@@ -3,7 +3,7 @@
 import { api } from "./api.js";
 import { drawBaseMap, map } from "./basemap.js";
 import { toLatLng, toLocalKm } from "./geodesy.js";
-import { addPopupRadar, loadConnections, stopFollowing, uploadAndFly } from "./live.js";
+import { addPopupRadar, loadConnections, stopFollowing, upload, uploadAndFly } from "./live.js";
 import { guarded } from "./messages.js";
 import { download, planScenario } from "./plan.js";
 import { deleteSelected, drawScenario, loadScenario, pointName, roundedKm, setMode } from "./scenario.js";
@@ -49,6 +49,7 @@ document.getElementById("mode-popup").addEventListener("click", () => setMode("p
 document.getElementById("delete-selected").addEventListener("click", deleteSelected);
 document.getElementById("plan").addEventListener("click", () => guarded(planScenario));
 document.getElementById("upload").addEventListener("click", () => guarded(uploadAndFly));
+document.getElementById("upload-only").addEventListener("click", () => guarded(upload));
 document.getElementById("stop-live").addEventListener("click", () => guarded(stopFollowing));
 document.querySelectorAll("#downloads a").forEach((a) => a.addEventListener("click", (event) => {
   event.preventDefault();
@@ -60,6 +61,7 @@ document.addEventListener("keydown", (event) => {
   const actions = {
     o: () => guarded(openBuiltin), r: () => setMode("radar"), w: () => setMode("route"),
     x: () => setMode("popup"), p: () => guarded(planScenario), u: () => guarded(uploadAndFly),
+    U: () => guarded(upload),
     Delete: deleteSelected, Backspace: deleteSelected, Escape: () => setMode(null),
   };
   const action = actions[event.key];

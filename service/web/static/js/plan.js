@@ -28,7 +28,7 @@ export async function planScenario() {
   }
   state.plan = await api(`/v1/plans/${job.id}/map`);
   drawPlan(state.plan);
-  document.getElementById("upload").disabled = false;
+  document.querySelectorAll(".lo-upload").forEach((b) => { b.disabled = false; });
   const legs = state.plan.legs.length;
   setStatus(`planned: ${legs} leg${legs === 1 ? "" : "s"}, ${state.plan.expected_detections.toFixed(1)} expected detecting scans`);
 }

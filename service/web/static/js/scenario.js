@@ -110,7 +110,7 @@ export function loadScenario(scenario) {
   document.getElementById("legs").hidden = true;
   document.getElementById("legend").hidden = true;
   document.getElementById("downloads").hidden = true;
-  document.getElementById("upload").disabled = true;
+  document.querySelectorAll(".lo-upload").forEach((b) => { b.disabled = true; });
   fillVehicleForm();
   drawScenario();
   const o = scenario.origin;

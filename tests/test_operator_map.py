@@ -28,6 +28,7 @@ import pytest
 from service.mavlink.dialect import mavlink
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import TOKEN, free_tcp_port, free_udp_port, served, stop_process
+from tests.tcp_relay import TcpRelay
 
 playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 
@@ -65,6 +66,7 @@ class Page:
         self.page, self.base_url, self.shots = page, base_url, shots
         self.requests: list[str] = []
         self.browser: Any = None
+        self.relay: Any = None
         page.on("request", lambda request: self.requests.append(request.url))
 
     def shot(self, name: str) -> Path:
@@ -98,13 +100,16 @@ def operator_map(
     with (
         MockVehicle(f"udpin:127.0.0.1:{port}", config) as vehicle,
         served(data_dir, allowlist=connection) as client,
+        # The page reaches the service through a relay a test can cut, as a network drop does.
+        TcpRelay(int(client.base_url.port or 80)) as relay,
     ):
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
-            page = Page(context.new_page(), str(client.base_url), shots)
+            page = Page(context.new_page(), f"http://127.0.0.1:{relay.port}", shots)
             page.page.set_default_timeout(WAIT_MS)
             page.browser = browser
+            page.relay = relay
             yield page, vehicle
         finally:
             browser.close()
@@ -267,6 +272,15 @@ def test_the_plan_is_flown_on_the_mock_vehicle_and_the_aircraft_moves_on_the_map
     )  # an en dash: nothing heard yet
     assert "scans" in p.locator("#live-exposure").inner_text()
     page.shot("5-fig9-flying")
+    # The connection drops (every open one cut under the page; Chromium's offline switch leaves
+    # an open stream alone): the page reconnects with Last-Event-ID and the track goes on.
+    page.relay.cut()
+    p.wait_for_function("() => lowobs.state.live.reconnects >= 1", timeout=10_000)
+    before = p.evaluate("() => lowobs.state.liveTrack.getLatLngs().length")
+    p.wait_for_function(
+        f"() => lowobs.state.liveTrack.getLatLngs().length >= {before} + 4", timeout=30_000
+    )
+    assert p.locator("#error").is_hidden()
     # The vehicle flies what the page uploaded: the item the page shows is the vehicle's own.
     assert vehicle.mission and vehicle.current >= 1
 
@@ -320,24 +334,27 @@ def test_radars_are_dragged_and_deleted_and_a_scenario_file_is_opened(
     page, _ = operator_map
     _open(page, "fig7")
     p = page.page
-    before = p.evaluate("() => lowobs.state.scenario.radars[0]")
-    marker = p.locator(".lo-radar").first.bounding_box()
-    assert marker is not None
-    x, y = marker["x"] + marker["width"] / 2, marker["y"] + marker["height"] / 2
-    p.mouse.move(x, y)
-    p.mouse.down()
-    p.mouse.move(x + 40, y, steps=5)
-    p.mouse.move(x + 80, y, steps=5)
-    p.mouse.up()
-    p.wait_for_function(
-        f"() => Math.abs(lowobs.state.scenario.radars[0].east_km - {before['east_km']}) > 1"
-    )
-    after = p.evaluate("() => lowobs.state.scenario.radars[0]")
-    # 80 px to the east: the radar moved east (by the map's scale), hardly north.
-    assert after["east_km"] - before["east_km"] > 5.0, (before, after)
-    assert abs(after["north_km"] - before["north_km"]) < 0.05 * (
-        after["east_km"] - before["east_km"]
-    )
+    # A radar and a route point, each dragged 80 px east.
+    for kind, points, index in (("radar", "radars", 0), ("route", "route", 1)):
+        where = f"lowobs.state.scenario.{points}[{index}]"
+        before = p.evaluate(f"() => {where}")
+        marker = p.locator(f".lo-{kind}").nth(index).bounding_box()
+        assert marker is not None
+        x, y = marker["x"] + marker["width"] / 2, marker["y"] + marker["height"] / 2
+        p.mouse.move(x, y)
+        p.mouse.down()
+        p.mouse.move(x + 40, y, steps=5)
+        p.mouse.move(x + 80, y, steps=5)
+        p.mouse.up()
+        p.wait_for_function(f"() => Math.abs({where}.east_km - {before['east_km']}) > 1")
+        after = p.evaluate(f"() => {where}")
+        # 80 px to the east: it moved east (by the map's scale), hardly north.
+        assert after["east_km"] - before["east_km"] > 5.0, (kind, before, after)
+        assert abs(after["north_km"] - before["north_km"]) < 0.05 * (
+            after["east_km"] - before["east_km"]
+        ), (kind, before, after)
+        label = {"radar": "Radar", "route": "Route point"}[kind]
+        assert f"{label} {after['name']}:" in p.locator("#selected").inner_text()
     # Select the other radar and delete it with the key.
     p.locator(".lo-radar").nth(1).click()
     assert "Radar R2" in p.locator("#selected").inner_text()

@@ -50,6 +50,7 @@ export async function api(path, options = {}, retried = false) {
     method: options.method || "GET",
     headers,
     body: options.json !== undefined ? JSON.stringify(options.json) : undefined,
+    signal: options.signal,
   });
   if (response.status === 401 && !retried) {
     sessionStorage.removeItem(TOKEN_KEY);

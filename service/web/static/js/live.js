@@ -1,5 +1,5 @@
 /* Vehicles: upload to an allowlisted connection, follow the live mission, pop-up radars. */
-import { api } from "./api.js";
+import { ApiError, api } from "./api.js";
 import { overlay } from "./basemap.js";
 import { guarded } from "./messages.js";
 import { drawPlan } from "./plan.js";
@@ -78,23 +78,50 @@ async function followLive(missionId) {
     interactive: false,
     icon: L.divIcon({ className: "lo-aircraft", iconSize: [16, 20], html: '<div class="lo-aircraft-icon"></div>' }),
   });
+  const onEvent = (kind, data) => onLiveEvent(kind, data, flown, aircraft);
+  // A dropped stream (a restarted service, a Wi-Fi hand-off) is picked up where it broke: the
+  // service replays what came after the Last-Event-ID it is sent. It ends for good when the
+  // mission does, or when the operator stops following.
+  const cursor = { lastId: 0 };
+  let retries = 0;
+  while (!controller.signal.aborted) {
+    try {
+      await readEvents(missionId, cursor, controller.signal, onEvent);
+      const mission = await api(`/v1/missions/${missionId}`, { signal: controller.signal });
+      if (!["starting", "flying", "reconnecting"].includes(mission.status)) return;
+      retries = 1; // ended cleanly by something between: once a second at most
+    } catch (error) {
+      if (controller.signal.aborted) return;
+      if (error instanceof ApiError) throw error; // the service answered: nothing to retry
+      retries += 1;
+    }
+    state.live.reconnects = (state.live.reconnects || 0) + 1;
+    document.getElementById("upload-status").textContent =
+      `live mission ${missionId}: event stream lost, reconnecting (${state.live.reconnects})…`;
+    await sleep(Math.min(1000 * retries, 5000));
+  }
+}
+
+async function readEvents(missionId, cursor, signal, onEvent) {
   // EventSource cannot send an Authorization header: read the stream through fetch.
-  const response = await api(`/v1/missions/${missionId}/events`, { raw: true });
+  const headers = cursor.lastId ? { "Last-Event-ID": String(cursor.lastId) } : {};
+  const response = await api(`/v1/missions/${missionId}/events`, { raw: true, headers, signal });
   const reader = response.body.pipeThrough(new TextDecoderStream()).getReader();
-  controller.signal.addEventListener("abort", () => reader.cancel());
   let buffer = "";
   for (;;) {
     const { value, done } = await reader.read();
-    if (done) break;
+    if (done) return;
     // SSE lines may end in CRLF; a chunk ending in a lone CR waits for its LF.
     buffer = (buffer + value).replace(/\r\n/g, "\n");
     let cut;
     while ((cut = buffer.indexOf("\n\n")) >= 0) {
       const block = buffer.slice(0, cut);
       buffer = buffer.slice(cut + 2);
-      const event = /^event: (.*)$/m.exec(block);
+      const id = /^id: ?(.*)$/m.exec(block);
+      if (id) cursor.lastId = Number(id[1]);
+      const event = /^event: ?(.*)$/m.exec(block);
       const data = block.split("\n").filter((l) => l.startsWith("data:")).map((l) => l.slice(5).trim()).join("\n");
-      if (data) onLiveEvent(event ? event[1] : "message", JSON.parse(data), flown, aircraft);
+      if (data) onEvent(event ? event[1] : "message", JSON.parse(data));
     }
   }
 }

@@ -2,8 +2,9 @@
 
 Run: .venv/bin/python bench/bench_service.py [--clients 50]
 Starts ``lowobs serve`` on 127.0.0.1 with 2 workers, sends ``--clients`` concurrent POSTs of fig7,
-polls every job to its end, and prints POST latency (p50/p95), time to result (p50/p95),
-throughput and errors. Then a server with one worker and a queue of one is flooded, and the time
+follows every job to its end, and prints POST latency (p50/p95), time to result (p50/p95), status
+reads, throughput and errors: once polling every 0.2 s, once with long polls (``wait_s``), side by
+side on fresh servers. Then a server with one worker and a queue of one is flooded, and the time
 to a 429 is printed.
 """
 
@@ -68,17 +69,19 @@ def stop(proc: subprocess.Popen[str]) -> None:
     proc.wait(timeout=30)
 
 
-def main() -> None:
-    """Run both parts and print the figures."""
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--clients", type=int, default=50)
-    args = parser.parse_args()
-    scenario = load_scenario("fig7").model_dump(mode="json")
-    headers = {"Authorization": f"Bearer {TOKEN}"}
+def load(clients: int, scenario: dict[str, Any], long_poll: bool) -> dict[str, float]:
+    """POST ``clients`` plans at once to a fresh 2-worker service and follow each to its end.
 
+    Polling: one thread reads every unfinished job every 0.2 s (what a simple client does).
+    Long poll: each job is followed by its own ``GET ?wait_s=30``, answered when it ends.
+    """
+    headers = {"Authorization": f"Bearer {TOKEN}"}
     proc, base = serve(workers=2, queue=64)
     try:
-        client = httpx.Client(base_url=base, timeout=60.0, headers=headers)
+        client = httpx.Client(
+            base_url=base, timeout=60.0, headers=headers,
+            limits=httpx.Limits(max_connections=clients + 4),
+        )  # fmt: skip
 
         def post(_: int) -> tuple[float, int, str]:
             t0 = time.perf_counter()
@@ -86,18 +89,35 @@ def main() -> None:
             body: dict[str, Any] = response.json()
             return time.perf_counter() - t0, response.status_code, str(body.get("id", ""))
 
-        started = time.perf_counter()
-        with ThreadPoolExecutor(args.clients) as pool:
-            posts = list(pool.map(post, range(args.clients)))
-        ids = [job_id for _, code, job_id in posts if code == 202]
         done: dict[str, float] = {}
         statuses: dict[str, str] = {}
-        while len(done) < len(ids) and time.perf_counter() - started < 1800:
+        requests = 0
+        started = time.perf_counter()
+        with ThreadPoolExecutor(clients) as pool:
+            posts = list(pool.map(post, range(clients)))
+            ids = [job_id for _, code, job_id in posts if code == 202]
+
+            def follow(job_id: str) -> tuple[str, str, float, int]:
+                sent = 0
+                while True:
+                    sent += 1
+                    body = client.get(
+                        f"/v1/plans/{job_id}", params={"include_result": False, "wait_s": 30}
+                    ).json()
+                    if body["status"] in ("succeeded", "failed", "cancelled", "timed_out"):
+                        return job_id, body["status"], time.perf_counter() - started, sent
+
+            if long_poll:
+                for job_id, status, at_s, sent in pool.map(follow, ids):
+                    done[job_id], statuses[job_id] = at_s, status
+                    requests += sent
+        while not long_poll and len(done) < len(ids) and time.perf_counter() - started < 1800:
             for job_id in ids:
                 if job_id in done:
                     continue
                 body = client.get(f"/v1/plans/{job_id}", params={"include_result": False}).json()
-                if body["status"] in ("succeeded", "failed", "cancelled"):
+                requests += 1
+                if body["status"] in ("succeeded", "failed", "cancelled", "timed_out"):
                     done[job_id] = time.perf_counter() - started
                     statuses[job_id] = body["status"]
             time.sleep(0.2)
@@ -108,13 +128,36 @@ def main() -> None:
     to_result = np.array(list(done.values()))
     errors = sum(code != 202 for _, code, _ in posts)
     errors += sum(status != "succeeded" for status in statuses.values())
-    p50, p95 = (np.percentile(latency, q) * 1000 for q in (50, 95))
-    r50, r95 = (np.percentile(to_result, q) for q in (50, 95))
-    print(f"{args.clients} concurrent POSTs of fig7, 2 workers")
-    print(f"  POST latency     p50 {p50:7.1f} ms   p95 {p95:7.1f} ms")
-    print(f"  time to result   p50 {r50:7.1f} s    p95 {r95:7.1f} s")
-    rate = len(done) / wall * 60
-    print(f"  completed {len(done)}/{args.clients}, errors {errors}, {rate:.1f} plans/min")
+    return {
+        "post_p50_ms": float(np.percentile(latency, 50) * 1000),
+        "post_p95_ms": float(np.percentile(latency, 95) * 1000),
+        "result_p50_s": float(np.percentile(to_result, 50)),
+        "result_p95_s": float(np.percentile(to_result, 95)),
+        "completed": len(done), "errors": errors, "reads": requests,
+        "plans_per_min": len(done) / wall * 60,
+    }  # fmt: skip
+
+
+def main() -> None:
+    """Run both parts and print the figures."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--clients", type=int, default=50)
+    args = parser.parse_args()
+    scenario = load_scenario("fig7").model_dump(mode="json")
+    headers = {"Authorization": f"Bearer {TOKEN}"}
+    polled = load(args.clients, scenario, long_poll=False)
+    waited = load(args.clients, scenario, long_poll=True)
+    print(f"{args.clients} concurrent POSTs of fig7, 2 workers, side by side")
+    print(f"  {'':18s} {'polling 0.2 s':>14s} {'long poll':>14s} {'ratio':>7s}")
+    for key, label in (
+        ("post_p50_ms", "POST p50 (ms)"), ("post_p95_ms", "POST p95 (ms)"),
+        ("result_p50_s", "result p50 (s)"), ("result_p95_s", "result p95 (s)"),
+        ("reads", "status reads"), ("completed", "completed"), ("errors", "errors"),
+        ("plans_per_min", "plans/min"),
+    ):  # fmt: skip
+        a, b = polled[key], waited[key]
+        ratio = f"{b / a:7.2f}" if a else "      -"
+        print(f"  {label:18s} {a:14.1f} {b:14.1f} {ratio}")
 
     proc, base = serve(workers=1, queue=1)
     try:

@@ -6,6 +6,8 @@ behaviour: restarts, signals, the access log).
 
 from __future__ import annotations
 
+import asyncio
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,6 +20,7 @@ from pymavlink import mavwp
 
 from planner.scenario import load_scenario
 from service.api.app import create_app
+from service.job_watch import JobWatch
 from service.settings import Settings
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import NO_AUTH, InProcessClient, free_udp_port
@@ -257,3 +260,45 @@ def test_a_route_file_becomes_a_scenario_ready_to_plan(api: InProcessClient) -> 
                           headers=AUTH)  # fmt: skip
     assert unknown.status_code == 422
     assert unknown.json()["detail"].startswith("base: got '/etc/passwd', expected one of")
+
+
+def test_a_long_poll_answers_when_the_job_ends(api: InProcessClient) -> None:
+    created = api.request(
+        "POST", "/v1/plans", json=load_scenario("fig9").model_dump(mode="json"), headers=AUTH
+    )
+    assert created.status_code == 202, created.text
+    where = created.headers["location"]
+    # Not ended within the wait: the job as it is then, after the wait and not much more.
+    t0 = time.monotonic()
+    early = api.request("GET", where, params={"wait_s": 0.3, "include_result": False}).json()
+    waited_s = time.monotonic() - t0
+    assert early["status"] in ("queued", "running") and 0.3 <= waited_s < 1.5, (early, waited_s)
+    # Ended: one request, answered as the pool stores the end (woken, not re-read a second on).
+    ended = api.request("GET", where, params={"wait_s": 60, "include_result": False}).json()
+    late_s = time.time() - ended["finished_at"]
+    assert ended["status"] == "succeeded" and ended["result"] is None, ended
+    assert ended["progress"]["legs_done"] == ended["progress"]["legs"] == 7
+    assert late_s < 0.9, late_s
+    too_long = api.request("GET", where, params={"wait_s": 61})
+    assert too_long.status_code == 422 and "wait_s" in too_long.text
+    t0 = time.monotonic()
+    assert api.request("GET", "/v1/plans/none", params={"wait_s": 30}).status_code == 404
+    assert time.monotonic() - t0 < 1.0
+
+
+def test_the_job_watch_wakes_a_waiter_from_another_thread() -> None:
+    watch = JobWatch()
+
+    async def wait_and_change() -> tuple[bool, float, bool]:
+        loop = asyncio.get_running_loop()
+        timer = threading.Timer(0.05, watch.changed, ("job", "succeeded"))
+        t0 = loop.time()
+        timer.start()
+        woken = await watch.changed_within("job", 10.0)
+        elapsed = loop.time() - t0
+        other = await watch.changed_within("other", 0.05)  # nothing changes it: times out
+        return woken, elapsed, other
+
+    woken, elapsed_s, other = asyncio.run(wait_and_change())
+    assert woken and elapsed_s < 1.0 and not other
+    assert watch._waiting == {}  # every waiter gone once answered

@@ -30,6 +30,7 @@ from service.api.routes import (
     vehicle,
     web,
 )
+from service.job_watch import JobWatch
 from service.jobs import PlanningPool, QueueFullError
 from service.live.manager import LiveMissions
 from service.mavlink.conversion import ConversionError
@@ -55,7 +56,13 @@ def create_app(
     pool = pool or PlanningPool(
         store, settings.workers, settings.queue_size, settings.job_time_limit_s
     )
-    pool.on_change = metrics.job_changed
+    watch = JobWatch()
+
+    def job_changed(job_id: str, status: str) -> None:
+        metrics.job_changed(job_id, status)
+        watch.changed(job_id, status)
+
+    pool.on_change = job_changed
     upload_queue = UploadQueue(
         store, on_finish=lambda upload_id, status: metrics.uploads.labels(status).inc()
     )
@@ -83,7 +90,9 @@ def create_app(
         summary="Low-observable trajectory planning and MAVLink mission upload",
         lifespan=lifespan,
     )
-    app.state.lowobs = ServiceState(settings, store, pool, upload_queue, metrics, live_missions)
+    app.state.lowobs = ServiceState(
+        settings, store, pool, upload_queue, metrics, live_missions, watch
+    )
     app.add_middleware(
         BodySizeLimit, limit=settings.max_request_bytes, timeout_s=settings.request_body_timeout_s
     )

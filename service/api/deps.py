@@ -13,6 +13,7 @@ from pydantic import SecretStr
 
 from planner.document import PlanDocument
 from service.api.observability import Metrics
+from service.job_watch import JobWatch
 from service.jobs import PlanningPool
 from service.live.manager import LiveMissions
 from service.mavlink.connection import Connection, ConnectionStringError, shown
@@ -60,6 +61,7 @@ class ServiceState:
     uploads: UploadQueue
     metrics: Metrics
     live: LiveMissions
+    watch: JobWatch
 
 
 async def _state(request: Request) -> ServiceState:
@@ -87,6 +89,7 @@ PoolDep = Annotated[PlanningPool, Depends(_part("pool"))]
 UploadsDep = Annotated[UploadQueue, Depends(_part("uploads"))]
 MetricsDep = Annotated[Metrics, Depends(_part("metrics"))]
 LiveDep = Annotated[LiveMissions, Depends(_part("live"))]
+WatchDep = Annotated[JobWatch, Depends(_part("watch"))]
 
 _bearer = HTTPBearer(auto_error=False)
 

@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 import logging
+import time
 from typing import Annotated
 
-from fastapi import APIRouter, Body, HTTPException, Response
+from fastapi import APIRouter, Body, HTTPException, Query, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse
 
 from planner.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
-from service.api.deps import Authorized, JobDep, MetricsDep, PoolDep, Readable, StoreDep
+from service.api.deps import (
+    Authorized,
+    JobDep,
+    MetricsDep,
+    PoolDep,
+    Readable,
+    StoreDep,
+    WatchDep,
+)
 from service.api.schemas import JobCreated, JobView
 from service.api.strict_json import StrictJSONRoute
 from service.store import FINAL_JOB_STATUSES
@@ -47,10 +57,34 @@ def create_plan(
     return JobCreated(id=job.id, status=job.status, location=location)
 
 
-@router.get("/{plan_id}", response_model=JobView)
-def get_plan(job: JobDep, include_result: bool = True) -> JobView:
-    """Return status, progress (legs and multi-starts done of total) and the plan document."""
-    return JobView.of(job, include_result)
+#: A long poll re-reads the store at least this often (s): a job another replica runs on a shared
+#: store changes without this process's pool hearing of it.
+WAIT_REREAD_S = 1.0
+
+
+@router.get("/{plan_id}", response_model=JobView, responses={404: {}})
+async def get_plan(
+    plan_id: str,
+    store: StoreDep,
+    watch: WatchDep,
+    include_result: bool = True,
+    wait_s: Annotated[float, Query(ge=0.0, le=60.0)] = 0.0,
+) -> JobView:
+    """Return status, progress (legs and multi-starts done of total) and the plan document.
+
+    With ``wait_s``, a long poll: the answer comes when the job has ended (succeeded, failed,
+    cancelled, timed out), or after ``wait_s`` with the job as it is then; one request where
+    polling would send one every fraction of a second.
+    """
+    deadline = time.monotonic() + wait_s
+    while True:
+        job = await run_in_threadpool(store.get_job, plan_id)
+        if job is None:
+            raise HTTPException(404, f"plan_id: no plan {plan_id!r}")
+        left = deadline - time.monotonic()
+        if job.status in FINAL_JOB_STATUSES or left <= 0.0:
+            return await run_in_threadpool(JobView.of, job, include_result)
+        await watch.changed_within(plan_id, min(left, WAIT_REREAD_S))
 
 
 @router.get("/{plan_id}/solver-output", response_class=PlainTextResponse)

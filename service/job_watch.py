@@ -2,7 +2,8 @@
 
 The planning pool calls :meth:`JobWatch.changed` from its thread at each status change; a
 request waiting on that job (on the event loop) wakes at once. Fifty clients polling every
-0.2 s were 250 requests a second on the API's two cores, taken from the workers planning.
+0.2 s sent 403-428 status reads for 50 fig7 plans where waiting sends 50, and the reads took
+the cores the workers plan on: 421-434 plans/min against 554-639 (``bench/bench_service.py``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ class JobWatch:
         with self._lock:
             waiting = list(self._waiting.get(job_id, ()))
         for loop, event in waiting:
-            loop.call_soon_threadsafe(event.set)
+            try:
+                loop.call_soon_threadsafe(event.set)
+            except RuntimeError:  # that loop has closed (the app shut down): nobody to wake
+                continue
 
     async def changed_within(self, job_id: str, timeout_s: float) -> bool:
         """Wait until ``job_id`` changes or ``timeout_s`` passes; return whether it changed."""

@@ -79,7 +79,7 @@ class UploadIn(StrictModel):
     restore_on_failure: bool = True
 
 
-class TransferProgressView(StrictModel):
+class UploadProgressView(StrictModel):
     """How far the transfer under way has come (items of this stage's transfer)."""
 
     stage: UploadStage
@@ -100,7 +100,7 @@ class UploadView(StrictModel):
     error: str | None
     #: The last transfer heard of (None before the first item): each of the mission, its
     #: read-back, fence and rally, counted in items.
-    progress: TransferProgressView | None
+    progress: UploadProgressView | None
 
     @classmethod
     def of(cls, upload: UploadRecord) -> UploadView:

@@ -84,6 +84,7 @@ async def get_plan(
         left = deadline - time.monotonic()
         if job.status in FINAL_JOB_STATUSES or left <= 0.0:
             return await run_in_threadpool(JobView.of, job, include_result)
+        # A change between the read above and this wait is seen at the next re-read.
         await watch.changed_within(plan_id, min(left, WAIT_REREAD_S))
 
 

@@ -115,10 +115,12 @@ def main() -> None:
               f"{margins.speed_min_ratio:6.3f} {margins.turn_radius_ratio:6.3f} "
               f"{unspliced.turn_radius_ratio:10.3f} {jump_m:7.0f}",
               flush=True)  # fmt: skip
+        if record.outcome != "spliced":  # why, and where the time went
+            print(f"       {record.line()}", flush=True)
         if len(rows) == 1:
             draw(plan, report, with_r4, handover, args.figure)
     totals = [r[0].total_s for r in rows if r[0].outcome == "spliced"]
-    print(f"\nspliced {len(totals)} of {len(rows)}; update -> verified p50 "
+    print(f"\nspliced {len(totals)} of {len(rows)}; of those, update -> verified p50 "
           f"{np.percentile(totals, 50):.2f} s, p95 {np.percentile(totals, 95):.2f} s, max "
           f"{max(totals):.2f} s")  # fmt: skip
     for step in ("predict", "solve", "convert", "upload", "verify", "handover"):

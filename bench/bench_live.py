@@ -20,6 +20,7 @@ import argparse
 import math
 import socket
 import statistics
+import time
 from pathlib import Path
 
 import matplotlib
@@ -31,6 +32,7 @@ import numpy as np
 from planner.document import PlanDocument
 from planner.evaluation import score_track
 from planner.handover import distance_from_plan_in_force_m, point_beside
+from planner.leg.transcription import compile_shapes, popup_shapes
 from planner.limits import limit_margins
 from planner.mission import plan_mission
 from planner.plots import draw_scenario
@@ -72,6 +74,11 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/live_fig9.png"))
     args = parser.parse_args()
     scenario = load_scenario("fig9")
+    # The flights measure re-plans, not gcc: the shapes a pop-up needs are compiled first (a
+    # live mission also starts compiling them, but at 40x the pop-up comes 18 s later).
+    t0 = time.perf_counter()
+    statuses = compile_shapes(popup_shapes(scenario))
+    print(f"pop-up shapes: {', '.join(statuses)} ({time.perf_counter() - t0:.1f} s)")
     plan = plan_mission(scenario).to_document()
     baseline = flight(plan, UpdateSchedule(updates=[]), args.time_scale)
     assert baseline.track is not None

@@ -18,6 +18,7 @@ import httpx
 import numpy as np
 import pytest
 
+from planner.leg.transcription import compile_shapes, popup_shapes
 from planner.mission import MissionPlan, plan_mission
 from planner.scenario import load_scenario
 
@@ -59,8 +60,15 @@ def sitl_plan() -> MissionPlan:
 
 @pytest.fixture(scope="session")
 def fig9_plan() -> MissionPlan:
-    """The fig9 mission, planned once per test session."""
-    return plan_mission(load_scenario("fig9"))
+    """The fig9 mission, planned once per test session.
+
+    With the leg shapes a pop-up radar's re-plan needs compiled (once per machine, about 30 s
+    cold): the live tests fly at 40x, where 740 mission seconds are 18 s of wall time, less than
+    those compiles take, and a first re-plan would solve in the virtual machine beside them.
+    """
+    scenario = load_scenario("fig9")
+    compile_shapes(popup_shapes(scenario))
+    return plan_mission(scenario)
 
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -9,9 +11,15 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.leg.compiled import compile_nlp, compiler
+from planner.leg.compiled import compile_nlp, compiler, compiling_in_background
 from planner.leg.problem import LegProblem, LegShape
-from planner.leg.transcription import LegTranscription
+from planner.leg.transcription import (
+    LegTranscription,
+    clear_transcriptions,
+    popup_shapes,
+    shapes_of,
+    transcription_for,
+)
 from planner.mission import leg_boundary
 from planner.scenario import load_scenario
 
@@ -99,6 +107,49 @@ def test_a_library_is_compiled_once_and_found_again(cache: Path) -> None:
     assert [p.suffix for p in cache.iterdir() if not p.name.startswith(".")] == [".so"]
 
 
+@needs_compiler
+def test_in_the_background_a_new_shape_is_solved_at_once_and_compiled_beside(cache: Path) -> None:
+    t0 = time.perf_counter()
+    with compiling_in_background():
+        tr, problem = _small_leg()
+        built_s = time.perf_counter() - t0
+        assert tr.compiled.status == "compiling" and tr.library is None, tr.compiled
+        assert tr.evaluation == "virtual machine"
+        solved = tr.solve(problem, tr.guess(problem.boundary, 20.0))
+        assert solved.ipopt_status == "Solve_Succeeded"
+        pending = tr.compiled.pending
+        assert pending is not None and pending.parent == cache
+        deadline = time.monotonic() + 120.0
+        while not pending.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+    compile_s = time.perf_counter() - t0
+    assert pending.exists(), "the background compile never wrote its library"
+    # The transcription was built without waiting for the compiler (which took the rest).
+    assert built_s < 0.5 * compile_s, (built_s, compile_s)
+    again, _ = _small_leg()
+    assert again.compiled.status == "cached" and again.library == pending
+
+
+@needs_compiler
+def test_a_transcription_built_while_compiling_is_built_again_once_compiled(cache: Path) -> None:
+    tr, _ = _small_leg()
+    (library,) = cache.glob("*.so")
+    library.unlink()  # as if never compiled
+    clear_transcriptions()
+    try:
+        with compiling_in_background():
+            first = transcription_for(tr.shape)
+            assert first.compiled.status == "compiling" and transcription_for(tr.shape) is first
+            deadline = time.monotonic() + 120.0
+            while not library.exists() and time.monotonic() < deadline:
+                time.sleep(0.1)
+        second = transcription_for(tr.shape)
+        assert second is not first and second.library == library
+        assert transcription_for(tr.shape) is second
+    finally:
+        clear_transcriptions()
+
+
 @pytest.mark.parametrize(
     ("compiler", "status"), [("/nonexistent/cc", "no compiler"), ("false", "failed: ")]
 )
@@ -117,3 +168,16 @@ def test_the_setting_is_validated(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("LOWOBS_NLP_COMPILE", "always")
     with pytest.raises(ValueError, match="LOWOBS_NLP_COMPILE: got 'always'"):
         compile_nlp({}, "x")
+
+
+def test_the_shapes_a_leg_may_be_solved_in() -> None:
+    fig9 = load_scenario("fig9")
+    plain, repair = shapes_of(fig9, 4)
+    assert (plain.n_radars, plain.temporal_events, plain.added_limit_points) == (4, 0, 0)
+    assert repair == replace(plain, added_limit_points=fig9.solver.added_limit_points) != plain
+    timed = fig9.model_copy(update={"temporal": fig9.temporal.model_copy(update={"enabled": True})})
+    own, relaxed, own_repair, relaxed_repair = shapes_of(timed, 2)
+    assert own.temporal_events > 0 and relaxed == replace(own, temporal_events=0)
+    assert own_repair.added_limit_points == relaxed_repair.added_limit_points > 0
+    # A pop-up: every count from one radar to one more than the scenario has, each both ways.
+    assert [s.n_radars for s in popup_shapes(fig9)] == [1, 1, 2, 2, 3, 3, 4, 4]

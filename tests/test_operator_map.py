@@ -89,9 +89,12 @@ def playwright() -> Iterator[Any]:
 
 @pytest.fixture(scope="module")
 def operator_map(
-    tmp_path_factory: pytest.TempPathFactory, playwright: Any
+    tmp_path_factory: pytest.TempPathFactory, playwright: Any, fig9_plan: Any
 ) -> Iterator[tuple[Page, Any]]:
-    """A served lowobs with a mock vehicle on its allowlist, and Chromium on its page."""
+    """A served lowobs with a mock vehicle on its allowlist, and Chromium on its page.
+
+    After ``fig9_plan``, for the pop-up radar's shapes it compiles (the page flies fig9 at 40x).
+    """
     data_dir = tmp_path_factory.mktemp("operator-map")
     shots = _screenshots(data_dir)
     port = free_udp_port()

@@ -10,6 +10,11 @@ Where no C compiler is found, compilation fails or ``LOWOBS_NLP_COMPILE=off``, t
 back to the virtual machine: slower, same mathematics (results agree to IPOPT's tolerance, not
 bit for bit, since the operations round differently).
 
+Inside :func:`compiling_in_background` (a live re-plan, which has a handover to meet), a shape
+not yet in the cache is compiled in a thread of its own and this solve runs in the virtual
+machine: the first four-radar re-plan of a flight once waited 7 s + 22 s for two compiles and
+came after its handover (``bench/bench_live.py``, the library files' times).
+
 The environment (``LOWOBS_NLP_COMPILE``, ``LOWOBS_NLP_CACHE``, ``CC``) is read through
 :class:`planner.settings.PlannerSettings`.
 """
@@ -28,7 +33,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -59,16 +64,46 @@ class CompiledNlp:
         The shared library, to pass to ``casadi.nlpsol(name, "ipopt", str(library), options)``;
         None when the virtual machine must evaluate the NLP (see ``status``).
     status
-        ``compiled`` (this call compiled it), ``cached`` (found on disk), ``off``, ``no compiler``
-        or ``failed: <reason>``.
+        ``compiled`` (this call compiled it), ``cached`` (found on disk), ``compiling`` (in a
+        background thread, to ``pending``), ``off``, ``no compiler`` or ``failed: <reason>``.
     generate_s, compile_s
         Wall time of writing the C source and of compiling it (0 when cached).
+    pending
+        The library a background compile is writing (None unless ``compiling``).
     """
 
     library: Path | None
     status: str
     generate_s: float = 0.0
     compile_s: float = 0.0
+    pending: Path | None = None
+
+
+_background = {"users": 0}
+_background_lock = threading.Lock()
+#: Libraries being compiled in background threads (one thread per library).
+_compiling: set[Path] = set()
+
+
+@contextlib.contextmanager
+def compiling_in_background() -> Iterator[None]:
+    """Within this block, :func:`compile_nlp` never waits for the compiler.
+
+    A shape not yet cached is compiled in a background thread (every thread of the process is
+    affected while any such block runs: a leg's starts are solved in threads of their own).
+    """
+    with _background_lock:
+        _background["users"] += 1
+    try:
+        yield
+    finally:
+        with _background_lock:
+            _background["users"] -= 1
+
+
+def _in_background() -> bool:
+    with _background_lock:
+        return _background["users"] > 0
 
 
 def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
@@ -110,25 +145,56 @@ def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
             directory.mkdir(parents=True, exist_ok=True)
         except OSError as error:
             return _failed(f"cache directory {directory}: {error}")
-        # One process compiles, others wait for it (a service's workers may meet the same shape).
-        with _locked(directory / ".compile.lock"):
-            if library.exists():
-                return CompiledNlp(library, "cached", generate_s)
-            partial = directory / f".{library.name}.{os.getpid()}.{threading.get_ident()}.tmp"
-            t0 = time.perf_counter()
-            try:
-                subprocess.run(
-                    [cc, *COMPILE_FLAGS, str(source), "-o", str(partial)],
-                    check=True,
-                    capture_output=True,
-                    timeout=COMPILE_TIMEOUT_S,
-                )
-                partial.replace(library)  # atomic: readers see all of it or nothing
-            except (OSError, subprocess.SubprocessError) as error:
-                partial.unlink(missing_ok=True)
-                stderr = getattr(error, "stderr", None) or b""
-                return _failed(f"{error} {stderr.decode(errors='replace')[-500:]}".strip())
-            return CompiledNlp(library, "compiled", generate_s, time.perf_counter() - t0)
+        if _in_background():
+            _start_background_compile(cc, source, library)
+            return CompiledNlp(None, "compiling", generate_s, pending=library)
+        outcome = _compile(cc, source, library)
+        return replace(outcome, generate_s=generate_s)
+
+
+def _compile(cc: str, source: Path, library: Path) -> CompiledNlp:
+    """Compile ``source`` to ``library`` (or find it there, compiled by another process)."""
+    # One process compiles, others wait for it (a service's workers may meet the same shape).
+    with _locked(library.parent / ".compile.lock"):
+        if library.exists():
+            return CompiledNlp(library, "cached")
+        partial = library.parent / f".{library.name}.{os.getpid()}.{threading.get_ident()}.tmp"
+        t0 = time.perf_counter()
+        try:
+            subprocess.run(
+                [cc, *COMPILE_FLAGS, str(source), "-o", str(partial)],
+                check=True,
+                capture_output=True,
+                timeout=COMPILE_TIMEOUT_S,
+            )
+            partial.replace(library)  # atomic: readers see all of it or nothing
+        except (OSError, subprocess.SubprocessError) as error:
+            partial.unlink(missing_ok=True)
+            stderr = getattr(error, "stderr", None) or b""
+            return _failed(f"{error} {stderr.decode(errors='replace')[-500:]}".strip())
+        return CompiledNlp(library, "compiled", compile_s=time.perf_counter() - t0)
+
+
+def _start_background_compile(cc: str, source: Path, library: Path) -> None:
+    """Compile a copy of ``source`` to ``library`` in a daemon thread (once per library)."""
+    with _background_lock:
+        if library in _compiling:
+            return
+        _compiling.add(library)
+    scratch = Path(tempfile.mkdtemp(prefix="lowobs-nlp-bg-"))
+    copy = scratch / source.name
+    shutil.copyfile(source, copy)  # the caller's scratch directory goes when it returns
+
+    def run() -> None:
+        try:
+            outcome = _compile(cc, copy, library)
+            log.info("%s: %s in the background", library.name, outcome.status)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+            with _background_lock:
+                _compiling.discard(library)
+
+    threading.Thread(target=run, name=f"compile-{library.stem}", daemon=True).start()
 
 
 def _failed(reason: str) -> CompiledNlp:

@@ -8,6 +8,8 @@ Build once (``LegTranscription(shape)``: the graph in 0.01 s, its functions comp
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import threading
 import time
 from typing import Any
@@ -23,8 +25,10 @@ from planner.leg.compiled import compile_nlp
 from planner.leg.nlp import build_leg_nlp
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.solver import CONVERGED, LegSolution, SolverPool, ipopt_options, vector
-from planner.scenario import SolverOptions
+from planner.scenario import Scenario, SolverOptions
 from planner.trajectory import LegTrajectory
+
+log = logging.getLogger(__name__)
 
 
 class LegTranscription:
@@ -153,8 +157,65 @@ def clear_transcriptions() -> None:
 
 
 def transcription_for(shape: LegShape) -> LegTranscription:
-    """Return the cached transcription of ``shape`` (built on first use)."""
+    """Return the cached transcription of ``shape`` (built on first use).
+
+    One built while its library compiled in the background (in the virtual machine) is built
+    again once the library is there.
+    """
     with _TRANSCRIPTIONS_LOCK:
-        if shape not in _TRANSCRIPTIONS:
-            _TRANSCRIPTIONS[shape] = LegTranscription(shape)
-        return _TRANSCRIPTIONS[shape]
+        cached = _TRANSCRIPTIONS.get(shape)
+        pending = cached.compiled.pending if cached is not None else None
+        if cached is None or (pending is not None and pending.exists()):
+            cached = _TRANSCRIPTIONS[shape] = LegTranscription(shape)
+        return cached
+
+
+def shapes_of(scenario: Scenario, radars: int) -> list[LegShape]:
+    """Return every shape a leg of ``scenario`` modelling ``radars`` radars may be solved in.
+
+    Its own; without temporal events where it has them (the relaxed first solve of each start);
+    and each of those with the limit-repair points added (:mod:`planner.leg.refinement`).
+    """
+    solver = scenario.solver
+    shape = LegShape.of(radars, solver, scenario.guidance, scenario.objective, scenario.temporal)
+    shapes = [shape]
+    if shape.temporal_events:
+        shapes.append(dataclasses.replace(shape, temporal_events=0))
+    if solver.added_limit_points and solver.limit_rounds:
+        shapes += [
+            dataclasses.replace(s, added_limit_points=solver.added_limit_points) for s in shapes
+        ]
+    return shapes
+
+
+def compile_shapes(shapes: list[LegShape]) -> list[str]:
+    """Compile the libraries of ``shapes`` not yet cached, here and now; return each status."""
+    return [compile_nlp(build_leg_nlp(shape).nlp, shape.identifier).status for shape in shapes]
+
+
+def popup_shapes(scenario: Scenario) -> list[LegShape]:
+    """Return the shapes a re-plan after one pop-up radar may need (up to one radar more)."""
+    return [s for r in range(1, len(scenario.radars) + 2) for s in shapes_of(scenario, r)]
+
+
+_AHEAD: set[LegShape] = set()
+
+
+def compile_ahead(shapes: list[LegShape]) -> threading.Thread:
+    """Compile the libraries of ``shapes`` in a daemon thread, those not yet cached.
+
+    What a live mission does at its start for one radar more than its plan has: a pop-up
+    radar's first re-plan then finds its shapes compiled (on a cold cache, the first one
+    compiled two, 7 s and 22 s, and missed its handover). Each shape once per process.
+    """
+    with _TRANSCRIPTIONS_LOCK:
+        todo = [s for s in dict.fromkeys(shapes) if s not in _AHEAD]
+        _AHEAD.update(todo)
+
+    def run() -> None:
+        for shape, status in zip(todo, compile_shapes(todo), strict=True):
+            log.info("%s: %s ahead of use", shape.identifier, status)
+
+    thread = threading.Thread(target=run, name="compile-ahead", daemon=True)
+    thread.start()
+    return thread

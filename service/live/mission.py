@@ -37,6 +37,8 @@ from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, score_track
 from planner.geodesy import geodetic_to_local
 from planner.handover import HandoverError, plan_offset_km, predict_handover
+from planner.leg.compiled import compiling_in_background
+from planner.leg.transcription import compile_ahead, popup_shapes
 from planner.replanning import remainder_plan, replan
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples
 from planner.updates import MissionUpdate, UpdateError, apply_update
@@ -147,6 +149,9 @@ class LiveMission:
         self.records: list[ReplanRecord] = []
         self.flown: list[FlownPoint] = []
         self._seqs = waypoint_seqs(in_force.items, options.profile)
+        # What a pop-up radar's re-plan will solve in (every leg shape up to one radar more
+        # than the plan has), compiled now while nothing waits on it.
+        compile_ahead(popup_shapes(plan.scenario))
         self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz, on_state=self._heard)
 
     @property
@@ -295,7 +300,9 @@ class LiveMission:
                 ReplanRecord(update_id, "rejected", str(exc), now_s, timings_s=timings)
             )
         lap("predict")
-        with self._listening():
+        # A shape met for the first time is compiled beside the solve, not before it: the first
+        # four-radar re-plan of a flight waited 29 s for gcc and missed its handover.
+        with self._listening(), compiling_in_background():
             result = replan(self.plan, scenario, update, handover)
         lap("solve")
         record = ReplanRecord(

@@ -106,7 +106,9 @@ def _in_background() -> bool:
         return _background["users"] > 0
 
 
-def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
+def compile_nlp(
+    nlp: dict[str, Any], name: str, settings: PlannerSettings | None = None
+) -> CompiledNlp:
     """Return a shared library with the NLP's functions for ``nlpsol``, compiling it if needed.
 
     Parameters
@@ -115,13 +117,16 @@ def compile_nlp(nlp: dict[str, Any], name: str) -> CompiledNlp:
         The ``{"x", "p", "f", "g"}`` dictionary of MX expressions that ``casadi.nlpsol`` takes.
     name
         Readable part of the library's file name, a C identifier (the rest is the source's hash).
+    settings
+        The compiler, the cache and whether to compile; read from the environment when None.
 
     Returns
     -------
     CompiledNlp
         The library or, when none can be had, why (a failure is also logged).
     """
-    settings = PlannerSettings()  # read at each build: a changed environment takes effect
+    # Read at each build: a changed environment takes effect.
+    settings = settings if settings is not None else PlannerSettings()
     if settings.nlp_compile == "off":
         return CompiledNlp(None, "off")
     cc = compiler(settings)

@@ -26,6 +26,7 @@ from planner.leg.nlp import build_leg_nlp
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.solver import CONVERGED, LegSolution, SolverPool, ipopt_options, vector
 from planner.scenario import Scenario, SolverOptions
+from planner.settings import PlannerSettings
 from planner.trajectory import LegTrajectory
 
 log = logging.getLogger(__name__)
@@ -188,9 +189,11 @@ def shapes_of(scenario: Scenario, radars: int) -> list[LegShape]:
     return shapes
 
 
-def compile_shapes(shapes: list[LegShape]) -> list[str]:
+def compile_shapes(shapes: list[LegShape], settings: PlannerSettings | None = None) -> list[str]:
     """Compile the libraries of ``shapes`` not yet cached, here and now; return each status."""
-    return [compile_nlp(build_leg_nlp(shape).nlp, shape.identifier).status for shape in shapes]
+    return [
+        compile_nlp(build_leg_nlp(shape).nlp, shape.identifier, settings).status for shape in shapes
+    ]
 
 
 def popup_shapes(scenario: Scenario) -> list[LegShape]:
@@ -211,9 +214,10 @@ def compile_ahead(shapes: list[LegShape]) -> threading.Thread:
     with _TRANSCRIPTIONS_LOCK:
         todo = [s for s in dict.fromkeys(shapes) if s not in _AHEAD]
         _AHEAD.update(todo)
+    settings = PlannerSettings()  # the cache of now, not of whenever the thread gets there
 
     def run() -> None:
-        for shape, status in zip(todo, compile_shapes(todo), strict=True):
+        for shape, status in zip(todo, compile_shapes(todo, settings), strict=True):
             log.info("%s: %s ahead of use", shape.identifier, status)
 
     thread = threading.Thread(target=run, name="compile-ahead", daemon=True)

@@ -204,16 +204,19 @@ def popup_shapes(scenario: Scenario) -> list[LegShape]:
 _AHEAD: set[LegShape] = set()
 
 
-def compile_ahead(shapes: list[LegShape]) -> threading.Thread:
+def compile_ahead(shapes: list[LegShape]) -> threading.Thread | None:
     """Compile the libraries of ``shapes`` in a daemon thread, those not yet cached.
 
     What a live mission does at its start for one radar more than its plan has: a pop-up
     radar's first re-plan then finds its shapes compiled (on a cold cache, the first one
-    compiled two, 7 s and 22 s, and missed its handover). Each shape once per process.
+    compiled two, 7 s and 22 s, and missed its handover). Each shape once per process: the
+    thread (None when every shape was seen before, as at each reconnect of a live mission).
     """
     with _TRANSCRIPTIONS_LOCK:
         todo = [s for s in dict.fromkeys(shapes) if s not in _AHEAD]
         _AHEAD.update(todo)
+    if not todo:
+        return None
     settings = PlannerSettings()  # the cache of now, not of whenever the thread gets there
 
     def run() -> None:

@@ -149,9 +149,7 @@ class LiveMission:
         self.records: list[ReplanRecord] = []
         self.flown: list[FlownPoint] = []
         self._seqs = waypoint_seqs(in_force.items, options.profile)
-        # What a pop-up radar's re-plan will solve in (every leg shape up to one radar more
-        # than the plan has), compiled now while nothing waits on it.
-        compile_ahead(popup_shapes(plan.scenario))
+        self._compile_for_next_popup()
         self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz, on_state=self._heard)
 
     @property
@@ -255,7 +253,16 @@ class LiveMission:
         """Return the flown track scored on the tables, under the threats in force."""
         return score_track(self.flown_track(since_s), self.plan.scenario)
 
+    def _compile_for_next_popup(self) -> None:
+        """Compile what a pop-up radar's re-plan will solve in, while nothing waits on it.
+
+        Every leg shape up to one radar more than the threats in force: at the start, and
+        after each update (a radar added by one makes the next pop-up's count one higher).
+        """
+        compile_ahead(popup_shapes(self.plan.scenario))
+
     def _record(self, record: ReplanRecord) -> ReplanRecord:
+        self._compile_for_next_popup()  # after the upload, not beside the solve
         self.records.append(record)
         if self.on_record is not None:
             self.on_record(record)

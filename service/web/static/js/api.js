@@ -1,5 +1,9 @@
 /* The /v1 API: the token only in the Authorization header; errors with their field messages. */
 const TOKEN_KEY = "lowobs.token";
+/** How often a job (a plan, an upload) is read again while it runs. */
+export const POLL_MS = 300;
+
+export const sleep = (ms) => new Promise((resolve) => { setTimeout(resolve, ms); });
 
 export class ApiError extends Error {
   constructor(status, message, fields) {

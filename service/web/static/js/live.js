@@ -1,5 +1,5 @@
 /* Vehicles: upload to an allowlisted connection, follow the live mission, pop-up radars. */
-import { ApiError, api } from "./api.js";
+import { ApiError, POLL_MS, api, sleep } from "./api.js";
 import { overlay } from "./basemap.js";
 import { guarded } from "./messages.js";
 import { drawPlan } from "./plan.js";
@@ -36,8 +36,6 @@ function showProgress(progress) {
     `${STAGES[progress.stage] || progress.stage}: ${progress.done}/${progress.total} items`;
 }
 
-const sleep = (ms) => new Promise((resolve) => { setTimeout(resolve, ms); });
-
 export async function upload() {
   // Upload and verify only (the vehicle is not started): a job on the service, polled.
   const connection = chosenConnection();
@@ -47,7 +45,7 @@ export async function upload() {
   while (job.status === "queued" || job.status === "running") {
     if (job.progress) showProgress(job.progress);
     status.textContent = `upload ${job.id}: ${job.status}`;
-    await sleep(200);
+    await sleep(POLL_MS);
     job = await api(`/v1/plans/${state.planId}/uploads/${job.id}`);
   }
   if (job.progress) showProgress(job.progress);

@@ -1,11 +1,9 @@
 /* Planning: submit, follow the job's progress, draw the plan (track by PND, crossings, legs, downloads). */
-import { api } from "./api.js";
+import { POLL_MS, api, sleep } from "./api.js";
 import { overlay } from "./basemap.js";
 import { toLatLng } from "./geodesy.js";
 import { setStatus } from "./messages.js";
 import { state } from "./state.js";
-
-const POLL_MS = 300;
 
 export async function planScenario() {
   if (!state.scenario) throw new Error("scenario: open one first");
@@ -20,7 +18,7 @@ export async function planScenario() {
       const legs = p.legs ? `leg ${p.leg ?? (p.legs_done ?? 0) + 1} of ${p.legs}` : "";
       const starts = p.starts ? `, start ${p.starts_done ?? 0} of ${p.starts}` : "";
       setStatus(`${view.status} ${legs}${starts}`);
-      await new Promise((r) => setTimeout(r, POLL_MS));
+      await sleep(POLL_MS);
       continue;
     }
     if (view.status !== "succeeded") throw new Error(`plan ${job.id}: ${view.status}: ${view.error || "no message"}`);

@@ -414,6 +414,25 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _db_upgrade(args: argparse.Namespace) -> int:
+    """Migrate the store the settings name and say to which schema."""
+    from service.settings import Settings
+    from service.store import StoreIntegrityError, open_store
+
+    settings = Settings()
+    url = settings.database_url.get_secret_value() if settings.database_url else None
+    try:
+        store = open_store(url, settings.database_path, settings.new_store)
+    except StoreIntegrityError as exc:
+        print(f"lowobs db upgrade: {exc}", file=sys.stderr)
+        return 2
+    try:
+        print(f"lowobs db upgrade: {store.describe()}")
+    finally:
+        store.close()
+    return 0
+
+
 def _serve_banner(base: str, settings: Settings, demo_port: int | None) -> str:
     """Return what ``lowobs serve`` prints: where it is, and the exact next commands."""
     auth = '-H "Authorization: Bearer $LOWOBS_API_TOKEN"'
@@ -593,6 +612,14 @@ def build_parser() -> argparse.ArgumentParser:
         "and put it on the upload allowlist",
     )  # fmt: skip
     serve.set_defaults(handler=_serve)
+
+    database = commands.add_parser("db", help="the store's schema")
+    database_commands = database.add_subparsers(dest="db_command", required=True)
+    upgrade = database_commands.add_parser(
+        "upgrade", help="migrate the store ($LOWOBS_DATABASE_URL, else the data directory's "
+        "SQLite file) to this lowobs's schema, as a start-up would",
+    )  # fmt: skip
+    upgrade.set_defaults(handler=_db_upgrade)
     return parser
 
 

@@ -27,6 +27,9 @@ from service.store import STORE_ERRORS, Store
 log = logging.getLogger("lowobs.jobs")
 #: Seconds a worker gets to stop on its own after a cancel or its time limit before it is killed.
 GRACE_S = 15.0
+#: How often the pool looks in the store for queued jobs it does not hold and for cancels asked
+#: of other replicas (s).
+SCAN_S = 1.0
 #: Back-off of store retries: first wait, growth, longest wait.
 STORE_RETRY_FIRST_S, STORE_RETRY_GROWTH, STORE_RETRY_MAX_S = 0.1, 2.0, 5.0
 
@@ -175,6 +178,7 @@ class PlanningPool:
         self.store_error: str | None = None
         #: Places held by :meth:`admission` for jobs being stored.
         self._reserved = 0
+        self._scanned = 0.0
 
     # -- lifecycle -------------------------------------------------------------------------------
     def _spawn(self) -> _Worker:
@@ -191,8 +195,7 @@ class PlanningPool:
         """Start the workers and queue every job the store holds as queued."""
         self._workers = [self._spawn() for _ in range(self.n_workers)]
         with self._lock:
-            for job in self.store.jobs_with_status("queued"):
-                self._queue.append(job.id)
+            self._queue.extend(self.store.queued_job_ids(time.time()))
         self._thread.start()
 
     def shutdown(self) -> None:
@@ -281,48 +284,51 @@ class PlanningPool:
             self._queue.append(job_id)
 
     def cancel(self, job_id: str) -> bool:
-        """Cancel a queued or running job; False if it is neither."""
+        """Cancel a queued or running job, wherever it runs; False if it is neither.
+
+        A job queued anywhere is cancelled in the store at once (one statement: it cannot be
+        claimed as well); one running here is stopped; one running on another replica is flagged
+        in the store, and that replica stops it within :data:`SCAN_S`.
+        """
         with self._lock:
-            if job_id in self._queue:
-                self._queue.remove(job_id)
-                self._finish(job_id, "cancelled", error="cancelled before it started")
-                return True
             for worker in self._workers:
                 if worker.job_id == job_id:
                     worker.cancel.set()
                     worker.stop_requested, worker.stop_reason = time.monotonic(), "cancelled"
                     return True
-        return False
+            if job_id in self._queue:
+                self._queue.remove(job_id)
+        outcome = self.store.cancel_job(job_id)
+        if outcome == "cancelled":
+            self.on_change(job_id, "cancelled")
+        return outcome is not None
 
     # -- the loop --------------------------------------------------------------------------------
     def _finish(
         self, job_id: str, status: str, result: Any = None, error: str | None = None
     ) -> None:
-        self._stored(
-            "finish job",
-            lambda: self.store.update_job(
-                job_id, status=status, finished_at=time.time(), result=result, error=error
-            ),
+        finished = self._stored(
+            "finish job", lambda: self.store.finish_job(job_id, status, result, error)
         )
-        self.on_change(job_id, status)
+        if finished:
+            self.on_change(job_id, status)
+        elif finished is not None:
+            log.warning("job was taken over by another replica; its result here is dropped",
+                        extra={"job_id": job_id, "status": status})  # fmt: skip
 
     def _dispatch(self) -> None:
         with self._lock:
             for worker in self._workers:
-                if worker.job_id is None and self._queue:
+                while worker.job_id is None and self._queue:
                     job_id = self._queue.popleft()
                     try:  # under the lock: a failing store puts the job back, no retry here
-                        job = self.store.get_job(job_id)
-                        if job is None or job.status != "queued":
-                            continue
-                        self.store.update_job(
-                            job_id, status="running", started_at=time.time(),
-                            attempts=job.attempts + 1,
-                        )  # fmt: skip
+                        job = self.store.claim_job(job_id)
                     except STORE_ERRORS as exc:
                         self._queue.appendleft(job_id)
                         self.store_error = f"dispatch: {type(exc).__name__}: {exc}"
                         return
+                    if job is None:  # cancelled, or claimed by another replica
+                        continue
                     self.on_change(job_id, "running")
                     worker.job_id, worker.started = job_id, time.monotonic()
                     worker.time_limit_s, worker.stop_requested = self.time_limit_s, None
@@ -331,6 +337,33 @@ class PlanningPool:
                     # still starting up must not be wiped when it picks the job up.
                     worker.cancel.clear()
                     worker.conn.send((job_id, job.scenario, self.time_limit_s))
+
+    def _scan(self) -> None:
+        """Look in the store for what other replicas left here: queued jobs, cancel requests.
+
+        A job posted to a replica that died before running it, or one re-queued by a recovery,
+        is in no pool's memory; an idle pool takes it from the store. A cancel asked of another
+        replica for a job running here arrives as a flag.
+        """
+        now = time.monotonic()
+        if now - self._scanned < SCAN_S:
+            return
+        self._scanned = now
+        with self._lock:
+            idle = sum(w.job_id is None for w in self._workers)
+            known = {*self._queue, *(w.job_id for w in self._workers)}
+        if idle:  # jobs queued elsewhere for a scan's time: their replica is busy or gone
+            waiting = [i for i in self.store.queued_job_ids(time.time() - SCAN_S) if i not in known]
+            with self._lock:
+                self._queue.extend(waiting)
+        if idle == len(self._workers):
+            return
+        requested = set(self.store.cancel_requests())
+        with self._lock:
+            for worker in self._workers:
+                if worker.job_id in requested and worker.stop_requested is None:
+                    worker.cancel.set()
+                    worker.stop_requested, worker.stop_reason = time.monotonic(), "cancelled"
 
     def _receive(self, worker: _Worker) -> None:
         kind, job_id, payload = worker.conn.recv()
@@ -398,6 +431,7 @@ class PlanningPool:
 
     def _step(self) -> None:
         """Dispatch, read what the workers sent, enforce limits: one turn of the loop."""
+        self._scan()
         self._dispatch()
         conns = [w.conn for w in self._workers]
         try:

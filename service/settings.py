@@ -57,6 +57,13 @@ class Settings(PlannerSettings):
         A passphrase per vehicle, by connection (``LOWOBS_VEHICLE_SIGNING_PASSPHRASES``, a JSON
         object such as ``{"udpout:10.0.0.2:14550": "..."}``); it wins over
         :attr:`signing_passphrase` for that vehicle. Keys are never part of any answer.
+    database_url
+        The store (``LOWOBS_DATABASE_URL``): ``postgresql://user:password@host:5432/db`` for a
+        PostgreSQL database that several replicas share, ``sqlite:///path`` for a SQLite file
+        elsewhere; None: the SQLite file in :attr:`data_dir`. Never part of any answer.
+    replica_stale_s
+        A replica sharing the store that has not beaten for this long is taken for dead, and its
+        running jobs, uploads and live missions are taken over (``LOWOBS_REPLICA_STALE_S``).
     new_store
         Start an empty store although the data directory's marker says one lived there
         (``LOWOBS_NEW_STORE``): without it a deleted or emptied database stops the start-up.
@@ -91,6 +98,8 @@ class Settings(PlannerSettings):
     signing_passphrase: SecretStr | None = None
     vehicle_signing_passphrases: dict[str, SecretStr] = Field(default_factory=dict)
     log_level: str = "INFO"
+    database_url: SecretStr | None = None
+    replica_stale_s: Annotated[float, Field(ge=1.0, le=3600.0)] = 15.0
     new_store: bool = False
     map_tiles_url: str | None = None
     map_pmtiles_path: Path | None = None

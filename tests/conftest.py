@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
@@ -24,6 +24,9 @@ from planner.scenario import load_scenario
 
 # Before any test module imports pymavlink (mavwp, mavutil): MAVLink 2, as the service uses it.
 import service.mavlink.dialect  # noqa: F401  isort: skip
+
+if TYPE_CHECKING:
+    from tests.postgres_server import PostgresServer
 
 
 @pytest.fixture
@@ -264,3 +267,25 @@ def poll_status(
         if body["status"] in until or time.monotonic() > deadline:
             return body
         time.sleep(0.2)
+
+
+@pytest.fixture(scope="session")
+def postgres_server() -> Iterator[PostgresServer]:
+    """One real PostgreSQL server for the session (skips where none is installed)."""
+    from tests.postgres_server import PostgresServer, postgres_bin
+
+    binaries = postgres_bin()
+    if binaries is None:
+        pytest.skip(
+            "no PostgreSQL server binaries (tests/ensure_postgres.sh installs Debian's; or set "
+            "LOWOBS_POSTGRES_BIN to a folder holding initdb and postgres)"
+        )
+    server = PostgresServer(binaries)
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def postgres_url(postgres_server: PostgresServer) -> str:
+    """The URL of an empty database of its own on the session's server."""
+    return postgres_server.database()

@@ -40,13 +40,13 @@ from service.mavlink.protocol import (
 from service.mavlink.upload import MissionActiveError, UploadRequest, upload_plan
 from service.settings import Settings
 from service.store import (
-    _SCHEMA,
     FINAL_JOB_STATUSES,
     SCHEMA_VERSION,
     SQLiteStore,
     Store,
     StoreIntegrityError,
 )
+from service.store.sqlite import _SCHEMA
 from service.upload_jobs import UploadQueue, VehicleBusyError
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
@@ -557,11 +557,31 @@ def test_a_store_from_another_data_directory_or_a_newer_lowobs_is_refused(tmp_pa
         SQLiteStore(newer / "lowobs.sqlite3")
 
 
+#: What schema 5 added: each of jobs, uploads and live missions its owner, a job its cancel flag,
+#: and the replicas table.
+_V5_ADDITIONS = (
+    (",\n    owner TEXT,\n    cancel_requested INTEGER NOT NULL DEFAULT 0\n", "\n"),
+    (",\n    owner TEXT\n", "\n"),
+)
+
+
+def _schema_4() -> str:
+    """The store's schema as version 4 had it, from today's."""
+    schema = _SCHEMA.split("CREATE TABLE IF NOT EXISTS replicas")[0]
+    for added, before in _V5_ADDITIONS:
+        assert added in schema
+        schema = schema.replace(added, before)
+    assert "owner" not in schema
+    return schema
+
+
 def test_a_store_from_before_the_schema_version_is_migrated_with_its_jobs(tmp_path: Path) -> None:
     """A version-1 store (no meta table, no solver_output) opens with every job in it."""
     legacy = tmp_path / "lowobs.sqlite3"
-    version_1 = _SCHEMA.replace(",\n    solver_output TEXT", "").replace(
-        _UPLOAD_PROGRESS, _NO_UPLOAD_PROGRESS
+    version_1 = (
+        _schema_4()
+        .replace(",\n    solver_output TEXT", "")
+        .replace(_UPLOAD_PROGRESS, _NO_UPLOAD_PROGRESS)
     )
     version_1 = version_1.split("CREATE TABLE IF NOT EXISTS meta")[0]
     with sqlite3.connect(legacy) as db:
@@ -583,21 +603,27 @@ _UPLOAD_PROGRESS = (
 _NO_UPLOAD_PROGRESS = "\n);\nCREATE INDEX IF NOT EXISTS uploads_job"
 
 
-def test_a_version_3_store_keeps_its_uploads_and_gains_their_progress(tmp_path: Path) -> None:
-    database = tmp_path / "lowobs.sqlite3"
-    assert _UPLOAD_PROGRESS in _SCHEMA
+def _old_store(folder: Path, schema: str, version: int, *inserts: str) -> Path:
+    """Write a store of schema ``version`` with its marker, holding ``inserts``."""
+    database = folder / "lowobs.sqlite3"
     with sqlite3.connect(database) as db:
-        db.executescript(_SCHEMA.replace(_UPLOAD_PROGRESS, _NO_UPLOAD_PROGRESS))
-        db.execute("INSERT INTO meta (key, value) VALUES ('store_id', 'v3')")
-        db.execute(
-            "INSERT INTO jobs (id, status, scenario, created_at) VALUES ('j', 'succeeded', '{}', 1)"
-        )
-        db.execute(
-            "INSERT INTO uploads (id, job_id, status, request, created_at) "
-            "VALUES ('u', 'j', 'succeeded', '{}', 2)"
-        )
-        db.execute("PRAGMA user_version=3")
-    (tmp_path / "lowobs.store-id").write_text("v3")
+        db.executescript(schema)
+        db.execute(f"INSERT INTO meta (key, value) VALUES ('store_id', 'v{version}')")
+        for insert in inserts:
+            db.execute(insert)
+        db.execute(f"PRAGMA user_version={version}")
+    (folder / "lowobs.store-id").write_text(f"v{version}")
+    return database
+
+
+def test_a_version_3_store_keeps_its_uploads_and_gains_their_progress(tmp_path: Path) -> None:
+    assert _UPLOAD_PROGRESS in _schema_4()
+    database = _old_store(
+        tmp_path, _schema_4().replace(_UPLOAD_PROGRESS, _NO_UPLOAD_PROGRESS), 3,
+        "INSERT INTO jobs (id, status, scenario, created_at) VALUES ('j', 'succeeded', '{}', 1)",
+        "INSERT INTO uploads (id, job_id, status, request, created_at) "
+        "VALUES ('u', 'j', 'succeeded', '{}', 2)",
+    )  # fmt: skip
     store = SQLiteStore(database)
     upload = store.get_upload("u")
     assert upload is not None and upload.status == "succeeded" and upload.progress == {}
@@ -606,7 +632,22 @@ def test_a_version_3_store_keeps_its_uploads_and_gains_their_progress(tmp_path: 
         upload, progress={"stage": "mission", "done": 3, "total": 9}
     )
     with sqlite3.connect(database) as db:
-        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 4
+        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 5
+
+
+def test_a_version_4_store_keeps_a_running_job_and_takes_it_over(tmp_path: Path) -> None:
+    """Schema 5 gives each job an owner: a v4 job left running has none, so it is re-queued."""
+    database = _old_store(
+        tmp_path, _schema_4(), 4,
+        "INSERT INTO jobs (id, status, scenario, created_at, attempts) "
+        "VALUES ('j', 'running', '{}', 1, 1)",
+    )  # fmt: skip
+    store = SQLiteStore(database)
+    job = store.get_job("j")
+    assert job is not None and job.owner is None and job.cancel_requested is False
+    assert store.recover(0.0).requeued == ["j"]
+    claimed = store.claim_job("j")
+    assert claimed is not None and claimed.owner == store.replica_id and claimed.attempts == 2
 
 
 def test_solver_output_goes_with_its_job_not_into_the_service_log(

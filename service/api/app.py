@@ -34,8 +34,9 @@ from service.job_watch import JobWatch
 from service.jobs import PlanningPool, QueueFullError
 from service.live.manager import LiveMissions
 from service.mavlink.conversion import ConversionError
+from service.replica import Replica
 from service.settings import Settings
-from service.store import STORE_ERRORS, SQLiteStore, Store
+from service.store import STORE_ERRORS, Store, open_store
 from service.upload_jobs import UploadQueue
 
 log = logging.getLogger("lowobs.api")
@@ -44,14 +45,18 @@ log = logging.getLogger("lowobs.api")
 def create_app(
     settings: Settings | None = None, store: Store | None = None, pool: PlanningPool | None = None
 ) -> FastAPI:
-    """Build the app (settings from the environment, a SQLite store and a pool by default).
+    """Build the app (settings from the environment, the store they name and a pool by default).
 
-    The pool's workers start with the app's lifespan (and stop with it), after the store has
-    recovered what a previous process left running.
+    The pool's workers start with the app's lifespan (and stop with it), after this replica has
+    taken over what a previous process (or, on a shared store, a dead replica) left running.
     """
     settings = settings or Settings()
     configure_logging(settings.log_level)
-    store = store or SQLiteStore(settings.database_path, new_store=settings.new_store)
+    if store is None:
+        url = settings.database_url
+        store = open_store(
+            url.get_secret_value() if url else None, settings.database_path, settings.new_store
+        )
     metrics = Metrics()
     pool = pool or PlanningPool(
         store, settings.workers, settings.queue_size, settings.job_time_limit_s
@@ -67,22 +72,25 @@ def create_app(
         store, on_finish=lambda upload_id, status: metrics.uploads.labels(status).inc()
     )
     live_missions = LiveMissions(store, settings.signing_key)
+    replica = Replica(
+        store, settings.replica_stale_s, lambda: live_missions.recover(settings.replica_stale_s)
+    )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        requeued, failed = store.recover()
-        for job_id in requeued:
-            log.warning("job re-queued after a restart", extra={"job_id": job_id})
-        for job_id in failed:
-            log.warning("job failed: interrupted too often", extra={"job_id": job_id})
+        replica.join()
         pool.start()
-        for mission_id in live_missions.recover():
+        stale_s = settings.replica_stale_s if store.shared else 0.0
+        for mission_id in live_missions.recover(stale_s):
             log.warning("live mission taken up again after a restart",
                         extra={"mission_id": mission_id})  # fmt: skip
+        replica.start()
         yield
+        replica.stop_taking_over()
         live_missions.shutdown()
         pool.shutdown()
         upload_queue.shutdown()
+        replica.leave()  # after the pool: its running jobs stay running, for whoever takes them
 
     app = FastAPI(
         title="lowobs",

@@ -44,6 +44,10 @@ class JobView(StrictModel):
     attempts: int
     progress: dict[str, Any]
     error: str | None
+    #: The service replica running the job, or that ran it last (None before it started).
+    replica: str | None = None
+    #: A cancel was asked of a replica other than the one running the job; it stops it shortly.
+    cancel_requested: bool = False
     result: PlanDocument | None = None
 
     @classmethod
@@ -52,7 +56,7 @@ class JobView(StrictModel):
         return cls(
             id=job.id, status=job.status, created_at=job.created_at, started_at=job.started_at,
             finished_at=job.finished_at, attempts=job.attempts, progress=job.progress,
-            error=job.error,
+            error=job.error, replica=job.owner, cancel_requested=job.cancel_requested,
             result=PlanDocument.model_validate(job.result) if with_result and job.result else None,
         )  # fmt: skip
 
@@ -101,11 +105,14 @@ class UploadView(StrictModel):
     #: The last transfer heard of (None before the first item): each of the mission, its
     #: read-back, fence and rally, counted in items.
     progress: UploadProgressView | None
+    #: The service replica sending it.
+    replica: str | None = None
 
     @classmethod
     def of(cls, upload: UploadRecord) -> UploadView:
         """Return the view of a stored upload."""
         fields = {**upload.__dict__, "progress": upload.progress or None}
+        fields["replica"] = fields.pop("owner")
         return cls(**fields)
 
 
@@ -218,6 +225,8 @@ class LiveMissionView(StrictModel):
     state: dict[str, Any]
     items_in_force: int | None
     updates: list[LiveUpdateView]
+    #: The service replica following the vehicle (its events stream from that one).
+    replica: str | None = None
     plan: PlanDocument | None = None
 
     @classmethod
@@ -232,7 +241,7 @@ class LiveMissionView(StrictModel):
         return cls(
             id=mission.id, job_id=mission.job_id, status=mission.status,
             request=mission.request, created_at=mission.created_at,
-            finished_at=mission.finished_at, error=mission.error,
+            finished_at=mission.finished_at, error=mission.error, replica=mission.owner,
             state=mission.state if state is None else state,
             items_in_force=(
                 None if mission.in_force is None else len(mission.in_force["items"])

@@ -17,7 +17,7 @@ from planner.document import PlanDocument
 from planner.updates import MissionUpdate, UpdateError
 from service.live.events import EventLog
 from service.live.runner import LiveRequest, MissionRunner
-from service.store import ACTIVE_LIVE_STATUSES, LiveMissionRecord, Store
+from service.store import LiveMissionRecord, Store
 
 
 class LiveMissionError(Exception):
@@ -91,10 +91,20 @@ class LiveMissions:
             self._launch(record)
         return record
 
-    def recover(self) -> list[str]:
-        """Follow again every mission a previous process was following; return their ids."""
+    def recover(self, stale_after_s: float = 0.0) -> list[str]:
+        """Follow every mission a stopped replica was following; return their ids.
+
+        The missions are claimed in the store first (one statement), so of two replicas taking
+        over at once each mission is followed by one.
+
+        Parameters
+        ----------
+        stale_after_s
+            Silence after which another replica is taken for dead (0: every other one is, as
+            on a store of one process's own).
+        """
         with self._lock:
-            records = self.store.live_missions_with_status(*ACTIVE_LIVE_STATUSES)
+            records = self.store.claim_live_missions(stale_after_s)
             for record in records:
                 if record.in_force is None:  # died before its first upload was verified
                     self.store.update_live_mission(

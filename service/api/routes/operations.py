@@ -20,7 +20,7 @@ def healthz() -> dict[str, str]:
 
 @router.get("/readyz")
 def readyz(store: StoreDep, pool: PoolDep) -> JSONResponse:
-    """Report whether the workers are alive and the store reachable."""
+    """Report whether the workers are alive and the store reachable, and which replica this is."""
     try:
         store.jobs_with_status("running")
         store_ok = True
@@ -33,7 +33,7 @@ def readyz(store: StoreDep, pool: PoolDep) -> JSONResponse:
     return JSONResponse(
         {
             "status": "ready" if ok else "not ready", "workers": pool.ready, "store": store_ok,
-            "store_error": pool.store_error,
+            "store_error": pool.store_error, "replica": store.replica_id,
         },
         status_code=200 if ok else 503,
     )  # fmt: skip

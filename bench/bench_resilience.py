@@ -10,8 +10,9 @@ Run: .venv/bin/python bench/bench_resilience.py [--burst 200] [--kills 2]
 2. kill -9 of the server, ``--kills`` times on one data directory: jobs are admitted, the server
    is killed while some run, restarted, and every admitted id must be found again and end
    ``succeeded``.
-3. kill -9 of a planning worker: the job it ran must end ``failed`` naming the dead worker, the
-   jobs queued behind it must all succeed, and the time to the replacement's first result is shown.
+3. kill -9 of a planning worker: the job it ran is queued again (its second attempt) and must
+   end ``succeeded`` on the replacement, the jobs queued behind it must all succeed, and the time
+   to the replacement's first result is shown.
 """
 
 from __future__ import annotations
@@ -164,7 +165,7 @@ def worker_kill() -> None:
         killed_at = time.perf_counter()
         for pid in workers:
             os.kill(pid, signal.SIGKILL)
-        victim_end = _wait_ended(client, [victim], 60)[victim]
+        victim_end = _wait_ended(client, [victim], 120)[victim]
         reported_s = time.perf_counter() - killed_at
         first_done = None
         last: dict[str, dict[str, Any]] = {}
@@ -180,8 +181,8 @@ def worker_kill() -> None:
         stop(proc)
     ok = sum(b["status"] == "succeeded" for b in last.values())
     print(f"3. kill -9 of the worker process {workers} running fig9")
-    print(f"   killed job: {victim_end['status']} ({victim_end.get('error')!r}) after "
-          f"{reported_s:.2f} s")  # fmt: skip
+    print(f"   killed job: {victim_end['status']} at attempt {victim_end['attempts']} "
+          f"({victim_end.get('error')!r}) after {reported_s:.2f} s")  # fmt: skip
     first = "never" if first_done is None else f"{first_done:.2f} s"
     print(f"   queued behind it: {ok}/{len(behind)} succeeded, first after {first}; "
           f"/readyz {ready}")  # fmt: skip

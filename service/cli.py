@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -110,6 +112,70 @@ def _plan(args: argparse.Namespace) -> int:
 
         plot_mission(mission, Path(args.plot))
     return 0 if mission.succeeded else 1
+
+
+def _batch(args: argparse.Namespace) -> int:
+    """Plan a batch study here (local workers or Ray) and write its table, summary and figure."""
+    from pydantic import ValidationError
+    from tqdm import tqdm
+
+    from planner import load_scenario
+    from planner.study import (
+        Variant,
+        Variations,
+        draw_variants,
+        finish_table,
+        plot_study,
+        write_table,
+    )
+    from service.study_runner import Outcome, StudyRunner
+
+    try:
+        scenario = load_scenario(args.scenario)
+        variations = Variations(
+            count=args.count, seed=args.seed, radar_sigma_km=args.radar_sigma_km,
+            speed_max_km_s=args.speed_max_km_s, risk_weight=args.risk_weight,
+            guidance=args.guidance.split(",") if args.guidance else None,
+            include_nominal=not args.no_nominal,
+        )  # fmt: skip
+        variants = draw_variants(scenario, variations)
+    except (FileNotFoundError, ValidationError, ValueError) as exc:
+        print(f"lowobs batch: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, object]] = []
+    nominal: list[dict[str, object]] = []
+    started = time.monotonic()
+    with tqdm(total=len(variants), desc=f"batch of {scenario.name}", unit="plan") as bar:
+
+        def outcome(variant: Variant, result: Outcome) -> None:
+            rows.append(result[0])
+            if result[1] is not None:
+                nominal.append(result[1])
+            bar.set_postfix(failed=sum(not r.get("succeeded") for r in rows))
+            bar.update(1)
+
+        StudyRunner(args.executor, args.workers).run(variants, outcome)
+    wall_s = time.monotonic() - started
+    table, summary = finish_table(rows, nominal[0] if nominal else None, variants)
+    summary["wall_time_s"] = wall_s
+    for kind in ("csv", "parquet"):
+        write_table(table, out / f"table.{kind}", kind)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    plot_study(table, summary, out / "study.png", f"{scenario.name} study")
+    detections = summary["expected_detections"] or {}
+    nominal_route = summary["nominal_route_expected_detections"] or {}
+    print(
+        f"{summary['succeeded']} of {summary['variants']} planned in {wall_s:.1f} s "
+        f"({summary['variants'] / wall_s * 60:.0f} plans/min); expected detections p10/p50/p90 "
+        f"{detections.get('p10', float('nan')):.3g}/{detections.get('p50', float('nan')):.3g}/"
+        f"{detections.get('p90', float('nan')):.3g}; the nominal route among the variants' "
+        f"radars {nominal_route.get('p10', float('nan')):.3g}/"
+        f"{nominal_route.get('p50', float('nan')):.3g}/{nominal_route.get('p90', float('nan')):.3g}"
+        f"; sensitive legs {[k + 1 for k in summary['sensitive_legs']]}; written to {out}"
+    )
+    return 0 if summary["failed"] == 0 else 1
 
 
 def _summary(m: FlightMetrics, s: FlightMetrics) -> str:
@@ -501,6 +567,32 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--json", metavar="OUT", help="write the plan JSON here")
     plan.add_argument("--plot", metavar="OUT.png", help="write the ground-track figure here")
     plan.set_defaults(handler=_plan)
+
+    batch = commands.add_parser(
+        "batch", help="a batch study: the scenario planned under seeded variations; writes "
+        "table.csv, table.parquet, summary.json and study.png",
+    )  # fmt: skip
+    batch.add_argument("scenario", help="built-in name or path to a scenario JSON")
+    batch.add_argument("--count", type=int, default=100, help="variants, the nominal one first")
+    batch.add_argument("--seed", type=int, default=0)
+    batch.add_argument("--radar-sigma-km", type=float, default=0.0,
+                       help="1-sigma of each radar's north and east position")  # fmt: skip
+    batch.add_argument("--speed-max-km-s", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                       help="top speed drawn uniformly in [LOW, HIGH]")  # fmt: skip
+    batch.add_argument("--risk-weight", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                       help="risk weight drawn log-uniformly in [LOW, HIGH]")  # fmt: skip
+    batch.add_argument("--guidance", help="guidance models to draw among, comma-separated")
+    batch.add_argument(
+        "--no-nominal", action="store_true",
+        help="draw variant 0 too (no nominal plan or nominal-route column)",
+    )  # fmt: skip
+    batch.add_argument(
+        "--executor", choices=("local", "ray"), default="local",
+        help="local processes, or Ray tasks on the cluster at RAY_ADDRESS",
+    )  # fmt: skip
+    batch.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    batch.add_argument("--out", default="batch", help="folder of the outputs (made if missing)")
+    batch.set_defaults(handler=_batch)
 
     upload = commands.add_parser("upload", help="upload a plan to a vehicle over MAVLink")
     upload.add_argument("plan_json", metavar="PLAN_JSON", help="what `lowobs plan --json` wrote")

@@ -13,16 +13,16 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import multiprocessing.connection as mpc
-import os
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
-from service.store import STORE_ERRORS, Store
+from service.store import MAX_ATTEMPTS, STORE_ERRORS, Store
+from service.workers import local_worker_main
 
 log = logging.getLogger("lowobs.jobs")
 #: Seconds a worker gets to stop on its own after a cancel or its time limit before it is killed.
@@ -42,98 +42,14 @@ class QueueFullError(Exception):
         self.retry_after_s = retry_after_s
 
 
-class _StopError(Exception):
-    """Raised inside a worker to abandon its job (cancelled or out of time)."""
-
-
-#: How much of a job's solver output is kept with the job (its end: where IPOPT says why).
-SOLVER_OUTPUT_BYTES = 64 * 1024
-
-
-@contextmanager
-def _solver_output(sink: list[str]) -> Iterator[None]:
-    """Send what the process writes to file descriptors 1 and 2 into a file; keep its tail.
-
-    IPOPT prints through C stdio, beneath Python: with ``print_level`` 12 one fig7 job wrote
-    77 MiB into the service's log. Here the worker's descriptors point at a temporary file for
-    the job, C's buffers are flushed before they are put back, and the last
-    :data:`SOLVER_OUTPUT_BYTES` go with the job's result.
-    """
-    import ctypes
-    import sys
-    import tempfile
-
-    libc = ctypes.CDLL(None)
-    with tempfile.TemporaryFile() as file:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        saved = [os.dup(1), os.dup(2)]
-        os.dup2(file.fileno(), 1)
-        os.dup2(file.fileno(), 2)
-        try:
-            yield
-        finally:
-            libc.fflush(None)
-            sys.stdout.flush()
-            sys.stderr.flush()
-            for fd, copy in zip((1, 2), saved, strict=True):
-                os.dup2(copy, fd)
-                os.close(copy)
-            size = file.seek(0, os.SEEK_END)
-            file.seek(max(0, size - SOLVER_OUTPUT_BYTES))
-            tail = file.read().decode("utf-8", "replace")
-            sink.append(tail if size <= SOLVER_OUTPUT_BYTES else f"[{size} bytes, the last "
-                        f"{SOLVER_OUTPUT_BYTES}]\n{tail}")  # fmt: skip
-
-
-def _worker_main(conn: mpc.Connection, cancel: Any) -> None:
-    """Worker process: plan each job received on ``conn`` and report back."""
-    from planner.mission import PlanProgress, plan_mission
-    from planner.scenario import Scenario
-
-    while True:
-        task = conn.recv()
-        if task is None:
-            return
-        job_id, document, time_limit_s = task  # the parent cleared ``cancel`` before sending
-        deadline = time.monotonic() + time_limit_s
-
-        def progress(
-            p: PlanProgress,
-            job_id: str = job_id,
-            deadline: float = deadline,
-            limit_s: float = time_limit_s,
-        ) -> None:
-            conn.send(("progress", job_id, {
-                "legs_done": p.legs_done, "legs": p.legs,
-                "leg": p.leg + 1, "starts_done": p.starts_done, "starts": p.starts,
-            }))  # fmt: skip
-            # The deadline first: the parent also sets ``cancel`` when the time is up.
-            if time.monotonic() > deadline:
-                raise _StopError(f"time limit of {limit_s:.0f} s exceeded")
-            if cancel.is_set():
-                raise _StopError("cancelled")
-
-        output: list[str] = []
-        outcome: tuple[str, str, Any]
-        try:
-            scenario = Scenario.model_validate(document)
-            with _solver_output(output):
-                outcome = ("succeeded", job_id, plan_mission(scenario, progress).to_json())
-        except _StopError as stop:
-            outcome = ("cancelled" if str(stop) == "cancelled" else "timed_out", job_id, str(stop))
-        except Exception as exc:  # reported as the job's error, the worker lives on
-            outcome = ("failed", job_id, f"{type(exc).__name__}: {exc}")
-        conn.send(("solver_output", job_id, output[0] if output else ""))
-        conn.send(outcome)
-
-
 @dataclass
 class _Worker:
     process: Any
     conn: mpc.Connection
     cancel: Any
     job_id: str | None = None
+    #: The job's starts so far, this one included.
+    attempts: int = 0
     started: float = 0.0
     time_limit_s: float = 0.0
     stop_requested: float | None = None
@@ -149,9 +65,12 @@ class PlanningPool:
     store
         Where jobs live; the pool reads queued jobs from it on start (after recovery).
     workers, queue_size, time_limit_s
-        Worker processes, jobs that may wait beyond those running, per-job limit.
+        Workers, jobs that may wait beyond those running, per-job limit.
     on_change
         Called (job id, new status) after each status change is stored (metrics, logs).
+    executor
+        Where the workers run: local processes, or actors on a Ray cluster
+        (:mod:`service.ray_workers`). A worker that dies mid-job has its job queued again once.
     """
 
     def __init__(
@@ -161,8 +80,10 @@ class PlanningPool:
         queue_size: int,
         time_limit_s: float,
         on_change: Callable[[str, str], None] | None = None,
+        executor: Literal["local", "ray"] = "local",
     ) -> None:
         self.store = store
+        self.executor = executor
         self.n_workers = workers
         self.queue_size = queue_size
         self.time_limit_s = time_limit_s
@@ -182,10 +103,15 @@ class PlanningPool:
 
     # -- lifecycle -------------------------------------------------------------------------------
     def _spawn(self) -> _Worker:
+        if self.executor == "ray":
+            from service.ray_workers import RayWorker
+
+            actor = RayWorker()
+            return _Worker(actor.process, actor.conn, actor.cancel)
         parent, child = self._ctx.Pipe()
         cancel = self._ctx.Event()
         process = self._ctx.Process(
-            target=_worker_main, args=(child, cancel), name="lowobs-planner", daemon=True
+            target=local_worker_main, args=(child, cancel), name="lowobs-planner", daemon=True
         )
         process.start()
         child.close()
@@ -319,7 +245,8 @@ class PlanningPool:
     def _dispatch(self) -> None:
         with self._lock:
             for worker in self._workers:
-                while worker.job_id is None and self._queue:
+                # A dead worker takes nothing: the loop replaces it first (its job was lost).
+                while worker.job_id is None and self._queue and worker.process.is_alive():
                     job_id = self._queue.popleft()
                     try:  # under the lock: a failing store puts the job back, no retry here
                         job = self.store.claim_job(job_id)
@@ -331,6 +258,7 @@ class PlanningPool:
                         continue
                     self.on_change(job_id, "running")
                     worker.job_id, worker.started = job_id, time.monotonic()
+                    worker.attempts = job.attempts
                     worker.time_limit_s, worker.stop_requested = self.time_limit_s, None
                     worker.stop_reason = "cancelled"
                     # Cleared here, not in the worker: a cancel that arrives while the worker is
@@ -365,9 +293,29 @@ class PlanningPool:
                     worker.cancel.set()
                     worker.stop_requested, worker.stop_reason = time.monotonic(), "cancelled"
 
+    def _lost(self, worker: _Worker, reason: str) -> None:
+        """Queue again the job of a worker that died mid-job (once), else fail it (``reason``)."""
+        job_id, attempts = worker.job_id, worker.attempts
+        assert job_id is not None
+        worker.job_id = None
+        if attempts < MAX_ATTEMPTS and self._stored(
+            "release job", lambda: self.store.release_job(job_id)
+        ):
+            log.warning("job queued again: its worker died", extra={"job_id": job_id})
+            self.on_change(job_id, "queued")
+            with self._lock:
+                self._queue.appendleft(job_id)
+            return
+        self._finish(
+            job_id, "failed", error=f"{reason} (attempt {attempts} of {MAX_ATTEMPTS}; not retried)"
+        )
+
     def _receive(self, worker: _Worker) -> None:
         kind, job_id, payload = worker.conn.recv()
         if job_id != worker.job_id:
+            return
+        if kind == "lost":
+            self._lost(worker, str(payload))
             return
         if kind == "progress":
             self._stored("progress", lambda: self.store.update_job(job_id, progress=payload))
@@ -393,6 +341,8 @@ class PlanningPool:
         else:
             if kind == "cancelled" and worker.stop_requested is not None:
                 kind = worker.stop_reason  # the parent's own stop: a person's, or the clock's
+                if kind == "timed_out":  # the worker heard a stop, the clock was the reason
+                    payload = f"time limit of {worker.time_limit_s:.0f} s exceeded"
             self._finish(job_id, kind, error=str(payload))
         worker.job_id = None
 
@@ -444,12 +394,12 @@ class PlanningPool:
                     self._receive(worker)
                 except (EOFError, OSError):
                     if worker.job_id is not None:
-                        self._finish(worker.job_id, "failed", error="worker process died")
+                        self._lost(worker, "worker process died")
                     self._replace(worker)
                     continue
             elif not worker.process.is_alive():
                 if worker.job_id is not None:
-                    self._finish(worker.job_id, "failed", error="worker process died")
+                    self._lost(worker, "worker process died")
                 self._replace(worker)
                 continue
             self._enforce(worker)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, SecretStr, ValidationInfo, field_validator
 from pydantic_settings import NoDecode, SettingsConfigDict
@@ -61,6 +61,13 @@ class Settings(PlannerSettings):
         The store (``LOWOBS_DATABASE_URL``): ``postgresql://user:password@host:5432/db`` for a
         PostgreSQL database that several replicas share, ``sqlite:///path`` for a SQLite file
         elsewhere; None: the SQLite file in :attr:`data_dir`. Never part of any answer.
+    executor
+        Where planning jobs run (``LOWOBS_EXECUTOR``): ``local`` worker processes, or ``ray``,
+        long-lived actors on the Ray cluster at ``RAY_ADDRESS`` (``pip install lowobs[ray]``).
+        :attr:`workers` is the number of either.
+    batch_workers
+        Workers planning a batch study's variants (``LOWOBS_BATCH_WORKERS``): local processes
+        beside the planning workers, or Ray tasks in flight.
     replica_stale_s
         A replica sharing the store that has not beaten for this long is taken for dead, and its
         running jobs, uploads and live missions are taken over (``LOWOBS_REPLICA_STALE_S``).
@@ -99,6 +106,8 @@ class Settings(PlannerSettings):
     vehicle_signing_passphrases: dict[str, SecretStr] = Field(default_factory=dict)
     log_level: str = "INFO"
     database_url: SecretStr | None = None
+    executor: Literal["local", "ray"] = "local"
+    batch_workers: Annotated[int, Field(ge=1, le=1024)] = 2
     replica_stale_s: Annotated[float, Field(ge=1.0, le=3600.0)] = 15.0
     new_store: bool = False
     map_tiles_url: str | None = None

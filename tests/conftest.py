@@ -27,6 +27,7 @@ import service.mavlink.dialect  # noqa: F401  isort: skip
 
 if TYPE_CHECKING:
     from tests.postgres_server import PostgresServer
+    from tests.ray_cluster import RayCluster
 
 
 @pytest.fixture
@@ -289,3 +290,14 @@ def postgres_server() -> Iterator[PostgresServer]:
 def postgres_url(postgres_server: PostgresServer) -> str:
     """The URL of an empty database of its own on the session's server."""
     return postgres_server.database()
+
+
+@pytest.fixture(scope="session")
+def ray_cluster() -> Iterator[RayCluster]:
+    """One real local Ray cluster of two nodes for the session (skips without Ray)."""
+    pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[dev]' has it)")
+    from tests.ray_cluster import RayCluster
+
+    cluster = RayCluster()
+    yield cluster
+    cluster.stop()

@@ -25,7 +25,7 @@ from planner.plots import plot_flight
 from planner.scenario import Scenario, load_scenario
 from service.api.app import create_app
 from service.api.deps import require_allowed
-from service.jobs import SOLVER_OUTPUT_BYTES, PlanningPool, QueueFullError
+from service.jobs import PlanningPool, QueueFullError
 from service.mavlink.connection import Connection, ConnectionStringError
 from service.mavlink.conversion import convert_plan
 from service.mavlink.dialect import mavlink
@@ -48,6 +48,7 @@ from service.store import (
 )
 from service.store.sqlite import _SCHEMA
 from service.upload_jobs import UploadQueue, VehicleBusyError
+from service.workers import SOLVER_OUTPUT_BYTES
 from sitl_mock.lossy_link import LossModel, LossyRelay
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import NO_AUTH, InProcessClient, free_udp_port
@@ -632,7 +633,7 @@ def test_a_version_3_store_keeps_its_uploads_and_gains_their_progress(tmp_path: 
         upload, progress={"stage": "mission", "done": 3, "total": 9}
     )
     with sqlite3.connect(database) as db:
-        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 5
+        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 6
 
 
 def test_a_version_4_store_keeps_a_running_job_and_takes_it_over(tmp_path: Path) -> None:

@@ -30,6 +30,8 @@ from service.store.postgres import upgrade_schema
 
 OpenReplica = Callable[[str], Store]
 ALIVE_S, DEAD_S = 3600.0, 0.0
+#: The newest Alembic revision of the Postgres schema.
+HEAD = "0002"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
@@ -218,6 +220,34 @@ def test_only_a_stopped_replicas_uploads_fail_and_live_missions_move(
     assert a.claim_live_missions(ALIVE_S) == []  # c holds it now, and beats
 
 
+def test_a_batch_keeps_its_rows_is_claimed_once_and_resumes_after_its_replica_stops(
+    replica: OpenReplica,
+) -> None:
+    a, b = replica("a"), replica("b")
+    batch = a.create_batch({"scenario": {"name": "s"}, "variations": {"count": 3}})
+    assert a.get_batch(batch.id) == batch and batch.status == "queued"
+    claimed = a.claim_batch(batch.id)
+    assert claimed is not None and claimed.owner == "a" and claimed.started_at is not None
+    assert b.claim_batch(batch.id) is None
+    a.add_batch_row(batch.id, 2, {"variant": 2, "x": [1.5]})
+    a.add_batch_row(batch.id, 0, {"variant": 0})
+    a.add_batch_row(batch.id, 0, {"variant": 0, "again": True})  # a second of one: ignored
+    assert a.batch_rows(batch.id) == [{"variant": 0}, {"variant": 2, "x": [1.5]}]
+    a.update_batch(batch.id, progress={"done": 2, "total": 3}, nominal_plan={"legs": []})
+    assert b.cancel_batch(batch.id) == "requested"
+    flagged = a.get_batch(batch.id)
+    assert flagged is not None and flagged.cancel_requested and flagged.progress["done"] == 2
+    a.update_batch(batch.id, cancel_requested=False)
+    a.leave()
+    assert b.recover(ALIVE_S).batches_requeued == [batch.id]
+    resumed = b.claim_batch(batch.id)
+    assert resumed is not None and resumed.owner == "b"
+    assert resumed.started_at == claimed.started_at and len(b.batch_rows(batch.id)) == 2
+    queued = b.create_batch({})
+    assert a.cancel_batch(queued.id) == "cancelled"
+    assert [x.id for x in b.batches_with_status("cancelled")] == [queued.id]
+
+
 def test_open_store_takes_postgres_and_sqlite_urls_and_names_a_wrong_one(tmp_path: Path) -> None:
     store = open_store(f"sqlite:///{tmp_path}/elsewhere/db.sqlite3", tmp_path / "default")
     assert isinstance(store, SQLiteStore) and store.path == tmp_path / "elsewhere/db.sqlite3"
@@ -237,14 +267,14 @@ def test_postgres_schema_is_alembics_head_migrated_once_by_replicas_starting_tog
 
     with ThreadPoolExecutor(6) as threads:
         stores = list(threads.map(start_replica, range(6)))
-    assert {s.revision for s in stores} == {"0001"}
+    assert {s.revision for s in stores} == {HEAD}
     assert len({s.store_id for s in stores}) == 1  # one store, whoever started first
-    assert stores[0].describe().endswith(f"/{postgres_url.rsplit('/', 1)[1]} at revision 0001")
+    assert stores[0].describe().endswith(f"/{postgres_url.rsplit('/', 1)[1]} at revision {HEAD}")
     for store in stores:
         store.close()
     with psycopg.connect(postgres_url) as connection:
         (version,) = connection.execute("SELECT version_num FROM alembic_version").fetchone() or ()
-        assert version == "0001"
+        assert version == HEAD
 
 
 def test_a_postgres_store_from_a_newer_lowobs_is_refused(postgres_url: str) -> None:
@@ -269,7 +299,7 @@ def test_lowobs_db_upgrade_migrates_the_store_the_settings_name(
     database = postgres_url.rsplit("/", 1)[1]
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().endswith(f":{postgres_url.rsplit(':', 1)[1].split('/')[0]}/"
-                                        f"{database} at revision 0001")  # fmt: skip
+                                        f"{database} at revision {HEAD}")  # fmt: skip
     with psycopg.connect(postgres_url) as connection:
         tables = {r[0] for r in connection.execute(
             "SELECT tablename FROM pg_tables WHERE schemaname = 'public'"
@@ -278,7 +308,7 @@ def test_lowobs_db_upgrade_migrates_the_store_the_settings_name(
     local = upgrade()
     assert local.returncode == 0, local.stderr
     assert local.stdout.strip() == (
-        f"lowobs db upgrade: SQLite {tmp_path / 'lowobs.sqlite3'} at schema version 5"
+        f"lowobs db upgrade: SQLite {tmp_path / 'lowobs.sqlite3'} at schema version 6"
     )
     (tmp_path / "lowobs.sqlite3").write_bytes(b"")  # emptied: the marker says a store lived here
     refused = upgrade()

@@ -20,6 +20,7 @@ from fastapi.staticfiles import StaticFiles
 
 from service.api.deps import ServiceState, token_scope
 from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
+from service.api.routes import batches as batch_routes
 from service.api.routes import (
     live,
     missions,
@@ -30,6 +31,7 @@ from service.api.routes import (
     vehicle,
     web,
 )
+from service.batches import BatchQueue
 from service.job_watch import JobWatch
 from service.jobs import PlanningPool, QueueFullError
 from service.live.manager import LiveMissions
@@ -37,6 +39,7 @@ from service.mavlink.conversion import ConversionError
 from service.replica import Replica
 from service.settings import Settings
 from service.store import STORE_ERRORS, Store, open_store
+from service.study_runner import StudyRunner
 from service.upload_jobs import UploadQueue
 
 log = logging.getLogger("lowobs.api")
@@ -59,8 +62,9 @@ def create_app(
         )
     metrics = Metrics()
     pool = pool or PlanningPool(
-        store, settings.workers, settings.queue_size, settings.job_time_limit_s
-    )
+        store, settings.workers, settings.queue_size, settings.job_time_limit_s,
+        executor=settings.executor,
+    )  # fmt: skip
     watch = JobWatch()
 
     def job_changed(job_id: str, status: str) -> None:
@@ -72,6 +76,7 @@ def create_app(
         store, on_finish=lambda upload_id, status: metrics.uploads.labels(status).inc()
     )
     live_missions = LiveMissions(store, settings.signing_key)
+    batches = BatchQueue(store, StudyRunner(settings.executor, settings.batch_workers))
     replica = Replica(
         store, settings.replica_stale_s, lambda: live_missions.recover(settings.replica_stale_s)
     )
@@ -85,8 +90,10 @@ def create_app(
             log.warning("live mission taken up again after a restart",
                         extra={"mission_id": mission_id})  # fmt: skip
         replica.start()
+        batches.start()
         yield
         replica.stop_taking_over()
+        batches.shutdown()
         live_missions.shutdown()
         pool.shutdown()
         upload_queue.shutdown()
@@ -99,7 +106,7 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.lowobs = ServiceState(
-        settings, store, pool, upload_queue, metrics, live_missions, watch
+        settings, store, pool, upload_queue, metrics, live_missions, watch, batches
     )
     app.add_middleware(
         BodySizeLimit, limit=settings.max_request_bytes, timeout_s=settings.request_body_timeout_s
@@ -112,7 +119,8 @@ def create_app(
     app.middleware("http")(
         request_context(metrics, lambda authorization: token_scope(settings, authorization))
     )
-    for module in (plans, missions, uploads, live, vehicle, scenarios, operations, web):
+    for module in (plans, missions, uploads, live, vehicle, scenarios, batch_routes, operations,
+                   web):  # fmt: skip
         app.include_router(module.router)
     app.mount("/static", StaticFiles(directory=web.STATIC_DIR), name="static")
 

@@ -13,12 +13,13 @@ from pydantic import SecretStr
 
 from planner.document import PlanDocument
 from service.api.observability import Metrics
+from service.batches import BatchQueue
 from service.job_watch import JobWatch
 from service.jobs import PlanningPool
 from service.live.manager import LiveMissions
 from service.mavlink.connection import Connection, ConnectionStringError, shown
 from service.settings import Settings
-from service.store import JobRecord, Store
+from service.store import BatchRecord, JobRecord, Store
 from service.upload_jobs import UploadQueue
 
 TokenScope = Literal["write", "read"]
@@ -62,6 +63,7 @@ class ServiceState:
     metrics: Metrics
     live: LiveMissions
     watch: JobWatch
+    batches: BatchQueue
 
 
 async def _state(request: Request) -> ServiceState:
@@ -90,6 +92,7 @@ UploadsDep = Annotated[UploadQueue, Depends(_part("uploads"))]
 MetricsDep = Annotated[Metrics, Depends(_part("metrics"))]
 LiveDep = Annotated[LiveMissions, Depends(_part("live"))]
 WatchDep = Annotated[JobWatch, Depends(_part("watch"))]
+BatchesDep = Annotated[BatchQueue, Depends(_part("batches"))]
 
 _bearer = HTTPBearer(auto_error=False)
 
@@ -173,6 +176,17 @@ async def _allowed_query(connection: str, settings: SettingsDep) -> str:
 
 #: A ``?connection=`` query parameter that is on the allowlist.
 AllowedConnection = Annotated[str, Depends(_allowed_query)]
+
+
+def batch_or_404(batch_id: str, store: StoreDep) -> BatchRecord:
+    """Return the batch ``batch_id``, or 404."""
+    batch = store.get_batch(batch_id)
+    if batch is None:
+        raise HTTPException(404, f"batch_id: no batch {batch_id!r}")
+    return batch
+
+
+BatchDep = Annotated[BatchRecord, Depends(batch_or_404)]
 
 
 def job_or_404(plan_id: str, store: StoreDep) -> JobRecord:

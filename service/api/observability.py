@@ -21,8 +21,14 @@ log = logging.getLogger("lowobs.api")
 request_id_var: contextvars.ContextVar[str] = contextvars.ContextVar("request_id", default="-")
 
 
+#: What every LogRecord holds; anything else on a record came as ``extra`` and is logged.
+_RECORD_FIELDS = frozenset(logging.LogRecord("", 0, "", 0, "", None, None).__dict__) | {
+    "message", "asctime", "taskName",
+}  # fmt: skip
+
+
 class JsonLogFormatter(logging.Formatter):
-    """One JSON object per line, with the request id and any job/upload id passed as extra."""
+    """One JSON object per line, with the request id and every field passed as ``extra``."""
 
     def format(self, record: logging.LogRecord) -> str:
         """Return the record as a JSON line."""
@@ -33,10 +39,10 @@ class JsonLogFormatter(logging.Formatter):
             "msg": record.getMessage(),
             "request_id": request_id_var.get(),
         }
-        for key in ("job_id", "upload_id", "status", "path", "code", "duration_ms"):
-            if hasattr(record, key):
-                entry[key] = getattr(record, key)
-        return json.dumps(entry)
+        for key, value in record.__dict__.items():
+            if key not in _RECORD_FIELDS:
+                entry[key] = value
+        return json.dumps(entry, default=str)
 
 
 def configure_logging(level: str) -> None:

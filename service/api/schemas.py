@@ -12,10 +12,13 @@ from planner.crossings import ZoneCrossing, zone_crossings
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, detection_profile
 from planner.scenario import Scenario, StrictModel
+from planner.study import Variations
 from service.mavlink.conversion import MissionConversion
 from service.mavlink.items import Profile
 from service.mavlink.upload import UploadStage
 from service.store import (
+    BatchRecord,
+    BatchStatus,
     JobRecord,
     JobStatus,
     LiveMissionRecord,
@@ -347,3 +350,40 @@ def _route_point_at(scenario: Scenario, north_km: float, east_km: float) -> str 
 
 def _rounded(values: FloatArray, digits: int) -> list[float]:
     return [round(float(v), digits) for v in values]
+
+
+class BatchIn(StrictModel):
+    """A batch study: a scenario and how its variants differ (drawn, seeded)."""
+
+    scenario: Scenario
+    variations: Variations
+
+
+class BatchView(StrictModel):
+    """A batch study: status, progress (variants planned of all), and when done its summary."""
+
+    id: str
+    status: BatchStatus
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    #: {"done", "total", "failed"} variants.
+    progress: dict[str, Any]
+    error: str | None
+    replica: str | None
+    cancel_requested: bool
+    #: Distributions of expected detections, time and length; each leg's spread; the sensitive
+    #: legs; the nominal route among the variants' radars (planner.study.summarize).
+    summary: dict[str, Any] | None
+    variations: Variations
+
+    @classmethod
+    def of(cls, batch: BatchRecord) -> BatchView:
+        """Return the view of a stored batch."""
+        return cls(
+            id=batch.id, status=batch.status, created_at=batch.created_at,
+            started_at=batch.started_at, finished_at=batch.finished_at, progress=batch.progress,
+            error=batch.error, replica=batch.owner, cancel_requested=batch.cancel_requested,
+            summary=batch.summary,
+            variations=Variations.model_validate(batch.request["variations"]),
+        )  # fmt: skip

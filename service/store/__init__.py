@@ -16,8 +16,11 @@ import psycopg
 from service.store.postgres import PostgresStore, upgrade_schema
 from service.store.records import (
     ACTIVE_LIVE_STATUSES,
+    FINAL_BATCH_STATUSES,
     FINAL_JOB_STATUSES,
     MAX_ATTEMPTS,
+    BatchRecord,
+    BatchStatus,
     FlownRow,
     JobRecord,
     JobStatus,
@@ -33,10 +36,11 @@ from service.store.records import (
 from service.store.sqlite import MARKER_NAME, SCHEMA_VERSION, SQLiteStore
 
 __all__ = [
-    "ACTIVE_LIVE_STATUSES", "FINAL_JOB_STATUSES", "MARKER_NAME", "MAX_ATTEMPTS", "SCHEMA_VERSION",
-    "STORE_ERRORS", "FlownRow", "JobRecord", "JobStatus", "LiveMissionRecord", "LiveStatus",
-    "LiveUpdateRecord", "PostgresStore", "Recovery", "SQLiteStore", "Store",
-    "StoreIntegrityError", "UploadRecord", "UploadStatus", "open_store", "upgrade_schema",
+    "ACTIVE_LIVE_STATUSES", "FINAL_BATCH_STATUSES", "FINAL_JOB_STATUSES", "MARKER_NAME",
+    "MAX_ATTEMPTS", "SCHEMA_VERSION", "STORE_ERRORS", "BatchRecord", "BatchStatus", "FlownRow",
+    "JobRecord", "JobStatus", "LiveMissionRecord", "LiveStatus", "LiveUpdateRecord",
+    "PostgresStore", "Recovery", "SQLiteStore", "Store", "StoreIntegrityError", "UploadRecord",
+    "UploadStatus", "open_store", "upgrade_schema",
 ]  # fmt: skip
 
 #: What a store raises when it cannot be read or written now (locked, full, I/O, a lost

@@ -102,6 +102,35 @@ class LiveUpdateRecord:
     record: dict[str, Any] | None = None
 
 
+BatchStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+FINAL_BATCH_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
+
+
+@dataclass
+class BatchRecord:
+    """One batch study: a scenario, its variations, and how far planning them has come.
+
+    Its table's rows are kept apart (:meth:`Store.batch_rows`), one per planned variant, as they
+    come: a batch taken over after a restart plans only the variants it lacks.
+    """
+
+    id: str
+    status: BatchStatus
+    #: {"scenario": ..., "variations": ...} as posted.
+    request: dict[str, Any]
+    created_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    #: {"done", "total", "failed"} variants.
+    progress: dict[str, Any] = field(default_factory=dict)
+    summary: dict[str, Any] | None = None
+    #: Variant 0's whole plan (the nominal route the others are scored on).
+    nominal_plan: dict[str, Any] | None = None
+    error: str | None = None
+    owner: str | None = None
+    cancel_requested: bool = False
+
+
 @dataclass(frozen=True)
 class Recovery:
     """What :meth:`Store.recover` did with the work of replicas that stopped."""
@@ -112,6 +141,8 @@ class Recovery:
     failed: list[str]
     #: Uploads failed: whether the vehicle took the mission is unknown.
     uploads_failed: list[str]
+    #: Batches put back in the queue (their planned rows kept).
+    batches_requeued: list[str] = field(default_factory=list)
 
 
 #: One flown position: (time.time(), plan time s, north km, east km, v north km/s, v east km/s,
@@ -154,6 +185,9 @@ class Store(Protocol):
 
     def claim_job(self, job_id: str) -> JobRecord | None:
         """Make a queued job this replica's running job; None if it is not queued (any more)."""
+
+    def release_job(self, job_id: str) -> bool:
+        """Queue again a job running here whose worker died; False if it is not running here."""
 
     def finish_job(
         self, job_id: str, status: str, result: dict[str, Any] | None, error: str | None
@@ -209,6 +243,33 @@ class Store(Protocol):
 
     def flown_of(self, mission_id: str) -> list[FlownRow]:
         """Return a live mission's flown positions, in the order heard."""
+
+    def create_batch(self, request: dict[str, Any]) -> BatchRecord:
+        """Persist a new queued batch."""
+
+    def get_batch(self, batch_id: str) -> BatchRecord | None:
+        """Return a batch, or None."""
+
+    def update_batch(self, batch_id: str, **fields: Any) -> None:
+        """Change some fields of a batch."""
+
+    def batches_with_status(self, *statuses: str) -> list[BatchRecord]:
+        """Return the batches in these states, oldest first."""
+
+    def claim_batch(self, batch_id: str) -> BatchRecord | None:
+        """Make a queued batch this replica's running one; None if it is not queued (any more)."""
+
+    def cancel_batch(self, batch_id: str) -> Literal["cancelled", "requested"] | None:
+        """Cancel a queued batch, or flag a running one for its replica; None: neither."""
+
+    def add_batch_row(self, batch_id: str, variant: int, row: dict[str, Any]) -> None:
+        """Keep the table row of one planned variant (a second one for it is ignored)."""
+
+    def replace_batch_rows(self, batch_id: str, rows: list[dict[str, Any]]) -> None:
+        """Write a batch's finished table over its rows."""
+
+    def batch_rows(self, batch_id: str) -> list[dict[str, Any]]:
+        """Return a batch's rows, by variant."""
 
     def heartbeat(self) -> None:
         """Say this replica is alive (its work is not to be taken over)."""

@@ -20,6 +20,7 @@ from typing import Any, ClassVar, Literal
 from service.store.records import (
     ACTIVE_LIVE_STATUSES,
     MAX_ATTEMPTS,
+    BatchRecord,
     FlownRow,
     JobRecord,
     LiveMissionRecord,
@@ -30,7 +31,7 @@ from service.store.records import (
 
 JSON_FIELDS = frozenset({
     "scenario", "progress", "result", "request", "outcome", "plan", "in_force", "state", "body",
-    "record",
+    "record", "summary", "nominal_plan", "row",
 })  # fmt: skip
 #: The fields :meth:`SqlStore._update` may set, by table: column names go into the SQL text, so
 #: only these may.
@@ -40,6 +41,8 @@ UPDATABLE = {
     "uploads": {"status", "request", "finished_at", "outcome", "error", "progress"},
     "live_missions": {"status", "plan", "in_force", "state", "finished_at", "error"},
     "live_updates": {"status", "record"},
+    "batches": {"status", "started_at", "finished_at", "progress", "summary", "nominal_plan",
+                "error", "cancel_requested"},
 }  # fmt: skip
 _BOOLEAN_FIELDS = frozenset({"cancel_requested"})
 _ACTIVE_LIVE = ", ".join(f"'{s}'" for s in sorted(ACTIVE_LIVE_STATUSES))
@@ -166,6 +169,15 @@ class SqlStore(ABC):
         )  # fmt: skip
         return JobRecord(**rows[0]) if rows else None
 
+    def release_job(self, job_id: str) -> bool:
+        """Queue again a job running here whose worker died; False if it is not running here."""
+        changed = self._changed(
+            "UPDATE jobs SET status = 'queued', owner = NULL, progress = ? "
+            "WHERE id = ? AND status = 'running' AND owner = ?",
+            self._json({}), job_id, self.replica_id,
+        )  # fmt: skip
+        return bool(changed)
+
     def finish_job(
         self, job_id: str, status: str, result: dict[str, Any] | None, error: str | None
     ) -> bool:
@@ -193,15 +205,19 @@ class SqlStore(ABC):
         Returns ``"cancelled"`` (it was queued: now cancelled), ``"requested"`` (it runs: its
         replica stops it at its next look) or None (it is neither).
         """
+        return self._cancel("jobs", job_id)
+
+    def _cancel(self, table: str, key: str) -> Literal["cancelled", "requested"] | None:
+        """Cancel a queued row of ``table`` (jobs, batches), or flag a running one."""
         if self._changed(
-            "UPDATE jobs SET status = 'cancelled', finished_at = ?, error = ? "
+            f"UPDATE {table} SET status = 'cancelled', finished_at = ?, error = ? "
             "WHERE id = ? AND status = 'queued'",
-            time.time(), "cancelled before it started", job_id,
+            time.time(), "cancelled before it started", key,
         ):  # fmt: skip
             return "cancelled"
         if self._changed(
-            "UPDATE jobs SET cancel_requested = ? WHERE id = ? AND status = 'running'",
-            True, job_id,
+            f"UPDATE {table} SET cancel_requested = ? WHERE id = ? AND status = 'running'",
+            True, key,
         ):  # fmt: skip
             return "requested"
         return None
@@ -334,6 +350,69 @@ class SqlStore(ABC):
         )
         return [tuple(row.values()) for row in rows]
 
+    # -- batch studies ---------------------------------------------------------------------------
+    def create_batch(self, request: dict[str, Any]) -> BatchRecord:
+        """Persist a new queued batch (committed before this returns)."""
+        batch = BatchRecord(uuid.uuid4().hex, "queued", request, time.time())
+        self._changed(
+            "INSERT INTO batches (id, status, request, created_at) VALUES (?, ?, ?, ?)",
+            batch.id, batch.status, self._json(request), batch.created_at,
+        )  # fmt: skip
+        return batch
+
+    def get_batch(self, batch_id: str) -> BatchRecord | None:
+        """Return a batch, or None."""
+        rows = self._query("SELECT * FROM batches WHERE id = ?", batch_id)
+        return BatchRecord(**rows[0]) if rows else None
+
+    def update_batch(self, batch_id: str, **fields: Any) -> None:
+        """Change some fields of a batch."""
+        self._update("batches", batch_id, fields)
+
+    def batches_with_status(self, *statuses: str) -> list[BatchRecord]:
+        """Return the batches in these states, oldest first."""
+        marks = ", ".join("?" for _ in statuses)
+        rows = self._query(
+            f"SELECT * FROM batches WHERE status IN ({marks}) ORDER BY created_at", *statuses
+        )
+        return [BatchRecord(**row) for row in rows]
+
+    def claim_batch(self, batch_id: str) -> BatchRecord | None:
+        """Make a queued batch this replica's running one (of two claims at once, one wins)."""
+        rows = self._query(
+            "UPDATE batches SET status = 'running', owner = ?, "
+            "started_at = COALESCE(started_at, ?) WHERE id = ? AND status = 'queued' RETURNING *",
+            self.replica_id, time.time(), batch_id,
+        )  # fmt: skip
+        return BatchRecord(**rows[0]) if rows else None
+
+    def cancel_batch(self, batch_id: str) -> Literal["cancelled", "requested"] | None:
+        """Cancel a queued batch, or flag a running one for the replica running it."""
+        return self._cancel("batches", batch_id)
+
+    def add_batch_row(self, batch_id: str, variant: int, row: dict[str, Any]) -> None:
+        """Keep one planned variant's row (a replica that took the batch over may plan it too)."""
+        self._changed(
+            "INSERT INTO batch_rows (batch_id, variant, row) VALUES (?, ?, ?) "
+            "ON CONFLICT (batch_id, variant) DO NOTHING",
+            batch_id, variant, self._json(row),
+        )  # fmt: skip
+
+    def replace_batch_rows(self, batch_id: str, rows: list[dict[str, Any]]) -> None:
+        """Write a batch's finished table over its rows, in one transaction."""
+        self._run_many(
+            "INSERT INTO batch_rows (batch_id, variant, row) VALUES (?, ?, ?) "
+            "ON CONFLICT (batch_id, variant) DO UPDATE SET row = excluded.row",
+            [(batch_id, int(row["variant"]), self._json(row)) for row in rows],
+        )
+
+    def batch_rows(self, batch_id: str) -> list[dict[str, Any]]:
+        """Return a batch's rows, by variant."""
+        rows = self._query(
+            "SELECT row FROM batch_rows WHERE batch_id = ? ORDER BY variant", batch_id
+        )
+        return [row["row"] for row in rows]
+
     # -- replicas --------------------------------------------------------------------------------
     def heartbeat(self) -> None:
         """Record that this replica is alive now (by the database's clock)."""
@@ -348,12 +427,13 @@ class SqlStore(ABC):
         self._changed("DELETE FROM replicas WHERE id = ?", self.replica_id)
 
     def recover(self, stale_after_s: float) -> Recovery:
-        """Take over the jobs and uploads of replicas gone or silent for ``stale_after_s``.
+        """Take over the jobs, uploads and batches of replicas gone or silent for ``stale_after_s``.
 
         A job they were running is queued again, or failed with a reason once it has been
         started :data:`MAX_ATTEMPTS` times. An upload they were sending is failed: whether the
         vehicle took the mission is unknown, and re-sending to a vehicle behind the operator's
-        back is not this service's call. Each step is one statement, so replicas recovering at
+        back is not this service's call. A batch they were running is queued again with the rows it
+        has (it resumes where it stopped). Each step is one statement, so replicas recovering at
         once share the work and never both take one job.
         """
         failed = self._query(
@@ -373,8 +453,14 @@ class SqlStore(ABC):
             time.time(), "interrupted by a service restart; the vehicle's mission is unknown: "
             "read it back before flying", self.replica_id, stale_after_s,
         )  # fmt: skip
+        batches = self._query(
+            "UPDATE batches SET status = 'queued', owner = NULL "
+            f"WHERE status = 'running' AND {_dead_owner('batches')} RETURNING id",
+            self.replica_id, stale_after_s,
+        )  # fmt: skip
         return Recovery(
             [r["id"] for r in sorted(requeued, key=lambda r: float(r["created_at"]))],
             [r["id"] for r in failed],
             [r["id"] for r in uploads],
+            [r["id"] for r in batches],
         )

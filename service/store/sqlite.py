@@ -91,14 +91,35 @@ CREATE TABLE IF NOT EXISTS replicas (
     started_at REAL NOT NULL,
     heartbeat_at REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS batches (
+    id TEXT PRIMARY KEY,
+    status TEXT NOT NULL,
+    request TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    started_at REAL,
+    finished_at REAL,
+    progress TEXT NOT NULL DEFAULT '{}',
+    summary TEXT,
+    nominal_plan TEXT,
+    error TEXT,
+    owner TEXT,
+    cancel_requested INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX IF NOT EXISTS batches_status ON batches(status, created_at);
+CREATE TABLE IF NOT EXISTS batch_rows (
+    batch_id TEXT NOT NULL REFERENCES batches(id),
+    variant INTEGER NOT NULL,
+    row TEXT NOT NULL,
+    PRIMARY KEY (batch_id, variant)
+);
 """
 
 #: PRAGMA user_version of the schema above. 1: before the version was kept (no meta table, no
 #: solver_output); 2: before live missions;
 #: 3: before an upload's progress was kept; 4: before replicas owned their work (owner,
-#: cancel_requested; the replicas table is new); each step of :data:`_MIGRATIONS` takes a store
-#: one version up.
-SCHEMA_VERSION = 5
+#: cancel_requested; the replicas table is new); 5: before batch studies (their tables are new,
+#: made by the schema itself); each step of :data:`_MIGRATIONS` takes a store one version up.
+SCHEMA_VERSION = 6
 _MIGRATIONS = {
     1: "ALTER TABLE jobs ADD COLUMN solver_output TEXT;"
     "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);",
@@ -121,6 +142,7 @@ _MIGRATIONS = {
     "ALTER TABLE jobs ADD COLUMN cancel_requested INTEGER NOT NULL DEFAULT 0;"
     "ALTER TABLE uploads ADD COLUMN owner TEXT;"
     "ALTER TABLE live_missions ADD COLUMN owner TEXT;",
+    5: "",
 }
 #: Beside the database: the id of the store this data directory holds. A marker without its
 #: database (deleted, emptied) means the store was lost, not that this is a first start.

@@ -2,8 +2,11 @@
 # The default base is the public Debian image; where no registry is reachable, build one with
 # debootstrap and pass it as BASE_IMAGE (docker/smoke.sh does that).
 ARG BASE_IMAGE=docker.io/library/python:3.11-slim-bookworm
+# Optional extras: "ray,parquet" for the scaled deployment (compose.yaml's scaled profile).
+ARG EXTRAS=
 
 FROM ${BASE_IMAGE} AS build
+ARG EXTRAS
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 WORKDIR /src
 COPY pyproject.toml README.md ./
@@ -13,7 +16,7 @@ COPY sitl_mock ./sitl_mock
 # The runtime dependencies only (no [dev], no [train]: torch stays out of the image).
 RUN python3 -m venv /opt/lowobs \
  && /opt/lowobs/bin/pip install -q --upgrade pip \
- && /opt/lowobs/bin/pip install -q . \
+ && /opt/lowobs/bin/pip install -q ".${EXTRAS:+[$EXTRAS]}" \
  && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.api.app" \
  && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null
 # The leg NLPs of the built-in scenarios, compiled to C here (planner/leg/compiled.py): the image

@@ -13,6 +13,7 @@ this route to where the radars really are".
 
 from __future__ import annotations
 
+import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -257,20 +258,42 @@ def columns(rows: list[dict[str, Any]]) -> list[str]:
 DRAWN = ("speed_max_km_s", "guidance", "risk_weight")
 
 
-def write_table(rows: list[dict[str, Any]], path: Path, kind: str) -> Path:
-    """Write the table as ``kind`` ``csv`` or ``parquet`` (pyarrow; a missing value is empty)."""
-    import pyarrow as pa
-    import pyarrow.csv as pa_csv
-    import pyarrow.parquet as pq
+class ParquetUnavailableError(RuntimeError):
+    """Parquet needs pyarrow, an optional dependency (``pip install 'lowobs[parquet]'``)."""
 
+
+def write_table(rows: list[dict[str, Any]], path: Path, kind: str) -> Path:
+    """Write the table as ``kind`` ``csv`` (the standard library) or ``parquet`` (pyarrow).
+
+    A missing value is an empty CSV field or a Parquet null; booleans are ``true``/``false``.
+
+    Raises
+    ------
+    ValueError
+        Another ``kind``.
+    ParquetUnavailableError
+        Parquet asked for without pyarrow installed.
+    """
     names = columns(rows)
-    table = pa.table({name: [row.get(name) for row in rows] for name in names})
     if kind == "csv":
-        pa_csv.write_csv(table, path)
-    elif kind == "parquet":
-        pq.write_table(table, path)
-    else:
+        with path.open("w", newline="", encoding="utf-8") as file:
+            writer = csv.writer(file, quoting=csv.QUOTE_MINIMAL)
+            writer.writerow(names)
+            for row in rows:
+                writer.writerow(["" if row.get(n) is None else
+                                 str(row[n]).lower() if isinstance(row[n], bool) else row[n]
+                                 for n in names])  # fmt: skip
+        return path
+    if kind != "parquet":
         raise ValueError(f"format: got {kind!r}, expected 'csv' or 'parquet'")
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError as exc:
+        raise ParquetUnavailableError(
+            "format: parquet needs pyarrow, which is not installed: pip install 'lowobs[parquet]'"
+        ) from exc
+    pq.write_table(pa.table({name: [row.get(name) for row in rows] for name in names}), path)
     return path
 
 

@@ -52,7 +52,9 @@ class BatchQueue:
         """Stop after the variants in flight (the batch stays running, for recovery)."""
         self._stop.set()
         self._wake.set()
-        self._thread.join(timeout=30.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=30.0)
+        self.runner.close()
 
     def submit(self, scenario: Scenario, variations: Variations) -> BatchRecord:
         """Store a new queued batch (checked: its variants can be drawn) and wake the thread.

@@ -121,6 +121,7 @@ def _batch(args: argparse.Namespace) -> int:
 
     from planner import load_scenario
     from planner.study import (
+        ParquetUnavailableError,
         Variant,
         Variations,
         draw_variants,
@@ -156,12 +157,19 @@ def _batch(args: argparse.Namespace) -> int:
             bar.set_postfix(failed=sum(not r.get("succeeded") for r in rows))
             bar.update(1)
 
-        StudyRunner(args.executor, args.workers).run(variants, outcome)
+        runner = StudyRunner(args.executor, args.workers)
+        try:
+            runner.run(variants, outcome)
+        finally:
+            runner.close()
     wall_s = time.monotonic() - started
     table, summary = finish_table(rows, nominal[0] if nominal else None, variants)
     summary["wall_time_s"] = wall_s
-    for kind in ("csv", "parquet"):
-        write_table(table, out / f"table.{kind}", kind)
+    write_table(table, out / "table.csv", "csv")
+    try:
+        write_table(table, out / "table.parquet", "parquet")
+    except ParquetUnavailableError as exc:
+        print(f"lowobs batch: no table.parquet: {exc}", file=sys.stderr)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     plot_study(table, summary, out / "study.png", f"{scenario.name} study")
     detections = summary["expected_detections"] or {}

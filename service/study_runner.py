@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
+import threading
+import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from planner.study import Variant, failed_row, study_row
@@ -24,6 +27,22 @@ log = logging.getLogger("lowobs.study")
 
 #: What a worker sends back for a variant: its row, and its whole plan document if asked for.
 Outcome = tuple[dict[str, Any], dict[str, Any] | None]
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """In a local worker: end it when the process that started it is gone.
+
+    A pool's worker waits on a queue whose writing end it holds itself, so a parent that exits
+    (a CLI run's end, a replica's SIGTERM or SIGKILL) left it waiting for ever: seen, 12 such
+    processes after one test session.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def plan_variant(variant: Variant, keep_plan: bool) -> Outcome:
@@ -67,6 +86,22 @@ class StudyRunner:
 
     executor: Literal["local", "ray"] = "local"
     workers: int = 2
+    _pool: ProcessPoolExecutor | None = field(default=None, init=False, repr=False)
+
+    def _local_pool(self) -> ProcessPoolExecutor:
+        """Return the local workers, kept from run to run (they keep their compiled NLPs)."""
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=mp.get_context("spawn"),
+                initializer=_die_with_parent, initargs=(os.getpid(),),
+            )  # fmt: skip
+        return self._pool
+
+    def close(self) -> None:
+        """End the local workers (the next run starts new ones)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     def run(
         self,
@@ -90,7 +125,7 @@ class StudyRunner:
         on_outcome, cancelled, keep_plan = run.on_outcome, run.cancelled, run.keep_plan
         tries = dict.fromkeys((v.index for v in todo), 0)
         while todo:
-            pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            pool = self._local_pool()
             pending: dict[Future[Outcome], Variant] = {}
             queue = list(todo)
             broken: list[Variant] = []
@@ -103,6 +138,7 @@ class StudyRunner:
                         pending[pool.submit(plan_variant, variant, keep_plan(variant))] = variant
                     done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
                     if cancelled():
+                        self.close()  # what runs is abandoned, what waits is dropped
                         return False
                     for future in done:
                         variant = pending.pop(future)
@@ -113,9 +149,11 @@ class StudyRunner:
                             continue
                         on_outcome(variant, outcome)
                     if broken:
+                        self.close()
                         break
-            finally:
-                pool.shutdown(wait=False, cancel_futures=True)
+            except BaseException:
+                self.close()
+                raise
             # The pool broke (a worker died): what it held is planned again, once.
             again = [*broken, *pending.values(), *queue]
             for variant in again:

@@ -20,9 +20,9 @@ from tests.conftest import free_tcp_port, stop_process
 
 
 class RayCluster:
-    """Two nodes of one CPU each; stop with :meth:`stop`."""
+    """``nodes`` nodes of ``cpus`` logical CPUs each; stop with :meth:`stop`."""
 
-    def __init__(self, nodes: int = 2) -> None:
+    def __init__(self, nodes: int = 2, cpus: int = 1) -> None:
         # Ray's sockets live under the temporary folder: its path must stay short (AF_UNIX).
         self.folder = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))
         token = self.folder / "token"
@@ -35,7 +35,12 @@ class RayCluster:
             "RAY_USAGE_STATS_ENABLED": "0",
         }  # fmt: skip
         ray = str(Path(sys.executable).with_name("ray"))
-        common = ["--block", "--num-cpus=1", "--node-ip-address=127.0.0.1", "--disable-usage-stats"]
+        common = [
+            "--block",
+            f"--num-cpus={cpus}",
+            "--node-ip-address=127.0.0.1",
+            "--disable-usage-stats",
+        ]
         self._logs = [(self.folder / f"node-{n}.log").open("w") for n in range(nodes)]
         self.nodes = [self._start([ray, "start", "--head", f"--port={self.port}",
                                    "--include-dashboard=false",

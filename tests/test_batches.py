@@ -27,6 +27,7 @@ from planner.evaluation import evaluate_track
 from planner.scenario import load_scenario
 from planner.study import (
     NOMINAL_ROUTE,
+    ParquetUnavailableError,
     Variations,
     add_nominal_route,
     draw_variants,
@@ -118,6 +119,19 @@ def test_the_table_round_trips_through_csv_and_parquet(tmp_path: Path) -> None:
         write_table(rows, tmp_path / "t.xlsx", "xlsx")
 
 
+def test_parquet_without_pyarrow_is_refused_naming_the_extra(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # an import of it now fails
+    with pytest.raises(ParquetUnavailableError, match=r"pip install 'lowobs\[parquet\]'"):
+        write_table([_row(0, [1.0])], tmp_path / "t.parquet", "parquet")
+    assert (
+        write_table([_row(0, [1.0])], tmp_path / "t.csv", "csv")
+        .read_text()
+        .startswith("variant,succeeded")
+    )
+
+
 def test_the_nominal_route_column_is_the_reference_evaluator_among_each_variants_radars(
     fig9_plan: Any,
 ) -> None:
@@ -155,7 +169,7 @@ def test_a_batch_through_the_api_gives_its_table_summary_and_figure(tmp_path: Pa
         csv = client.get(f"/v1/batches/{batch_id}/table?format=csv")
         assert csv.status_code == 200 and csv.headers["content-type"].startswith("text/csv")
         lines = csv.text.strip().splitlines()
-        assert len(lines) == 7 and lines[0].startswith('"variant","radar_0_dn_km"')
+        assert len(lines) == 7 and lines[0].startswith("variant,radar_0_dn_km,radar_0_de_km")
         parquet = client.get(f"/v1/batches/{batch_id}/table?format=parquet")
         table = pq.read_table(__import__("io").BytesIO(parquet.content)).to_pylist()
         assert [r["variant"] for r in table] == list(range(6))
@@ -183,13 +197,19 @@ def test_a_batch_through_the_api_gives_its_table_summary_and_figure(tmp_path: Pa
 
 
 def test_a_batch_interrupted_by_kill_9_resumes_with_the_variants_it_had(tmp_path: Path) -> None:
-    with served(tmp_path) as client:
+    mark = str(time.monotonic_ns())
+    with served(tmp_path, LOWOBS_TEST_RUN=mark) as client:
         batch_id = _post(client, 40)
         deadline = time.monotonic() + 120
         while client.get(f"/v1/batches/{batch_id}").json()["progress"].get("done", 0) < 6:
             assert time.monotonic() < deadline
             time.sleep(0.2)
         os.kill(int(client.headers["X-Test-Pid"]), signal.SIGKILL)
+    # Its batch workers end with it (orphaned, they had waited for ever).
+    deadline = time.monotonic() + 10
+    while _processes_marked(f"LOWOBS_TEST_RUN={mark}") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _processes_marked(f"LOWOBS_TEST_RUN={mark}") == []
     with sqlite3.connect(tmp_path / "lowobs.sqlite3") as db:
         (kept,) = db.execute(
             "SELECT COUNT(*) FROM batch_rows WHERE batch_id = ?", (batch_id,)
@@ -202,6 +222,18 @@ def test_a_batch_interrupted_by_kill_9_resumes_with_the_variants_it_had(tmp_path
     started = [json.loads(line) for line in log.splitlines()
                if line.startswith("{") and '"batch started"' in line]  # fmt: skip
     assert [s["to_plan"] for s in started] == [40, 40 - kept]
+
+
+def _processes_marked(mark: str) -> list[int]:
+    """The live processes whose environment holds ``mark`` (a run's children inherit it)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and mark.encode() in (entry / "environ").read_bytes():
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
 
 
 def test_lowobs_batch_writes_its_table_summary_and_figure(tmp_path: Path) -> None:

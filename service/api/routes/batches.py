@@ -10,7 +10,7 @@ from typing import Literal
 from fastapi import APIRouter, HTTPException, Response
 
 from planner.scenario import Scenario
-from planner.study import plot_study, write_table
+from planner.study import ParquetUnavailableError, plot_study, write_table
 from service.api.deps import Authorized, BatchDep, BatchesDep, Readable, StoreDep
 from service.api.schemas import BatchIn, BatchView, JobCreated
 from service.api.strict_json import StrictJSONRoute
@@ -73,7 +73,10 @@ def batch_table(
     """Return the study's table: a row per variant, what was drawn for it and its figures."""
     _finished(batch)
     with TemporaryDirectory() as tmp:
-        path = write_table(store.batch_rows(batch.id), Path(tmp) / f"table.{format}", format)
+        try:
+            path = write_table(store.batch_rows(batch.id), Path(tmp) / f"table.{format}", format)
+        except ParquetUnavailableError as exc:
+            raise HTTPException(501, str(exc)) from exc
         return Response(
             path.read_bytes(), media_type=_MEDIA[format],
             headers={"Content-Disposition":

@@ -1,11 +1,13 @@
-"""Planning jobs: a bounded queue in front of long-lived worker processes.
+"""Planning jobs: a bounded queue in front of long-lived workers.
 
 Solves are CPU-bound, so they run outside the event loop, each worker a separate process (spawned,
-so no lock or thread of the server is inherited) that keeps its compiled NLPs between jobs. The
-parent dispatches jobs one at a time to idle workers over pipes and reads their progress back.
-Cancellation and the per-job time limit are cooperative first (the worker checks a shared flag and
-its deadline at every multi-start) and enforced after a grace period by terminating the worker,
-which is then replaced. Every state change goes to the store before anyone is told.
+so no lock or thread of the server is inherited; or a Ray actor, :mod:`service.ray_workers`) that
+keeps its compiled NLPs between jobs. The pool claims a job in the store (one replica of several
+gets it) and hands it to an idle worker over a pipe, then reads its progress back. Cancellation
+and the per-job time limit are cooperative first (the worker checks a flag and its deadline at
+every multi-start) and enforced after a grace period by ending the worker, which is then
+replaced; a worker that dies mid-job has its job queued again once. Every state change goes to
+the store before anyone is told.
 """
 
 from __future__ import annotations

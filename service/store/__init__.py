@@ -1,4 +1,4 @@
-"""Persistence of planning jobs, uploads and live missions: an interface and two databases.
+"""Persistence of jobs, uploads, live missions and batch studies: an interface, two databases.
 
 Everything accepted is written before it is acknowledged, so a restart loses nothing: jobs that
 were running when their process died are re-queued once (``attempts`` counts starts) and marked

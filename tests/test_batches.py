@@ -221,6 +221,8 @@ def test_a_batch_interrupted_by_kill_9_resumes_with_the_variants_it_had(tmp_path
     log = "".join(p.read_text() for p in tmp_path.glob("serve-*.log"))
     started = [json.loads(line) for line in log.splitlines()
                if line.startswith("{") and '"batch started"' in line]  # fmt: skip
+    # By time: the two servers' logs are read in no particular order (their names are ports).
+    started.sort(key=lambda entry: float(entry["ts"]))
     assert [s["to_plan"] for s in started] == [40, 40 - kept]
 
 

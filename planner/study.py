@@ -328,9 +328,10 @@ def plot_study(rows: list[dict[str, Any]], summary: dict[str, Any], path: Path, 
                       yerr=[[leg["p50"] - leg["p10"] for leg in legs],
                             [leg["p90"] - leg["p50"] for leg in legs]],
                       fmt="none", ecolor="black", capsize=3, label="p10-p90")  # fmt: skip
+        p90_of = {leg["leg"]: leg["p90"] for leg in legs}
         for k in summary["sensitive_legs"]:
-            ax_l.annotate("sensitive", (k + 1, legs[[leg["leg"] for leg in legs].index(k)]["p90"]),
-                          ha="center", va="bottom", fontsize=7, color="darkred")  # fmt: skip
+            ax_l.annotate("sensitive", (k + 1, p90_of[k]), ha="center", va="bottom", fontsize=7,
+                          color="darkred")  # fmt: skip
         ax_l.set(xlabel="leg", ylabel="expected detections of the leg", xticks=x)
         ax_l.legend(fontsize=8)
         for ax in (ax_d, ax_t, ax_l):

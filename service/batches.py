@@ -102,9 +102,10 @@ class BatchQueue:
         scenario = Scenario.model_validate(batch.request["scenario"])
         variations = Variations.model_validate(batch.request["variations"])
         variants = draw_variants(scenario, variations)
-        done = {int(row["variant"]) for row in self.store.batch_rows(batch.id)}
+        kept = self.store.batch_rows(batch.id)  # a batch taken over resumes from these
+        done = {int(row["variant"]) for row in kept}
         todo = [v for v in variants if v.index not in done]
-        failed = sum(not row.get("succeeded") for row in self.store.batch_rows(batch.id))
+        failed = sum(not row.get("succeeded") for row in kept)
         state = {"done": len(done), "failed": failed, "written": 0.0, "looked": 0.0}
         nominal = batch.nominal_plan
         log.info("batch started", extra={"batch_id": batch.id, "variants": len(variants),

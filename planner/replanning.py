@@ -48,6 +48,9 @@ from planner.updates import MissionUpdate
 JOIN_RADIUS_KM = 0.05
 #: ... and within this angle of its first heading (a 2 degree kink at 5 km radius: 175 m of turn).
 JOIN_HEADING_DEG = 2.0
+#: A track enters a new zone only where it comes this much closer to the radar than its ends
+#: (:func:`_enters`).
+DIP_KM = 1.0
 #: The new remainder may cost this fraction more than the old one and still count as no worse
 #: (the two are scored on the same tables; this is the evaluator's own resolution).
 NO_WORSE_TOLERANCE = 1e-3
@@ -154,12 +157,22 @@ def _reached(
 
 
 def _enters(track: TrackSamples, arrived: list[Radar]) -> bool:
-    """Whether ``track`` enters the zone of a radar that arrived."""
-    return any(
-        float(np.hypot(track.north_km - r.north_km, track.east_km - r.east_km).min())
-        < r.engagement_radius_km
-        for r in arrived
-    )
+    """Whether ``track`` enters the zone of a radar that arrived deeper than its ends must.
+
+    A track that starts or ends inside a zone is in it near that end from any start, so it
+    counts only where it comes closer to the radar than :data:`DIP_KM` inside its nearer end
+    (fig9's pop-up beside T1 -> W2 at 1200 s puts W2 38 km from the radar, inside its 40 km
+    zone: leg W2 -> T2, closest at W2 itself, ran all its starts for that, and its warm start
+    was within 0.3 % of the best of them in the three such re-plans measured; leg T1 -> W2,
+    12 km from the radar, does need them).
+    """
+    for r in arrived:
+        distance_km = np.hypot(track.north_km - r.north_km, track.east_km - r.east_km)
+        closest_km = float(distance_km.min())
+        ends_km = min(float(distance_km[0]), float(distance_km[-1]))
+        if closest_km < r.engagement_radius_km and closest_km < ends_km - DIP_KM:
+            return True
+    return False
 
 
 def _moved_to(leg: LegDocument, start_s: float) -> LegDocument:

@@ -1,9 +1,12 @@
 """The mock's flight model: point-mass fixed-wing kinematics, pure (no sockets, no threads).
 
 Commanded airspeed with an acceleration limit, a turn-rate limit from the bank-angle limit
-(omega = g tan(phi) / v), a steady wind the aircraft crabs into, L1-style tracking of the straight
-segment between waypoints, and a waypoint counted reached inside its acceptance radius or once
-the segment's end is passed (as ArduPlane does). A take-off runs along the heading and climbs at
+(omega = g tan(phi) / v), a steady wind the aircraft crabs into, L1 tracking of the straight
+segment between waypoints (ArduPilot's ``AP_L1_Control``: a lateral acceleration of
+4 zeta^2 v^2 sin(eta) / L1 toward a point L1 = zeta T v / pi ahead on the segment, so the turn
+onto a new segment builds up over seconds instead of snapping at the bank limit), and a waypoint
+counted reached inside its acceptance radius or once the segment's end is passed (as ArduPlane
+does). A take-off runs along the heading and climbs at
 the climb-rate limit; a loiter circles its centre clockwise. Positions are metres north/east of
 the flight's start.
 """
@@ -17,6 +20,7 @@ import numpy as np
 
 from planner.arrays import FloatArray
 from service.mavlink.envelope import GRAVITY_M_S2
+from service.mavlink.tracking import L1_DAMPING, L1_PERIOD_S, l1_distance_m, l1_turn_rate_rad_s
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,35 @@ class AirframeLimits:
         return GRAVITY_M_S2 * math.tan(math.radians(self.max_bank_deg)) / max(speed_m_s, 1.0)
 
 
+@dataclass(frozen=True)
+class L1Guidance:
+    """The L1 waypoint-tracking law (:mod:`service.mavlink.tracking`).
+
+    Attributes
+    ----------
+    period_s, damping
+        ``NAVL1_PERIOD`` and ``NAVL1_DAMPING`` (ArduPlane's defaults).
+    min_distance_m
+        The shortest L1 distance (slow flight still looks this far ahead).
+    """
+
+    period_s: float = L1_PERIOD_S
+    damping: float = L1_DAMPING
+    min_distance_m: float = 50.0
+
+    def distance_m(self, ground_speed_m_s: float) -> float:
+        """Return the L1 distance at ``ground_speed_m_s``, at least ``min_distance_m``."""
+        return max(
+            l1_distance_m(ground_speed_m_s, self.period_s, self.damping), self.min_distance_m
+        )
+
+    def turn_rate_rad_s(self, ground_speed_m_s: float, eta_rad: float) -> float:
+        """Return the L1 law's turn rate ``eta_rad`` off the line to the L1 point."""
+        return l1_turn_rate_rad_s(
+            ground_speed_m_s, eta_rad, self.distance_m(ground_speed_m_s), self.damping
+        )
+
+
 class FixedWingModel:
     """One aircraft's state and how it moves toward the current waypoint.
 
@@ -43,12 +76,19 @@ class FixedWingModel:
         Initial (and commanded) airspeed.
     wind_m_s
         Wind velocity (north, east) the air moves with.
+    guidance
+        How it tracks a segment between waypoints (ArduPlane's L1 defaults when None).
     """
 
     def __init__(
-        self, limits: AirframeLimits, speed_m_s: float, wind_m_s: tuple[float, float] = (0.0, 0.0)
+        self,
+        limits: AirframeLimits,
+        speed_m_s: float,
+        wind_m_s: tuple[float, float] = (0.0, 0.0),
+        guidance: L1Guidance | None = None,
     ) -> None:
         self.limits = limits
+        self.guidance = guidance or L1Guidance()
         self.position_m: FloatArray = np.zeros(2)
         self.alt_m = 0.0
         self.heading_rad = 0.0
@@ -85,15 +125,23 @@ class FixedWingModel:
         cross = float(np.dot(self.wind_m_s, right)) / max(self.speed_m_s, 1.0)
         return track_rad - math.asin(max(-1.0, min(1.0, cross)))
 
-    def _turn_toward(self, dt_s: float, track_rad: float) -> None:
+    def _heading_error_rad(self, track_rad: float) -> float:
+        """Angle from the heading to the one that flies along ``track_rad`` (wrapped)."""
         desired = self._heading_for_track(track_rad)
-        error = math.atan2(
+        return math.atan2(
             math.sin(desired - self.heading_rad), math.cos(desired - self.heading_rad)
         )
+
+    def _turn(self, dt_s: float, rate_rad_s: float) -> None:
+        """Turn at ``rate_rad_s``, or at the bank limit's rate where that is slower."""
         max_rate = self.limits.max_turn_rate_rad_s(self.speed_m_s)
-        rate = max(-max_rate, min(max_rate, error / max(dt_s, 1e-3) * 0.5))
+        rate = max(-max_rate, min(max_rate, rate_rad_s))
         self.bank_rad = math.atan(rate * self.speed_m_s / GRAVITY_M_S2)
         self.heading_rad += rate * dt_s
+
+    def _turn_toward(self, dt_s: float, track_rad: float) -> None:
+        """Take out half the heading error per step (the loiter's capture of its circle)."""
+        self._turn(dt_s, self._heading_error_rad(track_rad) / max(dt_s, 1e-3) * 0.5)
 
     def _move(self, dt_s: float, alt_m: float) -> None:
         dv = self.commanded_speed_m_s - self.speed_m_s
@@ -137,9 +185,9 @@ class FixedWingModel:
         if self.segment_start_m is None:
             self.segment_start_m = self.position_m.copy()
         start = self.segment_start_m
-        # L1-style guidance: aim a lookahead ahead along the segment (ArduPlane's L1 distance,
-        # period 17 s x damping 0.75 / pi, is about 4 v).
-        lookahead = max(4.0 * self.ground_speed_m_s, 50.0)
+        # L1 guidance: aim at the point L1 ahead along the segment and turn toward it with
+        # the L1 law's lateral acceleration (4 v at ArduPlane's defaults).
+        lookahead = self.guidance.distance_m(self.ground_speed_m_s)
         segment = target_m - start
         segment_m = float(np.hypot(*segment))
         distance_m = float(np.hypot(*(target_m - self.position_m)))
@@ -151,9 +199,10 @@ class FixedWingModel:
                 aim = target_m
         else:
             along, aim = 0.0, target_m
-        self._turn_toward(
-            dt_s, math.atan2(aim[1] - self.position_m[1], aim[0] - self.position_m[0])
+        eta = self._heading_error_rad(
+            math.atan2(aim[1] - self.position_m[1], aim[0] - self.position_m[0])
         )
+        self._turn(dt_s, self.guidance.turn_rate_rad_s(self.ground_speed_m_s, eta))
         self._move(dt_s, alt_m)
         passed = segment_m > 1e-6 and along >= segment_m
         if distance_m <= max(acceptance_m, self.ground_speed_m_s * dt_s) or passed:

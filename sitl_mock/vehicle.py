@@ -34,7 +34,7 @@ from service.mavlink.dialect import mavlink
 from service.mavlink.envelope import ENVELOPE_PARAMETERS
 from service.mavlink.items import MissionItem
 from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
-from sitl_mock.flight import AirframeLimits, FixedWingModel
+from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
 from sitl_mock.mission_server import (
     ARDUPLANE_AUTO,
     ARDUPLANE_RTL,
@@ -73,6 +73,9 @@ class VehicleConfig:
         a commanded airspeed is clamped to them.
     wind_north_m_s, wind_east_m_s
         A steady wind, flown in and reported (WIND on ArduPilot, WIND_COV on PX4).
+    l1_period_s, l1_damping
+        How it tracks the segment to a waypoint (:class:`sitl_mock.flight.L1Guidance`;
+        ArduPlane's ``NAVL1_PERIOD`` and ``NAVL1_DAMPING`` defaults).
     home_heading_deg
         Which way it points on the ground (a take-off climbs out along it).
     loiter_radius_m
@@ -96,6 +99,8 @@ class VehicleConfig:
     climb_rate_m_s: float = 5.0
     wind_north_m_s: float = 0.0
     wind_east_m_s: float = 0.0
+    l1_period_s: float = 17.0
+    l1_damping: float = 0.75
     home_heading_deg: float = 0.0
     loiter_radius_m: float = 80.0
     item_timeout_s: float | None = None
@@ -158,6 +163,7 @@ class MockVehicle:
             AirframeLimits(cfg.max_bank_deg, cfg.max_accel_m_s2, cfg.climb_rate_m_s),
             cfg.cruise_speed_m_s,
             (cfg.wind_north_m_s, cfg.wind_east_m_s),
+            L1Guidance(cfg.l1_period_s, cfg.l1_damping),
         )
         self._clock_s = 0.0
         self.telemetry = Telemetry(

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from service.mavlink.envelope import GRAVITY_M_S2
-from sitl_mock.flight import AirframeLimits, FixedWingModel
+from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
 
 
 def _fly(model: FixedWingModel, target: np.ndarray, dt: float, steps: int) -> list[float]:
@@ -58,3 +58,41 @@ def test_a_straight_segment_is_tracked_and_its_waypoint_reached() -> None:
     assert float(np.hypot(*(model.position_m - target))) < 60.0
     assert model.alt_m == 120.0 and model.sim_time_s == pytest.approx(0.2 * (steps + 1))
     assert model.segment_start_m is target  # the next segment starts at this waypoint
+
+
+def test_the_turn_onto_a_segment_follows_the_l1_law() -> None:
+    """ArduPilot's AP_L1_Control: a = 4 zeta^2 v^2 sin(eta) / L1, L1 = zeta T v / pi.
+
+    Worked by hand for v = 100 m/s, T = 17 s, zeta = 0.75: L1 = 405.8 m, so 10 degrees off
+    the line to the L1 point turns at 4 * 0.5625 * 100 * sin(10 deg) / 405.8 = 0.0963 rad/s,
+    below the 60 degree bank limit's 0.170 rad/s.
+    """
+    guidance = L1Guidance(period_s=17.0, damping=0.75)
+    assert guidance.distance_m(100.0) == pytest.approx(0.3183099 * 0.75 * 17.0 * 100.0, rel=1e-6)
+    assert guidance.turn_rate_rad_s(100.0, math.radians(10.0)) == pytest.approx(0.09628, rel=1e-3)
+    assert guidance.turn_rate_rad_s(100.0, math.radians(170.0)) == pytest.approx(
+        4 * 0.5625 * 100.0 / guidance.distance_m(100.0)  # eta clamped to 90 degrees
+    )
+    # Flown: 100 m to the left of a long segment, parallel to it. The cross-track error decays
+    # as a damped second-order system (zeta 0.75: about 3 % overshoot), never at the bank limit.
+    model = FixedWingModel(AirframeLimits(max_bank_deg=60.0), 100.0, guidance=guidance)
+    model.reset(heading_rad=0.0, alt_m=100.0)
+    model.position_m = np.array([0.0, -100.0])
+    model.segment_start_m = np.array([0.0, 0.0])
+    target = np.array([1e6, 0.0])
+    # The first step: the L1 point is L1 ahead on the line, eta = atan(100 / L1) = 13.84 deg,
+    # so 0.1326 rad/s and a bank of atan(0.1326 * 100 / g) = 53.5 deg.
+    model.step(0.05, target, 100.0, 30.0)
+    eta = math.atan2(100.0, guidance.distance_m(100.0))
+    rate = 4 * 0.75**2 * 100.0 * math.sin(eta) / guidance.distance_m(100.0)
+    assert math.degrees(model.bank_rad) == pytest.approx(
+        math.degrees(math.atan(rate * 100.0 / GRAVITY_M_S2)), rel=1e-6
+    )
+    assert model.heading_rad == pytest.approx(rate * 0.05, rel=1e-6)
+    cross = []
+    for _ in range(int(4 * 17.0 / 0.05)):
+        model.step(0.05, target, 100.0, 30.0)
+        cross.append(float(model.position_m[1]))
+        assert abs(model.bank_rad) < math.radians(60.0) - 1e-6
+    assert max(cross) < 10.0  # overshoot past the line, m
+    assert abs(cross[-1]) < 2.0  # settled within four periods

@@ -18,6 +18,7 @@ from pymavlink import mavwp
 
 from planner.evaluation import score_track
 from planner.geodesy import geodetic_to_local
+from planner.limits import limit_margins
 from planner.mission import MissionPlan
 from planner.scenario import Origin
 from planner.track import TrackSamples
@@ -74,6 +75,13 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
     # The README's figure ("max distance from the planned track 97 m"), which this measures: the
     # mock flies deterministically (96.6 m in two runs); the conversion's bound is 2 x 100 m.
     assert deviation[away].max() <= README_MAX_DEVIATION_M + 1.0 <= 2 * TOLERANCE_M
+    # Turns, on the 1 s samples from the first minute to the loiter: the mock's L1 guidance
+    # through the conversion's waypoints keeps 0.92 of the minimum radius (measured; 0.54 with
+    # the 100 m tolerance's corners alone, bank-limited), and the speed its bounds.
+    cruise = flown.between(flown.t_s[0] + 60.0, float(planned.t_s[-1]))
+    margins = limit_margins(cruise, fig9_plan.scenario.vehicle)
+    assert margins.turn_radius_ratio >= 0.9, margins
+    assert margins.speed_max_ratio <= 1.01 and margins.speed_min_ratio >= 0.99, margins
     # The flight ends where the plan ends (within the last item's acceptance radius, <= 255 m;
     # the plan itself ends within its 0.5 km final radius of T3) and is scored like the plan:
     # the same expected detections within 5 %.

@@ -16,7 +16,15 @@ from pymavlink import mavwp
 from planner.geodesy import geodetic_to_local, local_to_geodetic
 from planner.mission import MissionPlan
 from planner.scenario import Origin
-from service.mavlink.conversion import ConversionError, ConversionOptions, convert_plan, read_plan
+from planner.track import TrackSamples
+from service.mavlink.conversion import (
+    ConversionError,
+    ConversionOptions,
+    convert_plan,
+    decimate_leg,
+    densify_turns,
+    read_plan,
+)
 from service.mavlink.files import export_text, to_geojson, to_qgc_plan, to_wpl
 from service.mavlink.items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -146,6 +154,44 @@ def test_conversion_follows_the_track_and_the_profile(fig7_plan: MissionPlan, pr
     assert conversion.waypoint_metrics.path_length_km == pytest.approx(
         conversion.track_metrics.path_length_km, rel=0.01
     )
+
+
+def _arc(radius_km: float, speed_km_s: float, turn_deg: float) -> TrackSamples:
+    """A turn of ``turn_deg`` on a circle of ``radius_km`` flown at ``speed_km_s``, 1 s samples."""
+    rate = speed_km_s / radius_km
+    t = np.arange(0.0, math.radians(turn_deg) / rate + 1e-9, 1.0)
+    angle = rate * t
+    return TrackSamples(
+        t, radius_km * np.sin(angle), radius_km * (1 - np.cos(angle)),
+        speed_km_s * np.cos(angle), speed_km_s * np.sin(angle),
+    )  # fmt: skip
+
+
+def test_turns_are_cut_finely_enough_for_an_l1_autopilot() -> None:
+    """A 5 km-radius arc at 200 m/s: 100 m Douglas-Peucker corners of 14-16 degrees.
+
+    Worked by hand: L1 = 0.75 * 17 s * 200 m/s / pi = 811.7 m, so a kept vertex may turn by
+    0.7 * 811.7 / 5000 = 0.1136 rad (6.51 deg); the arc's 120 degrees need at least 19 of them.
+    """
+    arc = _arc(5.0, 0.2, 120.0)
+    coarse = decimate_leg(arc, 100.0)
+    xy = np.column_stack([arc.north_km, arc.east_km])
+
+    def turns_deg(kept: list[int]) -> np.ndarray:
+        heading = np.unwrap(np.arctan2(*np.diff(xy[kept], axis=0).T[::-1]))
+        out: np.ndarray = np.degrees(np.abs(np.diff(heading)))
+        return out
+
+    assert turns_deg(coarse).max() > 14.0
+    fine = densify_turns(arc, coarse, 5.0, 17.0)
+    assert set(coarse) <= set(fine) and fine == sorted(set(fine))
+    assert turns_deg(fine).max() <= math.degrees(0.7 * 811.7 / 5000.0) + 1e-3
+    assert len(fine) - 1 >= 120.0 / 6.51
+    # A straight flight keeps its two ends.
+    straight = TrackSamples(
+        np.arange(100.0), np.arange(100.0) * 0.2, np.zeros(100), np.full(100, 0.2), np.zeros(100)
+    )
+    assert densify_turns(straight, decimate_leg(straight, 100.0), 5.0, 17.0) == [0, 99]
 
 
 def test_a_plan_with_a_failed_leg_is_refused(fig7_plan: MissionPlan) -> None:

@@ -50,6 +50,7 @@ from service.mavlink.speeds import (
     Wind,
     airspeed_for,
 )
+from service.mavlink.tracking import L1_PERIOD_S, l1_distance_m
 
 if TYPE_CHECKING:
     from planner.mission import MissionPlan
@@ -60,6 +61,8 @@ TAKEOFF_PITCH_DEG = 15.0
 #: Default speed-change threshold: this fraction of the plan's top speed, at least the floor.
 SPEED_CHANGE_FRACTION = 0.02
 SPEED_CHANGE_FLOOR_M_S = 0.5
+#: A kept vertex turns by at most this fraction of L1 / R (:func:`densify_turns`).
+TURN_CHORD_L1_FRACTION = 0.7
 
 
 @dataclass(frozen=True)
@@ -78,12 +81,16 @@ class ConversionOptions:
         plan's top speed, at least 0.5 m/s.
     wind
         The wind the airspeeds are computed for (the vehicle's estimate at upload).
+    l1_period_s
+        The autopilot's L1 period: how far ahead it turns onto the next segment, which sets
+        how finely turns are cut into waypoints (:func:`densify_turns`).
     """
 
     profile: Profile = "ardupilot"
     tolerance_m: float = 100.0
     speed_change_threshold_m_s: float | None = None
     wind: Wind = STILL_AIR
+    l1_period_s: float = L1_PERIOD_S
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -191,6 +198,46 @@ def decimate_leg(samples: TrackSamples, tolerance_m: float) -> list[int]:
     return indices
 
 
+def densify_turns(
+    samples: TrackSamples, indices: list[int], turn_radius_km: float, l1_period_s: float
+) -> list[int]:
+    """Add samples to ``indices`` until no kept vertex turns by more than an L1 autopilot follows.
+
+    An autopilot turns onto the next segment over about its L1 distance (4 v at ArduPlane's
+    defaults), so a vertex whose chords are long beside that is flown as a turn much tighter
+    than the arc it stands for: a 5 km-radius arc cut into 23 degree corners (the 100 m
+    tolerance's chords) was flown at 0.54 of the radius, bank-limited. A vertex may therefore
+    turn by at most :data:`TURN_CHORD_L1_FRACTION` L1 / R at the planned speed there; the
+    segments beside a vertex over that are halved (by sample index) until none is. Measured on
+    the mock's L1 law over a 5 km arc: at that bound the flown turn is 0.85-0.87 of the radius
+    at 150-250 m/s; tracking an arc's entry costs L1 guidance about that much whatever the
+    spacing.
+    """
+    speed_m_s = samples.speed_km_s * 1000.0
+    xy = np.column_stack([samples.north_km, samples.east_km])
+    kept = list(indices)
+    while True:
+        turns = np.abs(_turn_angles(xy[kept]))
+        limit = np.array(
+            [
+                TURN_CHORD_L1_FRACTION
+                * l1_distance_m(float(speed_m_s[i]), l1_period_s)
+                / (1000.0 * turn_radius_km)
+                for i in kept
+            ]
+        )
+        over = np.flatnonzero(turns > limit)
+        splits = {
+            (kept[j - 1] + kept[j]) // 2
+            for k in over
+            for j in (k, k + 1)
+            if 0 < j < len(kept) and kept[j] - kept[j - 1] > 1
+        }
+        if not splits:
+            return kept
+        kept = sorted(set(kept) | splits)
+
+
 def acceptance_radius_m(turn_angle_rad: float, turn_radius_km: float, profile: Profile) -> float:
     """Return the acceptance radius for a waypoint where the track turns by ``turn_angle_rad``.
 
@@ -217,9 +264,13 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
     """Decimate every leg of ``plan`` and attach segment speeds and acceptance radii."""
     chosen: list[tuple[float, float, float]] = []
     route = flown_route(plan.scenario)
+    radius_km = plan.scenario.vehicle.min_turn_radius_km
     names: dict[int, str] = {0: route[0].name}
     for leg, samples in enumerate(plan.leg_tracks()):
-        for k, i in enumerate(decimate_leg(samples, options.tolerance_m)):
+        kept = densify_turns(
+            samples, decimate_leg(samples, options.tolerance_m), radius_km, options.l1_period_s
+        )
+        for k, i in enumerate(kept):
             if chosen and k == 0:
                 continue  # a leg starts where the previous one ended
             chosen.append(
@@ -229,7 +280,6 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
             names[len(chosen) - 1] = route[leg + 1].name
     points = np.array([(n, e) for n, e, _ in chosen])
     turns = _turn_angles(points)
-    radius_km = plan.scenario.vehicle.min_turn_radius_km
     waypoints: list[Waypoint] = []
     for i, (n, e, t) in enumerate(chosen):
         speed = None

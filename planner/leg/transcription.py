@@ -205,7 +205,7 @@ _AHEAD: set[LegShape] = set()
 
 
 def compile_ahead(shapes: list[LegShape]) -> threading.Thread | None:
-    """Compile the libraries of ``shapes`` in a daemon thread, those not yet cached.
+    """Compile the libraries of ``shapes`` in a daemon thread, those not yet cached, and build them.
 
     What a live mission does at its start for one radar more than its plan has: a pop-up
     radar's first re-plan then finds its shapes compiled (on a cold cache, the first one
@@ -222,6 +222,10 @@ def compile_ahead(shapes: list[LegShape]) -> threading.Thread | None:
     def run() -> None:
         for shape, status in zip(todo, compile_shapes(todo, settings), strict=True):
             log.info("%s: %s ahead of use", shape.identifier, status)
+        # And built: a transcription takes 0.25-0.32 s to build from its cached library (a
+        # four-radar shape, measured), which the first re-plan needing it would wait for.
+        for shape in todo:
+            transcription_for(shape)
 
     thread = threading.Thread(target=run, name="compile-ahead", daemon=True)
     thread.start()

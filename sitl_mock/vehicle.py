@@ -34,6 +34,7 @@ from service.mavlink.dialect import mavlink
 from service.mavlink.envelope import ENVELOPE_PARAMETERS
 from service.mavlink.items import MissionItem
 from service.mavlink.link import Heartbeat, LinkTimeoutError, MavlinkLink
+from service.mavlink.tracking import L1_DAMPING, L1_PERIOD_S
 from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
 from sitl_mock.mission_server import (
     ARDUPLANE_AUTO,
@@ -99,8 +100,8 @@ class VehicleConfig:
     climb_rate_m_s: float = 5.0
     wind_north_m_s: float = 0.0
     wind_east_m_s: float = 0.0
-    l1_period_s: float = 17.0
-    l1_damping: float = 0.75
+    l1_period_s: float = L1_PERIOD_S
+    l1_damping: float = L1_DAMPING
     home_heading_deg: float = 0.0
     loiter_radius_m: float = 80.0
     item_timeout_s: float | None = None

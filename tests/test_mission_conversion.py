@@ -333,3 +333,16 @@ def test_kml_export_parses_as_kml_22(fig7_plan: MissionPlan) -> None:
     n, e, _ = geodetic_to_local(origin, ring[:, 1], ring[:, 0])
     np.testing.assert_allclose(np.hypot(n, e), 40.0, atol=0.01)
     assert shapely.is_ccw(shapely.LinearRing(ring[:, :2]))
+
+
+def test_conversion_options_name_the_field_the_value_and_what_was_expected() -> None:
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"profile": "inav"}, "profile: got 'inav', expected one of ['ardupilot', 'px4']"),
+        ({"tolerance_m": 0.0}, "tolerance_m: got 0.0, expected a positive distance"),
+        ({"l1_period_s": -17.0}, "l1_period_s: got -17.0, expected a positive period"),
+        ({"speed_change_threshold_m_s": 0.0}, "speed_change_threshold_m_s: got 0.0"),
+    ]
+    for fields, message in cases:
+        with pytest.raises(ValueError) as raised:
+            ConversionOptions(**fields)
+        assert message in str(raised.value), (fields, str(raised.value))

@@ -97,6 +97,8 @@ class ConversionOptions:
             raise ValueError(f"profile: got {self.profile!r}, expected one of {list(PROFILES)}")
         if not self.tolerance_m > 0:
             raise ValueError(f"tolerance_m: got {self.tolerance_m!r}, expected a positive distance")
+        if not self.l1_period_s > 0:
+            raise ValueError(f"l1_period_s: got {self.l1_period_s!r}, expected a positive period")
         if self.speed_change_threshold_m_s is not None and not self.speed_change_threshold_m_s > 0:
             raise ValueError(
                 f"speed_change_threshold_m_s: got {self.speed_change_threshold_m_s!r}, "
@@ -205,8 +207,8 @@ def densify_turns(
 
     An autopilot turns onto the next segment over about its L1 distance (4 v at ArduPlane's
     defaults), so a vertex whose chords are long beside that is flown as a turn much tighter
-    than the arc it stands for: a 5 km-radius arc cut into 23 degree corners (the 100 m
-    tolerance's chords) was flown at 0.54 of the radius, bank-limited. A vertex may therefore
+    than the arc it stands for: fig9's 5 km-radius turns, cut by the 100 m tolerance alone into
+    15-23 degree corners, were flown at 0.54 of the radius, bank-limited. A vertex may therefore
     turn by at most :data:`TURN_CHORD_L1_FRACTION` L1 / R at the planned speed there; the
     segments beside a vertex over that are halved (by sample index) until none is. Measured on
     the mock's L1 law over a 5 km arc: at that bound the flown turn is 0.85-0.87 of the radius

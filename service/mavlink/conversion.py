@@ -215,19 +215,19 @@ def densify_turns(
     at 150-250 m/s; tracking an arc's entry costs L1 guidance about that much whatever the
     spacing.
     """
-    speed_m_s = samples.speed_km_s * 1000.0
+    # The most a vertex at each sample may turn (rad), at the planned speed there (the L1
+    # distance is linear in speed, so it is worked out once for every sample).
+    limit_rad = (
+        TURN_CHORD_L1_FRACTION
+        * l1_distance_m(1.0, l1_period_s)
+        * (samples.speed_km_s * 1000.0)
+        / (1000.0 * turn_radius_km)
+    )
     xy = np.column_stack([samples.north_km, samples.east_km])
     kept = list(indices)
     while True:
         turns = np.abs(_turn_angles(xy[kept]))
-        limit = np.array(
-            [
-                TURN_CHORD_L1_FRACTION
-                * l1_distance_m(float(speed_m_s[i]), l1_period_s)
-                / (1000.0 * turn_radius_km)
-                for i in kept
-            ]
-        )
+        limit = limit_rad[kept]
         over = np.flatnonzero(turns > limit)
         splits = {
             (kept[j - 1] + kept[j]) // 2

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from planner.arrays import FloatArray
-from planner.leg.problem import LegProblem, LegShape
-from planner.leg.starts import StartStrategy, relevant_radars
-from planner.leg.transcription import transcription_for
+from planner.leg.judging import LegReferences
+from planner.leg.planning import Candidate, _choose_within_limits, _LegStarts, _same_solve
+from planner.leg.refinement import BREACH_SPREAD_S, CHECK_SPACING_S, breach_tau
+from planner.leg.starts import relevant_radars
 from planner.limits import limit_breaches, limit_margins
 from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.scenario import Radar, RoutePoint, Scenario, SolverOptions, Vehicle
@@ -155,23 +156,26 @@ def test_a_reversal_keeps_its_limits_on_the_flown_samples(reversal_plan: Mission
     _assert_within_limits(reversal_plan)
 
 
+def _reversal_leg(radars: str, index: int) -> _LegStarts:
+    """The starts of one leg of the reversal (the second from the first's planned end)."""
+    scenario = reversal_scenario(REVERSAL_RADARS[radars])
+    previous = plan_mission(scenario).legs[0] if index else None
+    boundary = leg_boundary(scenario, index, previous)
+    return _LegStarts(
+        scenario, boundary, 0.0, relevant_radars(scenario, boundary),
+        LegReferences.of(scenario, boundary, 0.0),
+    )  # fmt: skip
+
+
 def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> None:
     """The one-radar reversal's second leg (W -> C) from its bow at -76 km: 3 % too tight.
 
     Repaired (points added where the 0.5 s check found the breach, re-solved from the solution)
     it keeps 98 % of the minimum radius on the 1 s samples, at no more than 1 % more cost.
     """
-    scenario = reversal_scenario(REVERSAL_RADARS["one radar"])
-    first = plan_mission(scenario).legs[0]
-    boundary = leg_boundary(scenario, 1, first)
-    indices = relevant_radars(scenario, boundary)
-    radars = [scenario.radars[k] for k in indices]
-    transcription = transcription_for(
-        LegShape.of(len(radars), scenario.solver, scenario.guidance, scenario.objective)
-    )
-    problem = LegProblem(boundary, scenario.vehicle, radars, scenario.objective, scenario.solver)
-    strategy = StartStrategy(scenario, problem, transcription, None)
-    radius_km = scenario.vehicle.min_turn_radius_km
+    starts = _reversal_leg("one radar", 1)
+    strategy, transcription = starts.strategy, starts.transcription
+    radius_km = starts.scenario.vehicle.min_turn_radius_km
 
     unrepaired = strategy.solve(-76.0)
     before = _circumradius_km(transcription.trajectory(unrepaired, 0.0).sample()).min()
@@ -182,3 +186,57 @@ def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> Non
     assert after >= 0.98 * radius_km, after
     assert repaired.cost <= unrepaired.cost * 1.01
     assert repaired.iterations > unrepaired.iterations  # the rounds are counted
+
+
+def test_the_repair_bounds_each_breach_on_both_sides_of_its_peak() -> None:
+    """A point at the peak alone lets the re-solve slide the excess to between it and the next.
+
+    The two-radar reversal's first leg (A -> W) from its bow at -40 km breaks the turn limit
+    once, 1.5 s before W: the repair's points are its peak and :data:`BREACH_SPREAD_S` either
+    side of it, inside the leg (the one after W falls on W).
+    """
+    starts = _reversal_leg("two radars", 0)
+    transcription, problem = starts.transcription, starts.strategy.problem
+    solution = starts.strategy.solve(-40.0)
+    final_s = solution.final_time_s
+    # The peak, found independently: the tightest circumradius of positions 0.5 s apart.
+    samples = transcription.trajectory(solution, 0.0).sample(CHECK_SPACING_S)
+    radius = _circumradius_km(samples)
+    assert radius.min() < 0.99 * starts.scenario.vehicle.min_turn_radius_km, radius.min()
+    peak_s = float(samples.t_s[1 + int(np.argmin(radius))])
+    tau = breach_tau(transcription, solution, problem, most=24)
+    assert np.all((tau > 0.0) & (tau <= 1.0))
+    expected_s = sorted({min(peak_s + d, final_s) for d in BREACH_SPREAD_S})
+    assert len(expected_s) == len(BREACH_SPREAD_S) == tau.size, tau * final_s
+    np.testing.assert_allclose(tau * final_s, expected_s, atol=2 * CHECK_SPACING_S)
+    assert tau.min() * final_s < peak_s - 1.0 and tau.max() * final_s > peak_s + 1.0
+    # With room for fewer points than a whole set, the peak comes first.
+    [only] = breach_tau(transcription, solution, problem, most=1) * final_s
+    assert only == pytest.approx(peak_s, abs=2 * CHECK_SPACING_S)
+
+
+def test_one_optimum_reached_from_two_starts_is_repaired_once() -> None:
+    """A re-plan's warm start and the bow on its side often converge to the same solve.
+
+    The two-radar reversal's first leg from its -40 km bow, solved twice: the optimum is
+    repaired once (its straight start's optimum is another).
+    """
+    scenario = reversal_scenario(REVERSAL_RADARS["two radars"])
+    boundary = leg_boundary(scenario, 0, None)
+    indices = relevant_radars(scenario, boundary)
+    starts = _LegStarts(scenario, boundary, 0.0, indices, LegReferences.of(scenario, boundary, 0.0))
+    twice = [starts.candidate(-40.0, starts.strategy.solve(-40.0)) for _ in range(2)]
+    other = starts.candidate(0.0, starts.strategy.solve(0.0))
+    assert not _same_solve(twice[0], other)
+    assert _same_solve(*twice)
+    repaired: list[Candidate] = []
+
+    def repair(candidate: Candidate) -> Candidate:
+        repaired.append(candidate)
+        return starts.repair(candidate)
+
+    chosen, by_id = _choose_within_limits(twice, repair)
+    assert len(repaired) == 1 and list(by_id) == [id(repaired[0])]
+    assert chosen is by_id[id(repaired[0])] and chosen.within_limits
+    # The repair raised the cost above the unrepaired twin's: without the check, it is next.
+    assert chosen.flight.cost > max(c.flight.cost for c in twice)

@@ -255,14 +255,14 @@ def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
 def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_alone(
     fig9_document: PlanDocument,
 ) -> None:
-    """R4 12 km left of the track at 1200 s: W2 lies 38.2 km from it, inside its 40 km zone.
+    """R4 12 km left of the track at 1172 s: W2 lies 38.5 km from it, inside its 40 km zone.
 
     T1 -> W2 passes 12 km from R4 and needs the bows around it; W2 -> T2 is in the zone only
     near W2, as any start of it is, so it is re-solved from its old track alone (all four
     starts took 1.34-2.26 s for the re-plan, the warm start alone 1.0-1.25 s; the bows' best
     was at most 0.3 % cheaper, measured on the three such bench cases).
     """
-    north, east = point_beside(fig9_document, 1200.0, -12.0)
+    north, east = point_beside(fig9_document, 1172.0, -12.0)
     radar = {"name": "R4", "north_km": north, "east_km": east}
     w2 = next(p for p in fig9_document.scenario.route if p.name == "W2")
     assert 38.0 < math.dist((north, east), (w2.north_km, w2.east_km)) < 40.0
@@ -274,4 +274,4 @@ def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_al
     assert result.old_remainder is not None
     before = result.old_remainder.radars[-1].expected_detections
     after = result.remainder.radars[-1].expected_detections
-    assert after <= 0.15 * before, (after, before)  # measured 14.3 against 137.4
+    assert after <= 0.15 * before, (after, before)  # measured 14.9 against 138.4

@@ -8,6 +8,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property, partial
 
+import numpy as np
+
 from planner.detour import DetourReport, detour_report, straightened_samples, zone_free_flight
 from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
@@ -34,6 +36,12 @@ STRAIGHTENED_INTERVALS_FACTOR = 2
 #: 0.5 km wide, and from a start on the edge IPOPT stopped at a longer track (fig7: 1249.2
 #: against 1240.3 at 2 km; 4 km took 39 iterations against 25).
 ZONE_FREE_CLEARANCE_KM = 2.0
+
+#: Two converged starts whose spline control points lie within this (km) and final times
+#: within :data:`SAME_SOLVE_S` of each other are one optimum reached twice (a re-plan's warm
+#: start and the bow on its side often are): only the first is repaired.
+SAME_SOLVE_KM = 0.05
+SAME_SOLVE_S = 0.5
 
 #: Called after each start of a leg with (starts done, starts of the leg).
 StartsDone = Callable[[int, int], None]
@@ -176,15 +184,30 @@ def _choose_within_limits(
     """
     repaired: dict[int, Candidate] = {}
     best: Candidate | None = None
+    tried: list[Candidate] = []
     for candidate in sorted(converged, key=lambda c: c.flight.cost):
         if best is not None and best.within_limits and best.flight.cost <= candidate.flight.cost:
             break
+        if any(_same_solve(candidate, other) for other in tried):
+            continue  # its repair would be the other's, solved again (seen: 0.75 s of 2 s)
+        tried.append(candidate)
         fixed = repair(candidate)
         repaired[id(candidate)] = fixed
         if best is None or fixed.preference > best.preference:
             best = fixed
     assert best is not None  # converged is not empty
     return best, repaired
+
+
+def _same_solve(a: Candidate, b: Candidate) -> bool:
+    """Whether two starts converged to the same solve (control points within SAME_SOLVE_KM)."""
+    sa, sb = a.solution, b.solution
+    return (
+        sa.coefficients_north.shape == sb.coefficients_north.shape
+        and abs(sa.final_time_s - sb.final_time_s) <= SAME_SOLVE_S
+        and float(np.max(np.abs(sa.coefficients_north - sb.coefficients_north))) <= SAME_SOLVE_KM
+        and float(np.max(np.abs(sa.coefficients_east - sb.coefficients_east))) <= SAME_SOLVE_KM
+    )
 
 
 def _initial_direction(boundary: LegBoundary) -> tuple[float, float] | None:

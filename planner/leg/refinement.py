@@ -28,20 +28,37 @@ from planner.limits import limit_breaches
 #: Spacing (s) of the check: half the evaluator's 1 s, so a peak between 1 s samples is seen.
 CHECK_SPACING_S = 0.5
 
+#: Where limit points go around each breach (s from its peak). A point at the peak alone lets
+#: the re-solve slide the excess to between it and the next point: a fig9 re-plan's approach
+#: turn to W2 (points 14 s apart) was 20 % over, 2.3 % after the 3 rounds, and took 7 to come
+#: within 1 %; with points 2 s either side as well, 3 rounds left 0.3 %.
+BREACH_SPREAD_S = (0.0, -2.0, 2.0)
+
 
 def breach_tau(
     transcription: LegTranscription, solution: LegSolution, problem: LegProblem, most: int
 ) -> FloatArray:
-    """Return tau of the worst (at most ``most``) breaches of the solved leg's limits."""
+    """Return tau of limit points around the worst breaches of the solved leg's limits.
+
+    Each breach gets :data:`BREACH_SPREAD_S` points (at most ``most`` in all: peaks first).
+    """
     if most <= 0:
         return np.zeros(0)
     final_time = solution.final_time_s
     steps = max(2, math.ceil(final_time / CHECK_SPACING_S) + 1)
     tau = np.linspace(0.0, 1.0, steps)
     state = transcription.trajectory(solution, 0.0).eval(tau * final_time)
-    found = limit_breaches(state.speed_km_s, state.curvature_per_km, problem.vehicle, most)
+    breaches = max(1, most // len(BREACH_SPREAD_S))
+    found = limit_breaches(state.speed_km_s, state.curvature_per_km, problem.vehicle, breaches)
     # The first point is fixed by the previous leg (position, heading, speed): not repairable.
-    out: FloatArray = tau[found[found > 0]] if found.size else np.zeros(0)
+    peaks = tau[found[found > 0]] if found.size else np.zeros(0)
+    points = [
+        float(min(peak + spread_s / final_time, 1.0))
+        for spread_s in BREACH_SPREAD_S
+        for peak in peaks
+        if peak + spread_s / final_time > 0.0
+    ]
+    out: FloatArray = np.array(sorted(set(points[:most])))
     return out
 
 

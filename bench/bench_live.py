@@ -11,7 +11,9 @@ under the threats with R4, from the handover to ``END_S``.
 
 Prints one row per run and the summary: update -> verified (p50, p95), the steps' medians,
 exposure to R4 with and without re-planning, the flown limits around the splice and the largest
-distance from the plan in force; draws docs/figures/live_fig9.png of the first run.
+distance from the plan in force; draws docs/figures/live_fig9.png of the first run. Where a
+handover falls inside R4's zone some exposure cannot be avoided: the "exit floor" column is what
+the fastest way out of the zone from the flown handover state saves (:func:`exit_floor`).
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ from planner.leg.transcription import compile_shapes, popup_shapes
 from planner.limits import limit_margins
 from planner.mission import plan_mission
 from planner.plots import draw_scenario
-from planner.scenario import Radar, load_scenario
+from planner.scenario import Radar, Scenario, load_scenario
+from planner.track import TrackSamples, turn_then_straight
 from service.live.fly import FlightReport, UpdateSchedule, fly
 from service.live.mission import HandoverLead
 from service.mavlink.upload import UploadRequest
@@ -56,6 +59,32 @@ def _port() -> int:
         sock.bind(("127.0.0.1", 0))
         port: int = sock.getsockname()[1]
         return port
+
+
+def exit_floor(state: TrackSamples, radar: Radar, scenario: Scenario, t_s: float) -> float:
+    """Return the least exposure to ``radar`` of leaving its zone the fastest way from ``state``.
+
+    From the first sample of ``state`` (the flown position and velocity at the handover): a
+    minimum-radius turn, then straight at top speed, to each of 180 points just outside the zone
+    (the mission after it ignored). Zero where the vehicle is still outside the zone and can turn
+    away; where the handover falls inside it, no re-plan can do better than about this.
+    """
+    vehicle = scenario.vehicle
+    start = (float(state.north_km[0]), float(state.east_km[0]))
+    heading = math.atan2(float(state.velocity_east_km_s[0]), float(state.velocity_north_km_s[0]))
+    edge_km = radar.engagement_radius_km + 0.5
+    only = scenario.model_copy(update={"radars": [radar]})
+    return min(
+        score_track(
+            turn_then_straight(
+                start, heading,
+                (radar.north_km + edge_km * math.cos(a), radar.east_km + edge_km * math.sin(a)),
+                vehicle.min_turn_radius_km, vehicle.speed_max_km_s, t_s,
+            ),
+            only,
+        ).expected_detections
+        for a in np.linspace(0.0, 2 * math.pi, 180, endpoint=False)
+    )  # fmt: skip
 
 
 def flight(plan: PlanDocument, schedule: UpdateSchedule, time_scale: float) -> FlightReport:
@@ -85,7 +114,7 @@ def main() -> None:
     rows = []
     print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
           f"{'R4 flown':>8} {'R4 kept':>8} {'less':>6} {'vmax':>6} {'vmin':>6} {'R min':>6} "
-          f"{'R min kept':>10} {'jump m':>7}")  # fmt: skip
+          f"{'R min kept':>10} {'jump m':>7} {'exit floor':>10}")  # fmt: skip
     for at_s, beside_s, side_km in RUNS[: args.runs]:
         north, east = point_beside(plan, beside_s, side_km)
         update = {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}
@@ -112,15 +141,18 @@ def main() -> None:
         near = report.track.between(handover - 120.0, handover + 300.0)
         jump_m = float(np.max(distance_from_plan_in_force_m(near, plan, report.plan, handover)))
         less = 1.0 - flown.expected_detections / kept.expected_detections
+        radar = with_r4.radars[-1]
+        floor = exit_floor(report.track.between(handover), radar, with_r4, handover)
+        floor_less = 1.0 - floor / kept.expected_detections
         rows.append(
             (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m,
-             unspliced)
+             unspliced, floor_less)
         )  # fmt: skip
         print(f"{at_s:6.0f} {beside_s:6.0f}{side_km:+4.0f} {record.outcome:>8} {handover:10.0f} "
               f"{record.total_s:10.2f} {flown.expected_detections:8.1f} "
               f"{kept.expected_detections:8.1f} {100 * less:5.0f}% {margins.speed_max_ratio:6.3f} "
               f"{margins.speed_min_ratio:6.3f} {margins.turn_radius_ratio:6.3f} "
-              f"{unspliced.turn_radius_ratio:10.3f} {jump_m:7.0f}",
+              f"{unspliced.turn_radius_ratio:10.3f} {jump_m:7.0f} {100 * floor_less:9.0f}%",
               flush=True)  # fmt: skip
         if record.outcome != "spliced":  # why, and where the time went
             print(f"       {record.line()}", flush=True)
@@ -133,12 +165,19 @@ def main() -> None:
     for step in ("predict", "solve", "convert", "upload", "verify", "handover"):
         values = [r[0].timings_s.get(step, 0.0) for r in rows if r[0].outcome == "spliced"]
         print(f"  {step:9s} median {statistics.median(values):.3f} s, max {max(values):.3f} s")
-    less = [r[3] for r in rows]
+    savings = [r[3] for r in rows]
     print(
-        f"R4 exposure with re-planning vs without: median {100 * statistics.median(less):.0f} % "
-        f"less, worst {100 * min(less):.0f} % less (flown, on the tables, from the handover to "
-        f"{END_S:.0f} s)"
+        f"R4 exposure with re-planning vs without: median {100 * statistics.median(savings):.0f} "
+        f"% less, worst {100 * min(savings):.0f} % less (flown, on the tables, from the handover "
+        f"to {END_S:.0f} s)"
     )
+    inside = [(r[3], r[7]) for r in rows if r[7] < 0.999]
+    if inside:
+        print(
+            f"  {len(inside)} handover(s) inside R4's zone: there the fastest exit alone (the "
+            f"'exit floor') saves {', '.join(f'{100 * f:.0f}' for _, f in inside)} % and the "
+            f"re-plan {', '.join(f'{100 * x:.0f}' for x, _ in inside)} %"
+        )
     print(f"around the splice: speed up to {max(r[4].speed_max_ratio for r in rows):.3f} of max, "
           f"down to {min(r[4].speed_min_ratio for r in rows):.3f} of min, turn radius at least "
           f"{min(r[4].turn_radius_ratio for r in rows):.3f} of the minimum (without the re-plan, "

@@ -283,7 +283,8 @@ class _Remainder:
             )
             for j in range(h, self.n_legs)
         }
-        # Their extra starts bow around the new zones only (fig9's pop-up: 4 starts, not 6).
+        # Their extra starts bow around the new zones only, and the warm start stands in for the
+        # straight one (fig9's pop-up: 3 starts, not 6).
         self.arrived_indices = [k for k, r in enumerate(scenario.radars) if r.name in names]
         self.replanned: list[int] = []
         self.kept: list[int] = []

@@ -269,7 +269,8 @@ def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_al
     result = _replanned(fig9_document, {"add_radars": [radar]}, 940.0)
     assert result.accepted, result.reason
     assert result.replanned[:2] == [2, 3]
-    assert len(result.document.legs[2].attempts) == 4  # the warm start and 3 bows
+    # The warm start and the bow to either side (no straight start: the warm one stands in).
+    assert [a.start for a in result.document.legs[2].attempts] == ["previous", "bowed", "bowed"]
     assert [a.start for a in result.document.legs[3].attempts] == ["previous"]
     assert result.old_remainder is not None
     before = result.old_remainder.radars[-1].expected_detections

@@ -98,7 +98,8 @@ def plan_leg(
     only start; otherwise the usual starts follow and the best is kept. ``straighten`` False
     leaves out the straightened retry of a wasteful track (a re-plan with a deadline: its finer
     spline is a shape of its own, and compiling one took 20 s in the middle of a flight).
-    ``bows_around`` (indices of radars) bows the starts around those radars only.
+    ``bows_around`` (indices of radars) bows the starts around those radars only, and with
+    ``previous`` leaves out the straight start (the previous flight stands in for it).
 
     The NLP models the radars of :func:`relevant_radars`; every attempt is scored against all
     of them, and a leg whose chosen track came within :data:`OMITTED_RADAR_MARGIN_KM` of an
@@ -270,6 +271,11 @@ class _LegStarts:
         self.offsets = (
             lateral_offsets(scenario, boundary, bowed) if scenario.solver.multistart else [0.0]
         )
+        if bows_around is not None and previous is not None:
+            # Around a new zone the straight start ends where the warm start does, through the
+            # zone: in 30 fig9 pop-up re-plans it was never chosen, and without it the re-plans
+            # solved in 0.56 s median, 0.97 s p95 (0.74, 1.12 with it), at the same exposures.
+            self.offsets = [o for o in self.offsets if o != 0.0]
 
     @cached_property
     def zone_free(self) -> TrackSamples | None:

@@ -22,8 +22,9 @@ import shapely
 from planner.ends import flown_route
 from planner.evaluation import score_track
 from planner.geodesy import geodetic_to_local
+from planner.limits import limit_margins
 from planner.mission import MissionPlan
-from planner.scenario import Origin
+from planner.scenario import Origin, Vehicle
 from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.conversion import MissionConversion, convert_plan
@@ -238,6 +239,9 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     flown_track = TrackSamples(t, north, east, np.gradient(north, t), np.gradient(east, t))
     assert score_track(flown_track, scenario).time_in_zones_s == 0.0
     SITL_FLIGHT["legs_s"] = flown_legs
+    SITL_FLIGHT["turn_radius_ratio"] = [
+        _turn_radius_ratio(flown_track, start_s, end_s, scenario.vehicle)
+    ]
     print(
         f"SITL legs flown {flown_legs} planned {planned_legs}; "
         f"max deviation {deviation.max():.1f} m, mean {deviation.mean():.1f} m; "
@@ -245,7 +249,22 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     )
 
 
-#: The SITL flight's leg times, for the mock's flight to be held against.
+def _turn_radius_ratio(
+    track: TrackSamples, start_s: float, end_s: float, vehicle: Vehicle
+) -> float:
+    """Tightest flown turn / the minimum radius, on ``track`` at 1 s from ``start_s`` to ``end_s``.
+
+    Both flights are put on the same 1 s grid (the SITL's GLOBAL_POSITION_INT and the mock's
+    own samples come at other rates), 5 s in from either end.
+    """
+    grid = np.arange(start_s + 5.0, end_s - 5.0, 1.0)
+    north = np.interp(grid, track.t_s, track.north_km)
+    east = np.interp(grid, track.t_s, track.east_km)
+    one_second = TrackSamples(grid, north, east, np.gradient(north, grid), np.gradient(east, grid))
+    return limit_margins(one_second, vehicle).turn_radius_ratio
+
+
+#: The SITL flight's leg times and tightest turn, for the mock's flight to be held against.
 SITL_FLIGHT: dict[str, list[float]] = {}
 
 
@@ -268,9 +287,27 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
     reached = dict(zip(vehicle.state.reached, vehicle.state.reached_at_s, strict=True))
     route = [p.name for p in flown_route(sitl_plan.scenario)]
     mock_legs = _leg_times(outcome.conversion, reached, route)
-    print(f"mock legs {mock_legs} SITL legs {SITL_FLIGHT['legs_s']}")
     for mock, real in zip(mock_legs, SITL_FLIGHT["legs_s"], strict=True):
         assert abs(mock - real) <= 0.05 * real, (mock_legs, SITL_FLIGHT["legs_s"])
+    # Its turns: the tightest flown turn within 0.03 of ArduPlane's on the same mission (measured
+    # 0.862 against 0.869; a mock with AP_L1_Control's line-through-B aim and a 0.5 s roll lag
+    # flew 0.834, further from the real plane than this one).
+    track = vehicle.mission_track
+    north, east, _ = geodetic_to_local(
+        sitl_plan.scenario.origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
+    )
+    t = np.array([s.t_s for s in track])
+    seqs = outcome.conversion.route_point_items()
+    mock_turn = _turn_radius_ratio(
+        TrackSamples(t, north, east, np.gradient(north, t), np.gradient(east, t)),
+        reached[seqs[route[0]]], reached[seqs[route[-1]]], sitl_plan.scenario.vehicle,
+    )  # fmt: skip
+    [sitl_turn] = SITL_FLIGHT["turn_radius_ratio"]
+    print(
+        f"mock legs {mock_legs} SITL legs {SITL_FLIGHT['legs_s']}; tightest turn {mock_turn:.3f} "
+        f"of the minimum radius, SITL {sitl_turn:.3f}"
+    )
+    assert abs(mock_turn - sitl_turn) <= 0.03, (mock_turn, sitl_turn)
 
 
 def _circle_centre(samples: list[tuple[float, float, float, float]], origin: Origin) -> tuple[

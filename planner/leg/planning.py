@@ -274,7 +274,8 @@ class _LegStarts:
         if bows_around is not None and previous is not None:
             # Around a new zone the straight start ends where the warm start does, through the
             # zone: in 30 fig9 pop-up re-plans it was never chosen, and without it the re-plans
-            # solved in 0.56 s median, 0.97 s p95 (0.74, 1.12 with it), at the same exposures.
+            # solved in 0.56 s median, 0.97-1.01 s p95 in two runs (0.74, 1.12 with it), at the
+            # same exposures.
             self.offsets = [o for o in self.offsets if o != 0.0]
 
     @cached_property

@@ -30,7 +30,7 @@ CHECK_SPACING_S = 0.5
 
 #: Where limit points go around each breach (s from its peak). A point at the peak alone lets
 #: the re-solve slide the excess to between it and the next point: a fig9 re-plan's approach
-#: turn to W2 (points 14 s apart) was 20 % over, 2.3 % after the 3 rounds, and took 7 to come
+#: turn to W2 (points 14 s apart) was 20 % over, 2.3 % after the 3 rounds, and took 4-7 to come
 #: within 1 %; with points 2 s either side as well, 3 rounds left 0.3 %.
 BREACH_SPREAD_S = (0.0, -2.0, 2.0)
 

@@ -289,9 +289,10 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
     mock_legs = _leg_times(outcome.conversion, reached, route)
     for mock, real in zip(mock_legs, SITL_FLIGHT["legs_s"], strict=True):
         assert abs(mock - real) <= 0.05 * real, (mock_legs, SITL_FLIGHT["legs_s"])
-    # Its turns: the tightest flown turn within 0.03 of ArduPlane's on the same mission (measured
-    # 0.862 against 0.869; a mock with AP_L1_Control's line-through-B aim and a 0.5 s roll lag
-    # flew 0.834, further from the real plane than this one).
+    # Its turns: the tightest flown turn within 0.05 of ArduPlane's on the same mission. The
+    # mock flies 0.862 every time; four SITL flights 0.869, 0.869, 0.870 and 0.897 (CI). A mock
+    # with AP_L1_Control's line-through-B aim and a 0.5 s roll lag flew 0.834, further from the
+    # real plane than this one.
     track = vehicle.mission_track
     north, east, _ = geodetic_to_local(
         sitl_plan.scenario.origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
@@ -307,7 +308,7 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
         f"mock legs {mock_legs} SITL legs {SITL_FLIGHT['legs_s']}; tightest turn {mock_turn:.3f} "
         f"of the minimum radius, SITL {sitl_turn:.3f}"
     )
-    assert abs(mock_turn - sitl_turn) <= 0.03, (mock_turn, sitl_turn)
+    assert abs(mock_turn - sitl_turn) <= 0.05, (mock_turn, sitl_turn)
 
 
 def _circle_centre(samples: list[tuple[float, float, float, float]], origin: Origin) -> tuple[

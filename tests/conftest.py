@@ -18,14 +18,17 @@ import httpx
 import numpy as np
 import pytest
 
+from planner.geodesy import geodetic_to_local
 from planner.leg.transcription import compile_shapes, popup_shapes
 from planner.mission import MissionPlan, plan_mission
-from planner.scenario import load_scenario
+from planner.scenario import Origin, load_scenario
+from planner.track import TrackSamples
 
 # Before any test module imports pymavlink (mavwp, mavutil): MAVLink 2, as the service uses it.
 import service.mavlink.dialect  # noqa: F401  isort: skip
 
 if TYPE_CHECKING:
+    from sitl_mock.vehicle import MockVehicle
     from tests.postgres_server import PostgresServer
     from tests.ray_cluster import RayCluster
 
@@ -34,6 +37,19 @@ if TYPE_CHECKING:
 def rng() -> np.random.Generator:
     """Seeded generator: every random test input is reproducible."""
     return np.random.default_rng(20261213)
+
+
+def mock_flown_track(origin: Origin, vehicle: MockVehicle) -> TrackSamples:
+    """The mock's flight since the mission started, in the scenario's local frame (km)."""
+    track = vehicle.mission_track
+    north, east, _ = geodetic_to_local(
+        origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
+    )
+    return TrackSamples(
+        np.array([s.t_s for s in track]), north, east,
+        np.array([s.velocity_north_m_s for s in track]) / 1000.0,
+        np.array([s.velocity_east_m_s for s in track]) / 1000.0,
+    )  # fmt: skip
 
 
 def free_udp_port() -> int:

@@ -36,7 +36,7 @@ from service.mavlink.upload import UploadRequest, upload_plan
 from service.mavlink.vehicle import VehicleTarget, vehicle_state
 from service.mavlink.vehicle_state import VehicleState, VehicleStateWatcher
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import ArduPlaneSitl, free_udp_port
+from tests.conftest import ArduPlaneSitl, free_udp_port, mock_flown_track
 
 
 def _upload_and_read_back(connection: str, items: list[MissionItem]) -> list[MissionItem]:
@@ -238,10 +238,10 @@ def test_the_sitl_mission_takes_off_flies_as_planned_and_loiters_on_arduplane(
     # Not a second in any zone, from the take-off to the loiter (the reference evaluator).
     flown_track = TrackSamples(t, north, east, np.gradient(north, t), np.gradient(east, t))
     assert score_track(flown_track, scenario).time_in_zones_s == 0.0
-    SITL_FLIGHT["legs_s"] = flown_legs
-    SITL_FLIGHT["turn_radius_ratio"] = [
-        _turn_radius_ratio(flown_track, start_s, end_s, scenario.vehicle)
-    ]
+    SITL_FLIGHT.legs_s = flown_legs
+    SITL_FLIGHT.turn_radius_ratio = _turn_radius_ratio(
+        flown_track, start_s, end_s, scenario.vehicle
+    )
     print(
         f"SITL legs flown {flown_legs} planned {planned_legs}; "
         f"max deviation {deviation.max():.1f} m, mean {deviation.mean():.1f} m; "
@@ -264,12 +264,20 @@ def _turn_radius_ratio(
     return limit_margins(one_second, vehicle).turn_radius_ratio
 
 
+@dataclass
+class SitlFlight:
+    """What this session's SITL flight of the ``sitl`` mission measured (empty: not flown)."""
+
+    legs_s: list[float] = field(default_factory=list)
+    turn_radius_ratio: float | None = None
+
+
 #: The SITL flight's leg times and tightest turn, for the mock's flight to be held against.
-SITL_FLIGHT: dict[str, list[float]] = {}
+SITL_FLIGHT = SitlFlight()
 
 
 def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: MissionPlan) -> None:
-    if "legs_s" not in SITL_FLIGHT:
+    if not SITL_FLIGHT.legs_s:
         pytest.skip("needs the ArduPlane SITL flight of this session (the test above)")
     port = free_udp_port()
     with MockVehicle(f"udpin:127.0.0.1:{port}", SITL_LIKE) as vehicle:
@@ -287,25 +295,21 @@ def test_the_mock_flies_the_sitl_mission_in_arduplanes_leg_times(sitl_plan: Miss
     reached = dict(zip(vehicle.state.reached, vehicle.state.reached_at_s, strict=True))
     route = [p.name for p in flown_route(sitl_plan.scenario)]
     mock_legs = _leg_times(outcome.conversion, reached, route)
-    for mock, real in zip(mock_legs, SITL_FLIGHT["legs_s"], strict=True):
-        assert abs(mock - real) <= 0.05 * real, (mock_legs, SITL_FLIGHT["legs_s"])
+    for mock, real in zip(mock_legs, SITL_FLIGHT.legs_s, strict=True):
+        assert abs(mock - real) <= 0.05 * real, (mock_legs, SITL_FLIGHT.legs_s)
     # Its turns: the tightest flown turn within 0.05 of ArduPlane's on the same mission. The
-    # mock flies 0.862 every time; four SITL flights 0.869, 0.869, 0.870 and 0.897 (CI). A mock
+    # mock flies 0.862 every time; five SITL flights 0.865-0.870 here and 0.897 in CI. A mock
     # with AP_L1_Control's line-through-B aim and a 0.5 s roll lag flew 0.834, further from the
     # real plane than this one.
-    track = vehicle.mission_track
-    north, east, _ = geodetic_to_local(
-        sitl_plan.scenario.origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
-    )
-    t = np.array([s.t_s for s in track])
     seqs = outcome.conversion.route_point_items()
     mock_turn = _turn_radius_ratio(
-        TrackSamples(t, north, east, np.gradient(north, t), np.gradient(east, t)),
+        mock_flown_track(sitl_plan.scenario.origin, vehicle),
         reached[seqs[route[0]]], reached[seqs[route[-1]]], sitl_plan.scenario.vehicle,
     )  # fmt: skip
-    [sitl_turn] = SITL_FLIGHT["turn_radius_ratio"]
+    sitl_turn = SITL_FLIGHT.turn_radius_ratio
+    assert sitl_turn is not None
     print(
-        f"mock legs {mock_legs} SITL legs {SITL_FLIGHT['legs_s']}; tightest turn {mock_turn:.3f} "
+        f"mock legs {mock_legs} SITL legs {SITL_FLIGHT.legs_s}; tightest turn {mock_turn:.3f} "
         f"of the minimum radius, SITL {sitl_turn:.3f}"
     )
     assert abs(mock_turn - sitl_turn) <= 0.05, (mock_turn, sitl_turn)
@@ -336,7 +340,7 @@ def test_arduplane_flies_the_item_it_flies_through_an_upload_until_it_is_set_cur
     positions are recorded through the watcher, which hears every message on the link, while the
     mission protocol runs on it.
     """
-    if "legs_s" not in SITL_FLIGHT:
+    if not SITL_FLIGHT.legs_s:
         pytest.skip("needs the ArduPlane SITL flight of this session (the test above)")
     origin = sitl_plan.scenario.origin
     heard: list[tuple[float, float, float, float]] = []

@@ -21,27 +21,14 @@ from planner.geodesy import geodetic_to_local
 from planner.limits import limit_margins
 from planner.mission import MissionPlan
 from planner.scenario import Origin
-from planner.track import TrackSamples
 from service.cli import main
 from service.mavlink.envelope import EnvelopeError
 from service.mavlink.upload import ProfileMismatchError, UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
-from tests.conftest import free_udp_port
+from tests.conftest import free_udp_port, mock_flown_track
 
 TOLERANCE_M = 100.0
 README_MAX_DEVIATION_M = 99.0
-
-
-def _flown_samples(plan: MissionPlan, vehicle: MockVehicle) -> TrackSamples:
-    track = vehicle.mission_track
-    n, e, _ = geodetic_to_local(
-        plan.scenario.origin, [s.lat_deg for s in track], [s.lon_deg for s in track]
-    )
-    return TrackSamples(
-        np.array([s.t_s for s in track]), n, e,
-        np.array([s.velocity_north_m_s for s in track]) / 1000.0,
-        np.array([s.velocity_east_m_s for s in track]) / 1000.0,
-    )  # fmt: skip
 
 
 def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) -> None:
@@ -58,7 +45,7 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
     last = len(vehicle.mission) - 1
     assert vehicle.reached[-1] == last - 1 and vehicle.current == last
     assert vehicle.state.loitering and not vehicle.complete
-    flown = _flown_samples(fig9_plan, vehicle)
+    flown = mock_flown_track(fig9_plan.scenario.origin, vehicle)
     planned = fig9_plan.samples
     line = shapely.LineString(np.column_stack([planned.north_km, planned.east_km]) * 1000.0)
     deviation = shapely.distance(line, shapely.points(flown.north_km * 1000, flown.east_km * 1000))

@@ -146,7 +146,7 @@ def main() -> None:
         floor_less = 1.0 - floor / kept.expected_detections
         rows.append(
             (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m,
-             unspliced, floor_less)
+             unspliced, floor_less, report.rehearsal.total_s if report.rehearsal else None)
         )  # fmt: skip
         print(f"{at_s:6.0f} {beside_s:6.0f}{side_km:+4.0f} {record.outcome:>8} {handover:10.0f} "
               f"{record.total_s:10.2f} {flown.expected_detections:8.1f} "
@@ -165,6 +165,12 @@ def main() -> None:
     for step in ("predict", "solve", "convert", "upload", "verify", "handover"):
         values = [r[0].timings_s.get(step, 0.0) for r in rows if r[0].outcome == "spliced"]
         print(f"  {step:9s} median {statistics.median(values):.3f} s, max {max(values):.3f} s")
+    rehearsed = [r[8] for r in rows if r[8] is not None]
+    if rehearsed:
+        print(
+            f"  rehearsal at the start (the first lead where longer than the 3 s guess): "
+            f"median {statistics.median(rehearsed):.2f} s, max {max(rehearsed):.2f} s"
+        )
     savings = [r[3] for r in rows]
     print(
         f"R4 exposure with re-planning vs without: median {100 * statistics.median(savings):.0f} "

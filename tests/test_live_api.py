@@ -135,7 +135,8 @@ def test_a_live_mission_replans_a_popup_and_survives_a_service_restart(
                     if kind == "replan":
                         replan = data
                         break
-            assert {"state", "update", "status"} <= set(kinds), kinds
+            # (The stream starts with what was kept: the rehearsal at the start is among it.)
+            assert {"state", "update", "status", "rehearsal"} <= set(kinds), kinds
             assert replan["update_id"] == update_id and replan["outcome"] == "spliced", replan
 
             body = _wait(client, path, lambda b: b["updates"][0]["record"], 30, "the record")

@@ -60,6 +60,19 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     report = _fly_on_the_mock(plan, schedule, until_s=1350.0)
     [record] = report.records
     assert record.outcome == "spliced", record.line()
+    # Before it, the rehearsal timed every step of a pop-up's re-plan (a radar of its own
+    # beside the plan, solved and converted, the mission read back) and sent nothing: the
+    # vehicle flew the plan it took off with until the handover (within 200 m of its path).
+    rehearsal = report.rehearsal
+    assert rehearsal is not None and rehearsal.plan_time_s is not None
+    assert set(rehearsal.timings_s) == {"predict", "solve", "convert", "upload", "verify"}, (
+        rehearsal.line()
+    )
+    assert rehearsal.plan_time_s < POPUP_AT_S and "nothing uploaded" in rehearsal.reason
+    assert report.track is not None and record.handover_time_s is not None
+    before = report.track.between(0.0, record.handover_time_s)
+    off_m = distance_from_plan_in_force_m(before, plan, plan, record.handover_time_s)
+    assert off_m.max() < 200.0, off_m.max()
     assert record.handover_time_s is not None and record.plan_time_s is not None
     assert POPUP_AT_S <= record.plan_time_s < POPUP_AT_S + 20.0
     assert 843.0 < record.handover_time_s < 1050.0, record.handover_time_s  # after T1
@@ -87,6 +100,18 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
         f"without the re-plan; at most {away_m.max():.0f} m from the plan in force (at "
         f"{around.t_s[int(np.argmax(away_m))]:.0f} s)"
     )
+
+
+def test_the_first_lead_is_the_guess_or_the_rehearsal_whichever_is_longer() -> None:
+    """Until a re-plan is measured: a rehearsal longer than the guess lengthens the lead, a
+    shorter one does not shorten it (one sample); measured re-plans, late ones too, then rule."""
+    pace = 40.0
+    assert HandoverLead().mission_s(pace) == pytest.approx(1.5 * 3.0 * pace)
+    assert HandoverLead(rehearsed_s=5.0).mission_s(pace) == pytest.approx(1.5 * 5.0 * pace)
+    assert HandoverLead(rehearsed_s=1.0).mission_s(pace) == pytest.approx(1.5 * 3.0 * pace)
+    lead = HandoverLead(rehearsed_s=5.0, measured_s=[1.0, 2.0])
+    assert lead.mission_s(pace) == pytest.approx(1.5 * 2.0 * pace)
+    assert HandoverLead(rehearsed_s=5.0).mission_s(1.0) == 30.0  # the floor
 
 
 def test_a_radar_removed_and_a_waypoint_moved_ahead_are_flown(fig9_plan: MissionPlan) -> None:

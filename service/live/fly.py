@@ -74,11 +74,14 @@ class FlightReport:
     track: TrackSamples | None = None
     #: The mission in force at the end: what the vehicle holds (as uploaded).
     items: list[MissionItem] = field(default_factory=list)
+    #: The rehearsal that measured the first handover lead (:meth:`LiveMission.rehearse`).
+    rehearsal: ReplanRecord | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """JSON-able summary: every re-plan, the flown track's score."""
+        """JSON-able summary: every re-plan, the rehearsal, the flown track's score."""
         return {
             "replans": [r.to_json() for r in self.records],
+            "rehearsal": None if self.rehearsal is None else self.rehearsal.to_json(),
             "flown": None if self.flown is None else self.flown.to_json(),
         }
 
@@ -112,6 +115,7 @@ def fly(
                 on_state(state, now)
             if now is None:
                 continue
+            live.rehearse_when_ready()
             while pending and now >= pending[0].at_s:
                 timed = pending.pop(0)
                 live.apply(timed.update, timed.id or f"{len(live.records) + 1}")
@@ -121,6 +125,7 @@ def fly(
             ):
                 break
         report.plan, report.items = live.plan, list(live.in_force.items)
+        report.rehearsal = live.rehearsal
         report.track = live.flown_track()
         report.flown = score_track(report.track, live.plan.scenario)
     return report

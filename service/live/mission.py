@@ -7,9 +7,10 @@ update into a new mission on the vehicle or leaves it the old one:
 
 1. **predict**: the vehicle's plan time from its position (:mod:`service.live.progress`); the
    handover that far ahead that re-planning and uploading fit before it
-   (:class:`HandoverLead`: the slowest of the last re-plans, at the vehicle's measured pace, with
-   a floor); the state there from the plan in force, moved onto the waypoint line the vehicle
-   flies (where it is when its plan time reads the handover's);
+   (:class:`HandoverLead`: the slowest of the last re-plans, or of a rehearsal at the start
+   (:meth:`LiveMission.rehearse`), at the vehicle's measured pace, with a floor); the state
+   there from the plan in force, moved onto the waypoint line the vehicle flies (where it is
+   when its plan time reads the handover's);
 2. **solve**: :func:`planner.replanning.replan` on the changed scenario;
 3. **convert**: the remainder from the handover as items, spliced after the items in force
    (:mod:`service.mavlink.splice`);
@@ -36,29 +37,42 @@ import numpy as np
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, score_track
 from planner.geodesy import geodetic_to_local
-from planner.handover import HandoverError, plan_offset_km, predict_handover
+from planner.handover import (
+    HandoverError,
+    HandoverState,
+    plan_offset_km,
+    point_beside,
+    predict_handover,
+)
 from planner.leg.compiled import compiling_in_background
 from planner.leg.transcription import compile_ahead, popup_shapes
-from planner.replanning import remainder_plan, replan
+from planner.replanning import Replan, remainder_plan, replan
 from planner.track import MAX_SAMPLE_SPACING_S, TrackSamples
 from planner.updates import MissionUpdate, UpdateError, apply_update
 from service.live.progress import line_position_km, plan_time_s
 from service.mavlink.conversion import ConversionOptions, convert_plan, waypoint_seqs
 from service.mavlink.link import MavlinkError, MavlinkLink
 from service.mavlink.protocol import MissionClient, VerificationError, verify
-from service.mavlink.splice import MissionInForce, SpliceError, splice_mission
+from service.mavlink.splice import MissionInForce, SplicedMission, SpliceError, splice_mission
 from service.mavlink.upload import restore_mission
 from service.mavlink.vehicle_state import VehicleState, VehicleStateWatcher
 
 Outcome = Literal["spliced", "kept", "rejected", "late", "failed"]
+
+#: The rehearsal's radar (:meth:`LiveMission.rehearse`): this far to the left of the plan, and
+#: this long after the handover; the issue's pop-up (12 km beside the track ahead) in the
+#: middle of the bench's cases (beside 300-500 s after the update, handed over 60-180 s on).
+REHEARSAL_SIDE_KM = 12.0
+REHEARSAL_AHEAD_S = 250.0
 
 
 @dataclass
 class HandoverLead:
     """How far ahead of the vehicle a handover is placed (mission seconds).
 
-    The wall time of the slowest of the last ``window`` re-plans (prediction to verified; the
-    first guess ``first_guess_s`` until one has been measured), times ``margin``, at the pace
+    The wall time of the slowest of the last ``window`` re-plans (prediction to verified, or to
+    where a late one was given up; until one has been measured, the first guess
+    ``first_guess_s`` or the mission's rehearsal, the longer), times ``margin``, at the pace
     the vehicle flies the plan (mission seconds per wall second), and never under ``floor_s``.
     """
 
@@ -67,11 +81,20 @@ class HandoverLead:
     margin: float = 1.5
     window: int = 5
     measured_s: list[float] = field(default_factory=list)
+    #: The rehearsal's wall time (:meth:`LiveMission.rehearse`), None until one ran.
+    rehearsed_s: float | None = None
 
     def mission_s(self, pace: float) -> float:
-        """Return the lead in mission seconds at ``pace`` mission seconds per wall second."""
+        """Return the lead in mission seconds at ``pace`` mission seconds per wall second.
+
+        Until a re-plan was measured the wall time is the first guess or the rehearsal,
+        whichever is longer: a rehearsal is one sample, and a short lead loses the re-plan
+        (measured on bench_live: a 1.7 s rehearsal, then a pop-up re-plan of 3.05 s that came
+        late), where a long one costs only some exposure. On a machine slower than the guess
+        the rehearsal makes the first lead long enough.
+        """
         recent = self.measured_s[-self.window :]
-        wall = max(recent) if recent else self.first_guess_s
+        wall = max(recent) if recent else max(self.first_guess_s, self.rehearsed_s or 0.0)
         return max(self.floor_s, self.margin * wall * pace)
 
 
@@ -121,6 +144,35 @@ class FlownPoint:
     vehicle_time_s: float | None = None
 
 
+class _Laps:
+    """The wall time of each step of a re-plan (s), each from the end of the one before."""
+
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+        self.clock = time.monotonic()
+
+    def __call__(self, step: str) -> None:
+        """Record ``step`` as ended now."""
+        now = time.monotonic()
+        self.timings[step] = now - self.clock
+        self.clock = now
+
+
+@dataclass
+class _Prepared:
+    """What the steps before the upload made of an update (``spliced`` None: they ended it).
+
+    ``kept`` is the plan in force under the update's threats (None where the update was
+    rejected before the solve): what the vehicle flies unless the new mission is spliced.
+    """
+
+    record: ReplanRecord
+    kept: PlanDocument | None = None
+    result: Replan | None = None
+    handover: HandoverState | None = None
+    spliced: SplicedMission | None = None
+
+
 class LiveMission:
     """A vehicle flying ``plan`` as ``in_force`` (the items it holds), followed and re-planned.
 
@@ -147,8 +199,12 @@ class LiveMission:
         self.lead = lead if lead is not None else HandoverLead()
         self.on_record = on_record
         self.records: list[ReplanRecord] = []
+        #: The rehearsal's record (:meth:`rehearse`), once it ran.
+        self.rehearsal: ReplanRecord | None = None
+        self._rehearsed = False
         self.flown: list[FlownPoint] = []
         self._seqs = waypoint_seqs(in_force.items, options.profile)
+        self._ahead: threading.Thread | None = None
         self._compile_for_next_popup()
         self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz, on_state=self._heard)
 
@@ -259,7 +315,7 @@ class LiveMission:
         Every leg shape up to one radar more than the threats in force: at the start, and
         after each update (a radar added by one makes the next pop-up's count one higher).
         """
-        compile_ahead(popup_shapes(self.plan.scenario))
+        self._ahead = compile_ahead(popup_shapes(self.plan.scenario))
 
     def _record(self, record: ReplanRecord) -> ReplanRecord:
         self._compile_for_next_popup()  # after the upload, not beside the solve
@@ -268,28 +324,14 @@ class LiveMission:
             self.on_record(record)
         return record
 
-    def apply(
-        self, update: MissionUpdate, update_id: str, since_s: float | None = None
-    ) -> ReplanRecord:
-        """Re-plan for ``update`` and splice the result into the vehicle's mission, or keep it.
+    def _prepare(
+        self, update: MissionUpdate, update_id: str, now_s: float, lap: _Laps
+    ) -> _Prepared:
+        """Predict, solve and convert: what an update makes before anything is sent.
 
-        ``since_s``: when the update arrived (``time.monotonic()``), if it waited in a queue:
-        the wait is the record's first timing (``queued``).
+        Changes nothing of the mission; :meth:`apply` uploads what this makes, and
+        :meth:`rehearse` only times it.
         """
-        timings: dict[str, float] = {}
-        clock = time.monotonic()
-        if since_s is not None:
-            timings["queued"] = clock - since_s
-
-        def lap(step: str) -> None:
-            nonlocal clock
-            now = time.monotonic()
-            timings[step] = now - clock
-            clock = now
-
-        now_s = self.plan_time_now_s
-        if now_s is None:
-            return self._record(ReplanRecord(update_id, "failed", "no position heard yet"))
         handover_s = now_s + self.lead.mission_s(self.pace())
         # The vehicle flies the waypoint line, not the plan's curve, and its plan time is read
         # off that line: when it reads the handover's time, the vehicle is on the line there.
@@ -303,8 +345,8 @@ class LiveMission:
             handover = predict_handover(self.plan, handover_s, offset)
             scenario = apply_update(self.plan.scenario, update, handover.first_leg_ahead)
         except (HandoverError, UpdateError) as exc:
-            return self._record(
-                ReplanRecord(update_id, "rejected", str(exc), now_s, timings_s=timings)
+            return _Prepared(
+                ReplanRecord(update_id, "rejected", str(exc), now_s, timings_s=lap.timings)
             )
         lap("predict")
         # A shape met for the first time is compiled beside the solve, not before it: the first
@@ -314,7 +356,7 @@ class LiveMission:
         lap("solve")
         record = ReplanRecord(
             update_id, "kept", result.reason, now_s, handover.time_s, result.replanned,
-            result.kept, timings, result.remainder_cost, result.old_remainder_cost,
+            result.kept, lap.timings, result.remainder_cost, result.old_remainder_cost,
         )  # fmt: skip
         # Whatever becomes of the new mission, the threats in force are the new ones (the next
         # update and the flown score need them); the plan flown changes only with a splice.
@@ -324,8 +366,7 @@ class LiveMission:
             else self.plan.model_copy(update={"scenario": scenario})
         )
         if not result.accepted:
-            self.plan = kept
-            return self._record(record)
+            return _Prepared(record, kept)
         try:
             with self._listening():
                 plan = remainder_plan(result.document, handover.time_s)
@@ -333,10 +374,91 @@ class LiveMission:
                 spliced = splice_mission(self.in_force, remainder, handover.time_s)
         except (SpliceError, HandoverError, ValueError) as exc:
             record.outcome, record.reason = "failed", f"conversion: {exc}"
-            self.plan = kept
-            return self._record(record)
+            return _Prepared(record, kept)
         lap("convert")
+        return _Prepared(record, kept, result, handover, spliced)
+
+    def rehearse_when_ready(self) -> ReplanRecord | None:
+        """Run :meth:`rehearse` once, where no re-plan was measured yet, when it can be run.
+
+        That is, once a position was heard and the pop-up shapes are compiled (a rehearsal
+        beside gcc would time gcc's share of two cores). Called by whoever drives the mission,
+        between polls; returns the rehearsal's record when it ran now.
+        """
+        if self._rehearsed or self.lead.measured_s or not self.flown:
+            return None
+        if self._ahead is not None and self._ahead.is_alive():
+            return None
+        self._rehearsed = True
+        return self.rehearse()
+
+    def rehearse(self) -> ReplanRecord | None:
+        """Time a pop-up radar's re-plan on this machine and link before one is needed.
+
+        The handover lead's first figure (:class:`HandoverLead`), measured rather than guessed:
+        a radar :data:`REHEARSAL_SIDE_KM` to the left of the plan :data:`REHEARSAL_AHEAD_S`
+        after the handover is predicted, solved and converted as :meth:`apply` would, and the
+        mission in force is read back twice (for the upload, which has the same handshakes, and
+        for the verification). Nothing is sent but the reads, and nothing changes but the
+        lead: the rehearsal radar is not a threat. Returns the record (None where the plan
+        ends too soon after the handover); its total is the lead's ``rehearsed_s`` where every
+        step ran.
+        """
+        now_s = self.plan_time_now_s
+        if now_s is None:
+            return None
+        lap = _Laps()
+        beside_s = now_s + self.lead.mission_s(self.pace()) + REHEARSAL_AHEAD_S
+        if beside_s >= float(self.plan.legs[-1].track().t_s[-1]):
+            return None
+        north, east = point_beside(self.plan, beside_s, -REHEARSAL_SIDE_KM)
+        names = {r.name for r in self.plan.scenario.radars}
+        name = next(f"rehearsal{k}" for k in range(len(names) + 1) if f"rehearsal{k}" not in names)
+        update = MissionUpdate.model_validate(
+            {"add_radars": [{"name": name, "north_km": north, "east_km": east}]}
+        )
+        prepared = self._prepare(update, "rehearsal", now_s, lap)
+        record = prepared.record
+        if prepared.spliced is not None:
+            client = MissionClient(self.link)
+            try:
+                client.download()
+                lap("upload")
+                verify(client, self.in_force.items, self.options.profile)
+                lap("verify")
+            except (MavlinkError, VerificationError) as exc:
+                record.reason = f"rehearsal read-back: {type(exc).__name__}: {exc}"
+            else:
+                self.lead.rehearsed_s = record.total_s
+                record.reason = f"rehearsal, nothing uploaded: {record.reason}"
+        self.rehearsal = record
+        return record
+
+    def apply(
+        self, update: MissionUpdate, update_id: str, since_s: float | None = None
+    ) -> ReplanRecord:
+        """Re-plan for ``update`` and splice the result into the vehicle's mission, or keep it.
+
+        ``since_s``: when the update arrived (``time.monotonic()``), if it waited in a queue:
+        the wait is the record's first timing (``queued``).
+        """
+        lap = _Laps()
+        timings = lap.timings
+        if since_s is not None:
+            timings["queued"] = lap.clock - since_s
+        now_s = self.plan_time_now_s
+        if now_s is None:
+            return self._record(ReplanRecord(update_id, "failed", "no position heard yet"))
+        prepared = self._prepare(update, update_id, now_s, lap)
+        record, kept = prepared.record, prepared.kept
+        if prepared.spliced is None:  # rejected, kept or failed before the upload
+            if kept is not None:
+                self.plan = kept
+            return self._record(record)
+        assert kept is not None and prepared.result is not None and prepared.handover is not None
+        result, handover, spliced = prepared.result, prepared.handover, prepared.spliced
         if (self.plan_time_now_s or now_s) >= handover.time_s:
+            self.lead.measured_s.append(record.total_s)  # the lead was too short for it
             record.outcome, record.reason = (
                 "late",
                 "the vehicle reached the handover before the upload",
@@ -359,6 +481,7 @@ class LiveMission:
         late = spliced.missed(current) or (self.plan_time_now_s or now_s) >= handover.time_s
         if late:
             restored = restore_mission(client, previous, self.options.profile)
+            self.lead.measured_s.append(record.total_s)  # the lead was too short for it
             record.outcome = "late"
             record.reason = f"the vehicle passed the handover (item {current}) first; {restored}"
             self.plan = kept

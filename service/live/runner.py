@@ -239,7 +239,7 @@ class MissionRunner:
                 )  # fmt: skip
                 live.flown, live.records = restored, records
                 self.flown_log.resume(restored)
-                live.lead.measured_s = [r.total_s for r in records if r.outcome == "spliced"]
+                live.lead.measured_s = [r.total_s for r in records if r.outcome in ("spliced", "late")]
                 self.live = live
                 self._set_status("flying")
                 ended = self._watch(live)
@@ -264,6 +264,9 @@ class MissionRunner:
             try:
                 state = live.poll(0.1)
                 self._apply_next(live)
+                rehearsal = live.rehearse_when_ready()
+                if rehearsal is not None:  # what the first handover lead is measured from
+                    self.events.publish("rehearsal", rehearsal.to_json())
             except MavlinkError as exc:
                 self.events.publish("warning", {"message": f"vehicle silent: {exc}"})
                 self._flush()

@@ -127,7 +127,8 @@ async def live_mission_events(
 ) -> AsyncIterator[ServerSentEvent]:
     """Stream the mission's events (server-sent events).
 
-    ``state`` at 2 Hz, ``upload_progress``, ``upload``, ``replan``, ``update``, ``status``,
+    ``state`` at 2 Hz, ``upload_progress``, ``upload``, ``replan``, ``rehearsal`` (the timed
+    dry run of a re-plan that sets the first handover lead), ``update``, ``status``,
     ``warning``. A client that reconnects
     with ``Last-Event-ID`` gets what it missed (the last 2000 events are kept). A mission this
     process does not follow sends its stored state and status, then ends.

@@ -99,6 +99,9 @@ def main() -> None:
     """Run the benchmark and print its table."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument(
+        "--case", type=int, default=None, help="fly only this case of the list (1-based)"
+    )
     parser.add_argument("--time-scale", type=float, default=40.0)
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/live_fig9.png"))
     args = parser.parse_args()
@@ -115,7 +118,12 @@ def main() -> None:
     print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
           f"{'R4 flown':>8} {'R4 kept':>8} {'less':>6} {'vmax':>6} {'vmin':>6} {'R min':>6} "
           f"{'R min kept':>10} {'jump m':>7} {'exit floor':>10}")  # fmt: skip
-    for at_s, beside_s, side_km in RUNS[: args.runs]:
+    # The autopilot's own tightest turn, anywhere in the flight without a re-plan: L1 guidance
+    # turns at the bank limit for a moment at many of the arc's waypoints (the mock's 60 deg at
+    # 248 m/s is 0.72 of fig9's 5 km), so a splice is judged against this, not against 1.
+    anywhere = limit_margins(baseline.track.between(0.0, END_S), scenario.vehicle)
+    cases = RUNS[: args.runs] if args.case is None else [RUNS[args.case - 1]]
+    for at_s, beside_s, side_km in cases:
         north, east = point_beside(plan, beside_s, side_km)
         update = {"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}
         schedule = UpdateSchedule.model_validate(
@@ -187,8 +195,9 @@ def main() -> None:
     print(f"around the splice: speed up to {max(r[4].speed_max_ratio for r in rows):.3f} of max, "
           f"down to {min(r[4].speed_min_ratio for r in rows):.3f} of min, turn radius at least "
           f"{min(r[4].turn_radius_ratio for r in rows):.3f} of the minimum (without the re-plan, "
-          f"the same windows: {min(r[6].turn_radius_ratio for r in rows):.3f}); largest distance "
-          f"from the plan in force {max(r[5] for r in rows):.0f} m")  # fmt: skip
+          f"the same windows: {min(r[6].turn_radius_ratio for r in rows):.3f}; anywhere in that "
+          f"flight: {anywhere.turn_radius_ratio:.3f}); largest distance from the plan in force "
+          f"{max(r[5] for r in rows):.0f} m")  # fmt: skip
     print(f"figure: {args.figure}")
 
 

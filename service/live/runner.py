@@ -239,7 +239,9 @@ class MissionRunner:
                 )  # fmt: skip
                 live.flown, live.records = restored, records
                 self.flown_log.resume(restored)
-                live.lead.measured_s = [r.total_s for r in records if r.outcome in ("spliced", "late")]
+                live.lead.measured_s = [
+                    r.total_s for r in records if r.outcome in ("spliced", "late")
+                ]
                 self.live = live
                 self._set_status("flying")
                 ended = self._watch(live)

@@ -14,11 +14,19 @@ unless an uploaded item is flagged ``current`` (it would jump there), so no item
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Protocol
 
 from service.mavlink.conversion import MissionConversion, Waypoint, waypoint_seqs
 from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MissionItem, Profile
+
+#: A handover point closer than this (m) past the waypoint before it is not made a waypoint of
+#: its own: that waypoint is the handover's, and the vehicle flies from it straight to the
+#: remainder's second. (A 30 m segment there had the mock, aiming at a waypoint that close from
+#: 20-90 m off the line, bank hard: a turn of 0.61 of the minimum radius at the handover on
+#: fig9, where the flight without a re-plan turned no tighter than 0.78 anywhere.)
+MIN_HANDOVER_SEGMENT_M = 100.0
 
 
 class SpliceError(ValueError):
@@ -103,18 +111,22 @@ def splice_mission(
         )
     # The segment m -> m + 1 the handover lies on.
     m = max(i for i, t in enumerate(times) if t <= handover_time_s)
-    kept = [replace(it, current=0) for it in in_force.items[: seqs[m + 1]]]
-    first = waypoint_seqs(remainder.items, profile)[0]
-    if any(it.command == MAV_CMD_NAV_TAKEOFF for it in remainder.items[:first]):
+    firsts = waypoint_seqs(remainder.items, profile)
+    if any(it.command == MAV_CMD_NAV_TAKEOFF for it in remainder.items[: firsts[0]]):
         raise SpliceError("remainder: got a take-off, expected a remainder flown in the air")
-    tail = [
-        replace(it, seq=len(kept) + k, current=0)
-        for k, it in enumerate(remainder.items[first:])
-    ]  # fmt: skip
-    return SplicedMission(
-        kept + tail,
-        [*in_force.waypoints[: m + 1], *remainder.waypoints],
-        len(kept),
-        remainder,
-        profile,
-    )
+    before, at = in_force.waypoints[m], remainder.waypoints[0]
+    short_m = 1000.0 * math.dist((before.north_km, before.east_km), (at.north_km, at.east_km))
+    if short_m < MIN_HANDOVER_SEGMENT_M and len(firsts) > 1:
+        # Waypoint m is the handover waypoint: the mission in force through it, then the
+        # remainder after its first waypoint (the commands that follow that one included).
+        kept = [replace(it, current=0) for it in in_force.items[: seqs[m] + 1]]
+        items = remainder.items[firsts[0] + 1 :]
+        waypoints = [*in_force.waypoints[: m + 1], *remainder.waypoints[1:]]
+        handover_seq = seqs[m]
+    else:
+        kept = [replace(it, current=0) for it in in_force.items[: seqs[m + 1]]]
+        items = remainder.items[firsts[0] :]
+        waypoints = [*in_force.waypoints[: m + 1], *remainder.waypoints]
+        handover_seq = len(kept)
+    tail = [replace(it, seq=len(kept) + k, current=0) for k, it in enumerate(items)]
+    return SplicedMission(kept + tail, waypoints, handover_seq, remainder, profile)

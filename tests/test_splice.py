@@ -1,0 +1,81 @@
+"""The splice of a re-planned remainder into the mission in force, on fig9's own items.
+
+The handover point becomes a waypoint with the seq of the one it replaces, unless it falls
+within :data:`MIN_HANDOVER_SEGMENT_M` past the waypoint before it: then that waypoint is the
+handover's, so the vehicle never meets a segment a few metres long at the splice.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+
+from planner.handover import plan_offset_km, point_beside, predict_handover
+from planner.mission import MissionPlan
+from planner.replanning import remainder_plan, replan
+from planner.updates import apply_update, read_update
+from service.live.progress import line_position_km
+from service.mavlink.conversion import ConversionOptions, Waypoint, convert_plan, waypoint_seqs
+from service.mavlink.items import MAV_CMD_NAV_WAYPOINT
+from service.mavlink.splice import MIN_HANDOVER_SEGMENT_M, splice_mission
+
+OPTIONS = ConversionOptions("ardupilot")
+
+
+def _segments_m(waypoints: list[Waypoint]) -> list[float]:
+    return [
+        1000.0 * math.dist((a.north_km, a.east_km), (b.north_km, b.east_km))
+        for a, b in itertools.pairwise(waypoints)
+    ]
+
+
+@pytest.mark.parametrize("past_m", [30.0, 250.0])
+def test_a_handover_just_past_a_waypoint_makes_no_short_segment(
+    fig9_plan: MissionPlan, past_m: float
+) -> None:
+    plan = fig9_plan.to_document()
+    in_force = convert_plan(plan, OPTIONS)
+    segments = _segments_m(in_force.waypoints)
+    # A waypoint of leg T1 -> W2 whose next segment is long enough to hand over 250 m past it.
+    m = next(
+        i for i, (w, length) in enumerate(zip(in_force.waypoints, segments, strict=False))
+        if w.t_s > 900.0 and length > 300.0
+    )  # fmt: skip
+    before, after = in_force.waypoints[m], in_force.waypoints[m + 1]
+    handover_s = before.t_s + (after.t_s - before.t_s) * past_m / _segments_m([before, after])[0]
+    # A pop-up radar's re-plan from there, as a live mission makes it: the handover state on
+    # the waypoint line, the remainder from exactly that point.
+    on_line = line_position_km(in_force.waypoints, handover_s)
+    handover = predict_handover(plan, handover_s, plan_offset_km(plan, handover_s, on_line))
+    north, east = point_beside(plan, 1150.0, -12.0)
+    update = read_update({"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]})
+    scenario = apply_update(plan.scenario, update, handover.first_leg_ahead)
+    result = replan(plan, scenario, update, handover)
+    assert result.accepted, result.reason
+    remainder = convert_plan(remainder_plan(result.document, handover_s), OPTIONS)
+    spliced = splice_mission(in_force, remainder, handover_s)
+    start = remainder.waypoints[0]
+    assert 1000.0 * math.dist(on_line, (start.north_km, start.east_km)) < 5.0  # on the line
+
+    seqs = waypoint_seqs(spliced.items, "ardupilot")
+    assert len(seqs) == len(spliced.waypoints)  # one waypoint per NAV_WAYPOINT item
+    assert [it.seq for it in spliced.items] == list(range(len(spliced.items)))
+    assert not any(it.current for it in spliced.items)
+    item = spliced.items[spliced.handover_seq]
+    assert item.command == MAV_CMD_NAV_WAYPOINT
+    k = seqs.index(spliced.handover_seq)
+    near = _segments_m(spliced.waypoints[k - 2 : k + 3])
+    if past_m < MIN_HANDOVER_SEGMENT_M:
+        # Waypoint m itself is the handover's, its item unchanged; the remainder's second
+        # waypoint comes next.
+        assert spliced.handover_seq == waypoint_seqs(in_force.items, "ardupilot")[m]
+        assert item == in_force.items[spliced.handover_seq]
+        assert spliced.waypoints[k + 1] == remainder.waypoints[1]
+    else:
+        # The handover point on the segment, with the seq of the waypoint it replaces.
+        assert spliced.handover_seq == waypoint_seqs(in_force.items, "ardupilot")[m + 1]
+        assert spliced.waypoints[k] == remainder.waypoints[0]
+        assert abs(near[1] - past_m) < 1.0, near
+    assert min(near) >= MIN_HANDOVER_SEGMENT_M, near

@@ -60,8 +60,8 @@ from service.mavlink.vehicle_state import VehicleState, VehicleStateWatcher
 Outcome = Literal["spliced", "kept", "rejected", "late", "failed"]
 
 #: The rehearsal's radar (:meth:`LiveMission.rehearse`): this far to the left of the plan, and
-#: this long after the handover; the issue's pop-up (12 km beside the track ahead) in the
-#: middle of the bench's cases (beside 300-500 s after the update, handed over 60-180 s on).
+#: this long after the handover: the issue's pop-up (12 km beside the track ahead), about the
+#: middle of bench_live's cases (R4 beside the track 144-330 s after their handovers).
 REHEARSAL_SIDE_KM = 12.0
 REHEARSAL_AHEAD_S = 250.0
 
@@ -430,7 +430,7 @@ class LiveMission:
                 record.reason = f"rehearsal read-back: {type(exc).__name__}: {exc}"
             else:
                 self.lead.rehearsed_s = record.total_s
-                record.reason = f"rehearsal, nothing uploaded: {record.reason}"
+        record.reason = f"rehearsal, nothing uploaded: {record.reason}"
         self.rehearsal = record
         return record
 
@@ -443,9 +443,8 @@ class LiveMission:
         the wait is the record's first timing (``queued``).
         """
         lap = _Laps()
-        timings = lap.timings
         if since_s is not None:
-            timings["queued"] = lap.clock - since_s
+            lap.timings["queued"] = lap.clock - since_s
         now_s = self.plan_time_now_s
         if now_s is None:
             return self._record(ReplanRecord(update_id, "failed", "no position heard yet"))
@@ -497,7 +496,7 @@ class LiveMission:
         lap("handover")
         self.plan, self.in_force = result.document, spliced
         self._seqs = waypoint_seqs(spliced.items, self.options.profile)
-        self.lead.measured_s.append(sum(timings.values()))
+        self.lead.measured_s.append(record.total_s)
         record.outcome = "spliced"
         record.reason = (
             f"{result.reason}; flying item {spliced.handover_seq} from {handover.time_s:.0f} s"

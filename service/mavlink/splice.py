@@ -3,7 +3,9 @@
 The mission in force keeps every item up to the segment the handover point lies on; that
 segment's waypoint is replaced by one at the handover point (on the same line, so the vehicle's
 course does not change), and the remainder's items follow. The handover waypoint takes the seq
-of the waypoint it replaces, so a vehicle flying that segment has it as its current item.
+of the waypoint it replaces, so a vehicle flying that segment has it as its current item. A
+handover point within :data:`MIN_HANDOVER_SEGMENT_M` past the segment's first waypoint is not
+made a waypoint: that waypoint is the handover's, and the remainder's second follows it.
 
 What each autopilot then does (observed on ArduPlane SITL; PX4 from its source, see
 ``tests/test_inflight_upload.py``): ArduPilot keeps flying the item it flew before the upload,
@@ -24,8 +26,8 @@ from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MissionItem, Profile
 #: A handover point closer than this (m) past the waypoint before it is not made a waypoint of
 #: its own: that waypoint is the handover's, and the vehicle flies from it straight to the
 #: remainder's second. (A 30 m segment there had the mock, aiming at a waypoint that close from
-#: 20-90 m off the line, bank hard: a turn of 0.61 of the minimum radius at the handover on
-#: fig9, where the flight without a re-plan turned no tighter than 0.78 anywhere.)
+#: up to 90 m off the line, bank hard: a turn of 0.62 of the minimum radius at the handover on
+#: fig9; 0.78 with this rule, the unspliced flight's own tightest.)
 MIN_HANDOVER_SEGMENT_M = 100.0
 
 
@@ -56,7 +58,8 @@ class SplicedMission:
     waypoints
         The waypoints behind the NAV_WAYPOINT items (planned times included), for the next splice.
     handover_seq
-        Seq of the NAV_WAYPOINT at the handover point.
+        Seq of the NAV_WAYPOINT at the handover point (or the one just before it, see
+        :data:`MIN_HANDOVER_SEGMENT_M`).
     remainder
         The remainder's own conversion (its speed commands, loiter and scores).
     profile

@@ -41,7 +41,7 @@ from planner.plots import draw_scenario
 from planner.scenario import Radar, Scenario, load_scenario
 from planner.track import TrackSamples, turn_then_straight
 from service.live.fly import FlightReport, UpdateSchedule, fly
-from service.live.mission import HandoverLead
+from service.live.records import HandoverLead
 from service.mavlink.upload import UploadRequest
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 

@@ -291,7 +291,7 @@ def _fly(args: argparse.Namespace) -> int:
 
     from planner import load_scenario, plan
     from service.live.fly import ScheduleError, UpdateSchedule, fly, read_schedule
-    from service.live.mission import HandoverLead, ReplanRecord
+    from service.live.records import HandoverLead, ReplanRecord
     from service.mavlink.upload import UploadRequest
 
     try:

@@ -20,7 +20,7 @@ from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.mission import MissionPlan
 from planner.scenario import Radar
 from service.live.fly import UpdateSchedule, fly
-from service.live.mission import HandoverLead
+from service.live.records import HandoverLead
 from service.mavlink.upload import UploadRequest
 from service.mavlink.vehicle_state import VehicleState
 from tests.conftest import ArduPlaneSitl

@@ -15,7 +15,8 @@ from planner.handover import point_beside
 from planner.mission import MissionPlan
 from planner.updates import MissionUpdate
 from service.live.fly import UpdateSchedule, fly
-from service.live.mission import HandoverLead, LiveMission
+from service.live.mission import LiveMission
+from service.live.records import HandoverLead
 from service.mavlink.conversion import ConversionOptions
 from service.mavlink.dialect import mavlink
 from service.mavlink.link import MavlinkLink

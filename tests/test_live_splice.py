@@ -20,7 +20,7 @@ from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.mission import MissionPlan
 from service.cli import main
 from service.live.fly import FlightReport, UpdateSchedule, fly
-from service.live.mission import HandoverLead
+from service.live.records import HandoverLead
 from service.mavlink.upload import UploadRequest
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port

@@ -20,7 +20,8 @@ from planner.evaluation import FlightMetrics, score_track
 from planner.scenario import StrictModel, validation_problems
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
-from service.live.mission import HandoverLead, LiveMission, ReplanRecord
+from service.live.mission import LiveMission
+from service.live.records import HandoverLead, ReplanRecord
 from service.mavlink.conversion import ConversionOptions
 from service.mavlink.items import MissionItem
 from service.mavlink.link import MavlinkLink

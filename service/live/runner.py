@@ -28,7 +28,8 @@ from planner.handover import first_leg_ahead
 from planner.updates import MissionUpdate, apply_update
 from service.live.events import EventLog
 from service.live.flown import FlownLog
-from service.live.mission import HandoverLead, LiveMission, ReplanRecord
+from service.live.mission import LiveMission
+from service.live.records import HandoverLead, ReplanRecord
 from service.mavlink.conversion import ConversionError, ConversionOptions, Waypoint
 from service.mavlink.items import MissionItem, Profile
 from service.mavlink.link import MavlinkError, MavlinkLink

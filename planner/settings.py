@@ -7,6 +7,7 @@ service, reads only its own part.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pydantic import AliasChoices, Field, field_validator
@@ -26,6 +27,10 @@ class PlannerSettings(BaseSettings):
         ``$XDG_CACHE_HOME/lowobs/nlp``, else ``~/.cache/lowobs/nlp``).
     cc
         The C compiler (``CC``, default ``cc``).
+    solver_processes
+        Worker processes that solve compiled NLPs where the service or ``lowobs fly`` runs
+        (``LOWOBS_SOLVER_PROCESSES``; default the number of CPUs; 0: every solve in its
+        caller's thread); :mod:`planner.leg.solver_processes`.
     """
 
     model_config = SettingsConfigDict(env_prefix="LOWOBS_", extra="ignore", populate_by_name=True)
@@ -36,6 +41,7 @@ class PlannerSettings(BaseSettings):
         default=None, validation_alias=AliasChoices("XDG_CACHE_HOME")
     )
     cc: str = Field(default="cc", validation_alias=AliasChoices("CC"))
+    solver_processes: int = Field(default_factory=lambda: os.cpu_count() or 1, ge=0, le=256)
 
     @field_validator("nlp_compile")
     @classmethod

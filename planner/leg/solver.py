@@ -1,4 +1,8 @@
-"""IPOPT on a leg NLP: its options, a per-thread pool of solver instances, the typed result."""
+"""IPOPT on a leg NLP: its options, a per-thread pool of solver instances, the typed result.
+
+Solves of compiled NLPs run in worker processes where there are any
+(:mod:`planner.leg.solver_processes`).
+"""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from planner.arrays import FloatArray
+from planner.leg.solver_processes import plain_outcome, solve_in_worker, solver_options
 from planner.scenario import SolverOptions
 
 #: IPOPT's statuses of a converged solve.
@@ -125,14 +130,7 @@ class SolverPool:
         self._build_lock = threading.Lock()
 
     def _new_solver(self, options: dict[str, Any]) -> ca.Function:
-        common: dict[str, Any] = {
-            "ipopt": options,
-            "print_time": False,
-            # Multipliers of the parameters are never used (and their NaN at zero-speed points
-            # only printed warnings); IPOPT itself cuts a step that meets a NaN.
-            "calc_lam_p": False,
-            "show_eval_warnings": False,
-        }
+        common = solver_options(options)
         if self.library is not None:
             return ca.nlpsol("leg", "ipopt", str(self.library), common)
         return ca.nlpsol("leg", "ipopt", self._nlp, {**common, "expand": self._expand})
@@ -156,13 +154,21 @@ class SolverPool:
 
     def solve(
         self, options: dict[str, Any], args: dict[str, Any]
-    ) -> tuple[Any, dict[str, Any], float]:
-        """Run one solve; return IPOPT's outputs, its stats and the wall time."""
+    ) -> tuple[dict[str, Any], dict[str, Any], float]:
+        """Run one solve; return IPOPT's outputs, its stats and the wall time.
+
+        A compiled NLP is solved in a worker process where there are workers
+        (:mod:`planner.leg.solver_processes`), else in this thread.
+        """
+        if self.library is not None:
+            outcome = solve_in_worker(str(self.library), options, args)
+            if outcome is not None:
+                return outcome
         with self.checkout(options) as nlpsol:
             t0 = time.perf_counter()
             out = nlpsol(**args)
             elapsed = time.perf_counter() - t0
-            return out, nlpsol.stats(), elapsed
+            return plain_outcome(out, nlpsol.stats(), elapsed)
 
 
 def vector(value: Any) -> FloatArray:

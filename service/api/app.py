@@ -18,6 +18,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from planner.leg.solver_processes import solver_workers
 from service.api.deps import ServiceState, token_scope
 from service.api.observability import BodySizeLimit, Metrics, configure_logging, request_context
 from service.api.routes import batches as batch_routes
@@ -51,7 +52,9 @@ def create_app(
     """Build the app (settings from the environment, the store they name and a pool by default).
 
     The pool's workers start with the app's lifespan (and stop with it), after this replica has
-    taken over what a previous process (or, on a shared store, a dead replica) left running.
+    taken over what a previous process (or, on a shared store, a dead replica) left running;
+    the solver workers of the live missions' re-plans (:mod:`planner.leg.solver_processes`)
+    start before everything and stop after it.
     """
     settings = settings or Settings()
     configure_logging(settings.log_level)
@@ -83,21 +86,24 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        replica.join()
-        pool.start()
-        stale_s = settings.replica_stale_s if store.shared else 0.0
-        for mission_id in live_missions.recover(stale_s):
-            log.warning("live mission taken up again after a restart",
-                        extra={"mission_id": mission_id})  # fmt: skip
-        replica.start()
-        batches.start()
-        yield
-        replica.stop_taking_over()
-        batches.shutdown()
-        live_missions.shutdown()
-        pool.shutdown()
-        upload_queue.shutdown()
-        replica.leave()  # after the pool: its running jobs stay running, for whoever takes them
+        # The live missions' re-plans (plans are solved in the planning pool's processes) solve
+        # in worker processes, not under the lock the event loop and the listeners hold.
+        with solver_workers():
+            replica.join()
+            pool.start()
+            stale_s = settings.replica_stale_s if store.shared else 0.0
+            for mission_id in live_missions.recover(stale_s):
+                log.warning("live mission taken up again after a restart",
+                            extra={"mission_id": mission_id})  # fmt: skip
+            replica.start()
+            batches.start()
+            yield
+            replica.stop_taking_over()
+            batches.shutdown()
+            live_missions.shutdown()
+            pool.shutdown()
+            upload_queue.shutdown()
+            replica.leave()  # after the pool: its running jobs stay running, for whoever takes them
 
     app = FastAPI(
         title="lowobs",

@@ -17,6 +17,7 @@ from pydantic import Field, ValidationError
 
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, score_track
+from planner.leg.solver_processes import solver_workers
 from planner.scenario import StrictModel, validation_problems
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
@@ -105,7 +106,9 @@ def fly(
     outcome = upload_plan(plan, request)
     options = ConversionOptions(request.profile, request.tolerance_m)
     pending = sorted(schedule.updates, key=lambda u: u.at_s)
-    with MavlinkLink(request.connection, key=request.key) as link:
+    # Solves in worker processes: a re-plan beside the telemetry listener's Python ran 1.3-1.6x
+    # slower in a thread of this process (bench_live).
+    with solver_workers(), MavlinkLink(request.connection, key=request.key) as link:
         link.wait_heartbeat(request.heartbeat_timeout_s)
         live = LiveMission(link, plan, outcome.conversion, options, lead, on_record)
         report = FlightReport(live.records, plan, None)

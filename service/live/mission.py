@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 from planner.document import PlanDocument
 from planner.evaluation import FlightMetrics, score_track
+from planner.leg.solver_processes import workers_ready
 from planner.leg.transcription import compile_ahead, popup_shapes
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
@@ -141,13 +142,14 @@ class LiveMission:
     def rehearse_when_ready(self) -> ReplanRecord | None:
         """Run :meth:`rehearse` once, where no re-plan was measured yet, when it can be run.
 
-        That is, once a position was heard and the pop-up shapes are compiled (a rehearsal
-        beside gcc would time gcc's share of two cores). Called by whoever drives the mission,
+        That is, once a position was heard, the pop-up shapes are compiled and the solver
+        workers have started (a rehearsal beside gcc would time gcc's share of two cores, one
+        beside a starting fork server its imports). Called by whoever drives the mission,
         between polls; returns the rehearsal's record when it ran now.
         """
         if self._rehearsed or self.lead.measured_s or not self.flown:
             return None
-        if self._ahead is not None and self._ahead.is_alive():
+        if (self._ahead is not None and self._ahead.is_alive()) or not workers_ready():
             return None
         self._rehearsed = True
         return self.rehearse()

@@ -1,13 +1,14 @@
 """Live re-planning benchmark: fig9 flown by the mock, a radar popping up ahead (a script).
 
-Run: .venv/bin/python bench/bench_live.py [--runs 10] [--time-scale 40]
-Each run flies fig9 with ``lowobs fly``'s loop (``service.live.fly``) against the mock
-(ArduPilot profile, real UDP sockets); a radar named R4 appears at plan time ``at_s`` 12 km to
-one side of the planned track at ``beside_s`` (on leg T1 -> W2, the paper's leg 3). Runs vary the
-pop-up time (700-780 s, so that the handover falls after T1 at about 900 s: T1 lies in R4's zone
-and must be flown to either way) and the side and place of the radar. One more flight of the
-plan without re-planning is the baseline: both are scored on the tables from the flown tracks,
-under the threats with R4, from the handover to ``END_S``.
+Run: .venv/bin/python bench/bench_live.py [--runs 10] [--time-scale 40] [--mock thread]
+Each run flies fig9 with ``lowobs fly``'s loop (``service.live.fly``) against the mock (ArduPilot
+profile, real UDP sockets; in a process of its own, as a real vehicle is, unless ``--mock thread``:
+its Python then shares this process's interpreter lock); a radar named R4 appears at plan time
+``at_s`` 12 km to one side of the planned track at ``beside_s`` (on leg T1 -> W2, the paper's leg
+3). Runs vary the pop-up time (700-780 s, so that the handover falls after T1 at about 900 s: T1
+lies in R4's zone and must be flown to either way) and the side and place of the radar. One more
+flight of the plan without re-planning is the baseline: both are scored on the tables from the
+flown tracks, under the threats with R4, from the handover to ``END_S``.
 
 Prints one row per run and the summary: update -> verified (p50, p95), the steps' medians,
 exposure to R4 with and without re-planning, the flown limits around the splice and the largest
@@ -22,7 +23,11 @@ import argparse
 import math
 import socket
 import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib
@@ -87,11 +92,37 @@ def exit_floor(state: TrackSamples, radar: Radar, scenario: Scenario, t_s: float
     )  # fmt: skip
 
 
-def flight(plan: PlanDocument, schedule: UpdateSchedule, time_scale: float) -> FlightReport:
+@contextmanager
+def mock_vehicle(connection: str, time_scale: float, where: str) -> Iterator[None]:
+    """Run a mock ArduPilot vehicle on ``connection``: in a process of its own, or a thread here.
+
+    A process of its own is how a ground station meets a real vehicle (or the SITL): nothing
+    of it runs under this process's interpreter lock. In a thread, the mock's Python shares
+    that lock with the re-plan's solves (``lowobs mock-vehicle`` is the same mock either way).
+    """
+    if where == "thread":
+        config = VehicleConfig(autopilot="ardupilot", time_scale=time_scale)
+        with MockVehicle(connection, config):
+            yield
+        return
+    command = [sys.executable, "-c", "from service.cli import main; main()", "mock-vehicle",
+               "--connection", connection, "--time-scale", str(time_scale)]  # fmt: skip
+    with subprocess.Popen(command, stdout=subprocess.PIPE, text=True) as process:
+        try:
+            assert process.stdout is not None
+            process.stdout.readline()  # its "mock ... vehicle on ..." line: listening
+            yield
+        finally:
+            process.terminate()
+            process.wait(timeout=10)
+
+
+def flight(
+    plan: PlanDocument, schedule: UpdateSchedule, time_scale: float, mock: str = "process"
+) -> FlightReport:
     """Fly ``plan`` on a fresh mock with ``schedule``'s updates, until END_S."""
     port = _port()
-    config = VehicleConfig(autopilot="ardupilot", time_scale=time_scale)
-    with MockVehicle(f"udpin:127.0.0.1:{port}", config):
+    with mock_vehicle(f"udpin:127.0.0.1:{port}", time_scale, mock):
         return fly(plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, END_S, HandoverLead())
 
 
@@ -103,6 +134,10 @@ def main() -> None:
         "--case", type=int, default=None, help="fly only this case of the list (1-based)"
     )
     parser.add_argument("--time-scale", type=float, default=40.0)
+    parser.add_argument(
+        "--mock", choices=["process", "thread"], default="process",
+        help="the mock vehicle in a process of its own (as a real one) or in a thread here",
+    )  # fmt: skip
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/live_fig9.png"))
     args = parser.parse_args()
     scenario = load_scenario("fig9")
@@ -112,7 +147,7 @@ def main() -> None:
     statuses = compile_shapes(popup_shapes(scenario))
     print(f"pop-up shapes: {', '.join(statuses)} ({time.perf_counter() - t0:.1f} s)")
     plan = plan_mission(scenario).to_document()
-    baseline = flight(plan, UpdateSchedule(updates=[]), args.time_scale)
+    baseline = flight(plan, UpdateSchedule(updates=[]), args.time_scale, args.mock)
     assert baseline.track is not None
     rows = []
     print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
@@ -129,7 +164,7 @@ def main() -> None:
         schedule = UpdateSchedule.model_validate(
             {"updates": [{"at_s": at_s, "id": "popup", "update": update}]}
         )
-        report = flight(plan, schedule, args.time_scale)
+        report = flight(plan, schedule, args.time_scale, args.mock)
         record = report.records[0]
         with_r4 = scenario.model_copy(
             update={"radars": [*scenario.radars, Radar(name="R4", north_km=north, east_km=east)]}

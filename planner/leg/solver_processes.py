@@ -4,8 +4,9 @@ CasADi takes Python's interpreter lock back during a solve, so a solve in a thre
 whenever other Python threads of its process run: measured on this machine with four fig9
 solves (1.2 s), a thread holding the lock half the time made them 1.7x slower in the caller's
 thread and 1.0-1.1x in a worker process. A live mission solves beside its telemetry listener
-and the service's event loop; a plan alone gains nothing (fig9 in 4.07-4.21 s against
-3.98-4.19 s in threads, medians of 4 runs).
+and the service's event loop: bench_live's update -> verified went from p50 1.92 s, p95 3.22 s
+(solves in threads) to 1.38 s, 2.15 s (in workers), 10 flights each in one hour. A plan alone
+gains nothing (fig9 in 4.07-4.21 s against 3.98-4.19 s in threads, medians of 4 runs).
 
 The service and ``lowobs fly`` start the workers (:func:`start_workers`); a library caller may
 too. They are not started on import or on a first solve: a worker process imports the caller's
@@ -37,8 +38,8 @@ from planner.settings import PlannerSettings
 
 log = logging.getLogger(__name__)
 
-#: Solvers a worker keeps, the least recently used dropped first (fig9 uses 7 option sets of
-#: 5 libraries; a live mission's pop-up shapes add a few).
+#: Solvers a worker keeps, the least recently used dropped first (fig9's plan solved in 7
+#: libraries, each with cold and warm options; a live mission's pop-up shapes add a few).
 KEPT_SOLVERS = 32
 
 _pool: ProcessPoolExecutor | None = None

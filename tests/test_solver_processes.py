@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -90,3 +92,42 @@ def test_no_workers_run_unless_started() -> None:
     assert solver_processes.worker_pids() == []
     with solver_processes.solver_workers(0) as count:
         assert count == 0 and solver_processes.worker_pids() == []
+
+
+def test_workers_end_when_the_process_that_started_them_is_killed() -> None:
+    # A service killed with SIGKILL: its workers must not wait for ever on their task queue.
+    script = (
+        "import time\n"
+        "from planner.leg import solver_processes as sp\n"
+        "sp.start_workers(2)\n"
+        "while not sp.workers_ready(): time.sleep(0.05)\n"
+        "print(' '.join(map(str, sp.worker_pids())), flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    with subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True) as p:
+        assert p.stdout is not None
+        workers = [int(pid) for pid in p.stdout.readline().split()]
+        assert len(workers) == 2 and all(_alive(pid) for pid in workers)
+        pids = [*workers, _parent(workers[0])]  # and the fork server they were forked from
+        assert pids[-1] != p.pid
+        p.kill()
+        p.wait(timeout=10)
+    deadline = time.monotonic() + 10.0
+    while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in pids)
+
+
+def _parent(pid: int) -> int:
+    """The parent process id of ``pid``."""
+    with open(f"/proc/{pid}/stat") as stat:
+        return int(stat.read().rsplit(")", 1)[1].split()[1])
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, dead but not yet reaped by its parent, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import multiprocessing.connection
+import os
 import threading
 import time
 from collections import OrderedDict
@@ -87,6 +89,25 @@ def _solve_here(library: str, ipopt: dict[str, Any], args: dict[str, Any]) -> So
     return plain_outcome(out, nlpsol.stats(), elapsed)
 
 
+def _exit_with_parent() -> None:
+    """End this worker when the process that started it dies (each worker's initializer).
+
+    An orphaned worker would wait for ever: it holds both ends of its task queue, so the
+    queue never reads as closed (seen: a service killed with SIGKILL left its two workers
+    behind). The parent's sentinel, a pipe it holds open, reads as closed once it is gone.
+    """
+    parent = multiprocessing.parent_process()
+    if parent is None or parent.sentinel is None:
+        return
+    sentinel = parent.sentinel
+
+    def watch() -> None:
+        multiprocessing.connection.wait([sentinel])
+        os._exit(0)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _ready() -> bool:
     """Nothing: a worker that answers has started (and imported CasADi)."""
     return True
@@ -107,7 +128,8 @@ def start_workers(count: int | None = None) -> bool:
         context = multiprocessing.get_context("forkserver")
         # The server imports this module (and CasADi) once; every worker forks from it.
         context.set_forkserver_preload([__name__])
-        _pool, _pool_size = ProcessPoolExecutor(size, mp_context=context), size
+        _pool = ProcessPoolExecutor(size, mp_context=context, initializer=_exit_with_parent)
+        _pool_size = size
         _started[:] = [_pool.submit(_ready) for _ in range(size)]
         return True
 

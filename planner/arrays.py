@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -9,3 +11,9 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 #: A numpy array of indices (samples picked out of a flight, ...).
 IntArray = NDArray[np.intp]
+
+
+def vector(value: Any) -> FloatArray:
+    """Return a CasADi DM (or anything array-like) as a flat float array."""
+    out: FloatArray = np.asarray(value, dtype=float).ravel()
+    return out

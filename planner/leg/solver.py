@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import casadi as ca
-import numpy as np
 
 from planner.arrays import FloatArray
 from planner.leg.solver_processes import plain_outcome, solve_in_worker, solver_options
@@ -169,9 +168,3 @@ class SolverPool:
             out = nlpsol(**args)
             elapsed = time.perf_counter() - t0
             return plain_outcome(out, nlpsol.stats(), elapsed)
-
-
-def vector(value: Any) -> FloatArray:
-    """Return a CasADi DM (or anything array-like) as a flat float array."""
-    out: FloatArray = np.asarray(value, dtype=float).ravel()
-    return out

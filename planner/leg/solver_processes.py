@@ -34,8 +34,8 @@ from contextlib import contextmanager
 from typing import Any
 
 import casadi as ca
-import numpy as np
 
+from planner.arrays import vector
 from planner.settings import PlannerSettings
 
 log = logging.getLogger(__name__)
@@ -45,7 +45,6 @@ log = logging.getLogger(__name__)
 KEPT_SOLVERS = 32
 
 _pool: ProcessPoolExecutor | None = None
-_pool_size = 0
 _started: list[Future[bool]] = []  # one per worker: done once it answered
 _pool_lock = threading.Lock()
 _solvers: OrderedDict[tuple[str, tuple[tuple[str, Any], ...]], ca.Function] = OrderedDict()
@@ -68,9 +67,7 @@ def solver_options(ipopt: dict[str, Any]) -> dict[str, Any]:
 
 def plain_outcome(out: dict[str, Any], stats: dict[str, Any], elapsed: float) -> SolveOutcome:
     """Return a solve's outputs as plain arrays and its stats without the per-iteration log."""
-    arrays = {
-        k: float(v) if k == "f" else np.asarray(v, dtype=float).ravel() for k, v in out.items()
-    }
+    arrays = {k: float(v) if k == "f" else vector(v) for k, v in out.items()}
     return arrays, {k: v for k, v in stats.items() if k != "iterations"}, elapsed
 
 
@@ -120,7 +117,7 @@ def start_workers(count: int | None = None) -> bool:
     thread). The workers are started in the background: the first solve does not wait for the
     fork server's imports (about a second here).
     """
-    global _pool, _pool_size
+    global _pool
     size = PlannerSettings().solver_processes if count is None else count
     with _pool_lock:
         if _pool is not None or size <= 0:
@@ -129,7 +126,6 @@ def start_workers(count: int | None = None) -> bool:
         # The server imports this module (and CasADi) once; every worker forks from it.
         context.set_forkserver_preload([__name__])
         _pool = ProcessPoolExecutor(size, mp_context=context, initializer=_exit_with_parent)
-        _pool_size = size
         _started[:] = [_pool.submit(_ready) for _ in range(size)]
         return True
 
@@ -152,7 +148,7 @@ def solver_workers(count: int | None = None) -> Iterator[int]:
     """
     started = start_workers(count)
     try:
-        yield _pool_size
+        yield len(_started)
     finally:
         if started:
             stop_workers()
@@ -160,10 +156,10 @@ def solver_workers(count: int | None = None) -> Iterator[int]:
 
 def _replace_broken(broken: ProcessPoolExecutor) -> None:
     """Drop ``broken`` (a worker died): solves run in their callers' threads from now on."""
-    global _pool, _pool_size
+    global _pool
     with _pool_lock:
         if _pool is broken:
-            _pool, _pool_size = None, 0
+            _pool = None
             _started.clear()
     broken.shutdown(wait=False, cancel_futures=True)
 
@@ -179,7 +175,7 @@ def solve_in_worker(
     pool = _pool
     if pool is None:
         return None
-    plain = {k: np.asarray(v, dtype=float).ravel() for k, v in args.items()}
+    plain = {k: vector(v) for k, v in args.items()}
     try:
         return pool.submit(_solve_here, library, ipopt, plain).result()
     except BrokenProcessPool as exc:  # at the submit (found broken) or while it ran
@@ -205,9 +201,9 @@ def worker_pids() -> list[int]:
 
 def stop_workers() -> None:
     """Stop the workers: solves run in their callers' threads until they are started again."""
-    global _pool, _pool_size
+    global _pool
     with _pool_lock:
-        pool, _pool, _pool_size = _pool, None, 0
+        pool, _pool = _pool, None
         _started.clear()
     if pool is not None:
         pool.shutdown(wait=True, cancel_futures=True)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.arrays import FloatArray
+from planner.arrays import FloatArray, vector
 from planner.flat_basis import FlatBasis
 from planner.guidance import load_guidance
 from planner.leg import guesses
@@ -24,7 +24,7 @@ from planner.leg.bounds import Bounds, leg_bounds
 from planner.leg.compiled import compile_nlp
 from planner.leg.nlp import build_leg_nlp
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
-from planner.leg.solver import CONVERGED, LegSolution, SolverPool, ipopt_options, vector
+from planner.leg.solver import CONVERGED, LegSolution, SolverPool, ipopt_options
 from planner.scenario import Scenario, SolverOptions
 from planner.settings import PlannerSettings
 from planner.trajectory import LegTrajectory

@@ -48,6 +48,7 @@ class Telemetry:
     ) -> None:
         self.link, self.model, self.state, self.geodetic = link, model, state, geodetic
         self.autopilot, self.time_scale = autopilot, time_scale
+        self._position: tuple[float, float, float] | None = None
         boot = time.monotonic()
         #: The vehicle's clock (s since boot) for ``time_boot_ms``; else wall time scaled.
         self.clock_s = clock_s or (lambda: (time.monotonic() - boot) * time_scale)
@@ -81,7 +82,12 @@ class Telemetry:
         """Send what is due at ``tick`` (``ms``: time since boot)."""
         if tick % 10 == 0:
             self.send_wind()
-        position = self.geodetic()
+        # The position is sent every second tick and read only then (one conversion took
+        # 240 us: at 40x, 400 a second were a tenth of a core); before the first flight
+        # there is none.
+        if tick % 2 == 0 or self._position is None:
+            self._position = self.geodetic()
+        position = self._position
         if position is None:
             if tick % 10 == 0 and self.state.mission:
                 self.send_mission_current()

@@ -42,6 +42,21 @@ class FlownPoint:
     vehicle_time_s: float | None = None
 
 
+@dataclass(frozen=True)
+class _Heard:
+    """One GLOBAL_POSITION_INT as heard, with the waypoint line in force then."""
+
+    wall_s: float
+    lat_deg: float
+    lon_deg: float
+    velocity_north_km_s: float
+    velocity_east_km_s: float
+    current_seq: int
+    vehicle_time_s: float | None
+    waypoints: Sequence[Waypoint]
+    seqs: Sequence[int]
+
+
 class VehicleFollower:
     """The vehicle's telemetry, folded into its state and its flown track.
 
@@ -64,7 +79,12 @@ class VehicleFollower:
         rate_hz: float = 4.0,
     ) -> None:  # fmt: skip
         self.origin = origin
-        self.flown: list[FlownPoint] = []
+        self._flown: list[FlownPoint] = []
+        # Positions heard and not yet in the plan's frame: converted together when the track is
+        # read (one position alone took 640 us, 200 together 4 us each: at 40x the listener's
+        # 200 positions a second took 13 % of a core one by one).
+        self._pending: list[_Heard] = []
+        self._lock = threading.Lock()
         self.follow(waypoints, seqs)
         self.watcher = VehicleStateWatcher(link, rate_hz=rate_hz, on_state=self._heard)
 
@@ -78,20 +98,44 @@ class VehicleFollower:
         return self.watcher.state
 
     def _heard(self, msg: Any, state: VehicleState) -> None:
-        """Record each position, on the plan's clock (the watcher has folded it in)."""
+        """Keep each position with the waypoint line in force (the watcher has folded it in)."""
         if msg.get_type() != "GLOBAL_POSITION_INT" or state.current_seq is None:
             return
         assert state.lat_deg is not None and state.lon_deg is not None  # a position was folded
-        north, east, _ = geodetic_to_local(self.origin, state.lat_deg, state.lon_deg)
-        t = plan_time_s(self._waypoints, self._seqs, state.current_seq, float(north), float(east))
-        self.flown.append(
-            FlownPoint(
-                time.monotonic(), t, float(north), float(east),
-                (state.velocity_north_m_s or 0.0) / 1000.0,
-                (state.velocity_east_m_s or 0.0) / 1000.0, state.current_seq,
-                state.time_boot_s,
-            )
+        heard = _Heard(
+            time.monotonic(), state.lat_deg, state.lon_deg,
+            (state.velocity_north_m_s or 0.0) / 1000.0,
+            (state.velocity_east_m_s or 0.0) / 1000.0, state.current_seq, state.time_boot_s,
+            self._waypoints, self._seqs,
         )  # fmt: skip
+        with self._lock:
+            self._pending.append(heard)
+
+    @property
+    def flown(self) -> list[FlownPoint]:
+        """Every position heard, in the plan's frame and on its clock, oldest first."""
+        with self._lock:
+            pending, self._pending = self._pending, []
+            if pending:
+                self._flown.extend(self._placed(pending))
+            return self._flown
+
+    @flown.setter
+    def flown(self, points: list[FlownPoint]) -> None:
+        with self._lock:
+            self._flown = list(points)
+
+    def _placed(self, heard: Sequence[_Heard]) -> Iterator[FlownPoint]:
+        """Return the positions ``heard`` in the plan's frame, on the clock of their line."""
+        north, east, _ = geodetic_to_local(
+            self.origin, [h.lat_deg for h in heard], [h.lon_deg for h in heard]
+        )
+        for h, n, e in zip(heard, north.tolist(), east.tolist(), strict=True):
+            t = plan_time_s(h.waypoints, h.seqs, h.current_seq, n, e)
+            yield FlownPoint(
+                h.wall_s, t, n, e, h.velocity_north_km_s, h.velocity_east_km_s, h.current_seq,
+                h.vehicle_time_s,
+            )  # fmt: skip
 
     def poll(self, duration_s: float) -> VehicleState:
         """Listen for ``duration_s`` (telemetry is recorded as it comes)."""
@@ -125,15 +169,13 @@ class VehicleFollower:
     @property
     def plan_time_now_s(self) -> float | None:
         """The vehicle's plan time at its last position (None before one was heard)."""
-        return self.flown[-1].plan_time_s if self.flown else None
+        flown = self.flown
+        return flown[-1].plan_time_s if flown else None
 
     def pace(self) -> float:
         """Mission seconds flown per wall second, over the last 10 wall seconds (1 if unknown)."""
-        recent = (
-            [p for p in self.flown if p.wall_s >= self.flown[-1].wall_s - 10.0]
-            if self.flown
-            else []
-        )
+        flown = self.flown
+        recent = [p for p in flown if p.wall_s >= flown[-1].wall_s - 10.0] if flown else []
         if len(recent) < 2 or recent[-1].wall_s - recent[0].wall_s < 0.5:
             return 1.0
         rate = (recent[-1].plan_time_s - recent[0].plan_time_s) / (

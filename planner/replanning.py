@@ -251,6 +251,10 @@ class _Remainder:
         handover: HandoverState,
     ) -> None:  # fmt: skip
         self.plan, self.scenario, self.handover = plan, scenario, handover
+        # Solved under a deadline: limit repairs warm-started (SolverOptions.warm_repair).
+        self.solving = scenario.model_copy(
+            update={"solver": scenario.solver.model_copy(update={"warm_repair": True})}
+        )
         self.route = flown_route(scenario)
         self.n_legs = len(self.route) - 1
         h = handover.leg
@@ -316,7 +320,7 @@ class _Remainder:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
             warm = self.old_tracks[self.matched[index]].between(after)
             warm = warm if warm.t_s.size >= 3 else None
-        scenario = self.scenario
+        scenario = self.solving
         if join is not None:
             scenario, boundary = _joining(scenario, boundary, join)
         leg = plan_leg(

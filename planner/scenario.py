@@ -171,13 +171,21 @@ class SolverOptions(StrictModel):
     #: and how many rounds of adding and re-solving it may take (README: Limits).
     added_limit_points: Annotated[int, Field(ge=0, le=200)] = 24
     limit_rounds: Annotated[int, Field(ge=0, le=10)] = 3
+    #: Each repair round warm-starts IPOPT from the last round's primal-dual point, not from
+    #: its primal point alone. Re-plans in flight set it (README: Live missions): 26 repairs of
+    #: fig9's plan and its pop-up re-plans took 651 iterations against 1,057, at the same cost
+    #: (median; -4.0 % .. +3.9 %). Off for plans: on fig9 leg 1's repair ends 0.4 % cheaper and
+    #: sends leg 2 into a worse basin (the plan 14 % faster but 0.8 % dearer, 431.7k against
+    #: 428.5k; 125.4 detecting scans against 124.3).
+    warm_repair: bool = False
     corridor_km: Annotated[float, Field(gt=0, le=10_000)] = 80.0
     final_radius_km: Annotated[float, Field(gt=0, le=1000)] = 0.5
     final_heading_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 60.0
     max_iterations: Annotated[int, Field(ge=1, le=100_000)] = 500
     max_wall_time_s: Annotated[float, Field(gt=0, le=3600)] = 5.0
     multistart: bool = True
-    #: Initial guesses solved at the same time (threads; CasADi releases the GIL while solving).
+    #: Initial guesses solved at the same time (threads; each solve of a compiled NLP in a solver
+    #: worker process where they run: CasADi holds the GIL during a solve).
     parallel_starts: Annotated[int, Field(ge=1, le=64)] = 2
     #: Extra IPOPT options, limited to :data:`IPOPT_OPTIONS` (no file output, no other solver).
     ipopt: dict[str, float | int | str] = Field(default_factory=dict)

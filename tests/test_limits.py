@@ -8,15 +8,18 @@ gradient :func:`planner.track.curvature_per_km` that the planner's own check use
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from planner.arrays import FloatArray
 from planner.leg.judging import LegReferences
+from planner.leg.nlp import Row
 from planner.leg.planning import Candidate, _choose_within_limits, _LegStarts, _same_solve
-from planner.leg.refinement import BREACH_SPREAD_S, CHECK_SPACING_S, breach_tau
+from planner.leg.refinement import BREACH_SPREAD_S, CHECK_SPACING_S, breach_tau, repair_limits
 from planner.leg.starts import relevant_radars
+from planner.leg.transcription import transcription_for
 from planner.limits import limit_breaches, limit_margins
 from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.scenario import Radar, RoutePoint, Scenario, SolverOptions, Vehicle
@@ -240,3 +243,50 @@ def test_one_optimum_reached_from_two_starts_is_repaired_once() -> None:
     assert chosen is by_id[id(repaired[0])] and chosen.within_limits
     # The repair raised the cost above the unrepaired twin's: without the check, it is next.
     assert chosen.flight.cost > max(c.flight.cost for c in twice)
+
+
+def test_a_warm_repair_keeps_the_limits_in_fewer_iterations() -> None:
+    """``solver.warm_repair`` (re-plans): the same repair from the primal-dual point.
+
+    The one-radar reversal's second leg from its bow at -76 km, repaired both ways from the
+    same solve: both keep 98 % of the minimum radius on the 1 s samples at costs within 1 % of
+    each other, the warm one in fewer iterations (measured: 39 against 85).
+    """
+    starts = _reversal_leg("one radar", 1)
+    transcription, problem = starts.transcription, starts.strategy.problem
+    radius_km = starts.scenario.vehicle.min_turn_radius_km
+    unrepaired = starts.strategy.solve(-76.0)
+    assert unrepaired.success and not problem.solver.warm_repair
+    warm_problem = replace(problem, solver=problem.solver.model_copy(update={"warm_repair": True}))
+    cold = repair_limits(transcription, problem, unrepaired)
+    warm = repair_limits(transcription, warm_problem, unrepaired)
+    for repaired in (cold, warm):
+        assert repaired.success and repaired.limit_rounds >= 1
+        radius = _circumradius_km(transcription.trajectory(repaired, 0.0).sample()).min()
+        assert radius >= 0.98 * radius_km, radius
+    assert warm.cost == pytest.approx(cold.cost, rel=0.01)
+    extra = [r.iterations - unrepaired.iterations for r in (cold, warm)]
+    assert extra[1] < extra[0], extra
+
+
+def test_multipliers_carry_over_to_the_repair_shape_block_by_block() -> None:
+    """A solve's constraint multipliers on the repair shape: the added slots' rows start at 0."""
+    starts = _reversal_leg("one radar", 0)
+    plain = starts.transcription.leg_nlp
+    repair = transcription_for(replace(starts.transcription.shape, added_limit_points=6)).leg_nlp
+    lam_g = np.arange(1.0, plain.n_g + 1.0)
+    carried = repair.multipliers_from(plain, lam_g)
+    assert carried.size == repair.n_g > plain.n_g
+    added = [row for row, _ in repair.rows if row not in dict(plain.rows)]
+    assert added == [Row.ADDED_SPEED, Row.ADDED_CURVATURE]
+    at, source = 0, {row: n for row, n in plain.rows}
+    offsets, k = {}, 0
+    for row, n in plain.rows:
+        offsets[row], k = k, k + n
+    for row, n in repair.rows:
+        block = carried[at : at + n]
+        if row in source:
+            np.testing.assert_array_equal(block, lam_g[offsets[row] : offsets[row] + n])
+        else:
+            assert n == 6 and np.all(block == 0.0), row
+        at += n

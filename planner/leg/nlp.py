@@ -129,6 +129,24 @@ class LegNlp:
         """Number of constraint rows."""
         return int(self.nlp["g"].numel())
 
+    def multipliers_from(self, source: LegNlp, lam_g: FloatArray) -> FloatArray:
+        """Return ``source``'s constraint multipliers ``lam_g`` on this NLP's rows.
+
+        A block both have (the same row and size) keeps its multipliers; a block only this one
+        has (the limit-repair slots) starts at 0, as an inactive constraint's would.
+        """
+        blocks: dict[Row, FloatArray] = {}
+        start = 0
+        for row, size in source.rows:
+            blocks[row] = lam_g[start : start + size]
+            start += size
+        parts = [
+            blocks[row] if row in blocks and blocks[row].size == size else np.zeros(size)
+            for row, size in self.rows
+        ]
+        out: FloatArray = np.concatenate(parts) if parts else np.zeros(0)
+        return out
+
     def added_basis(self, tau: tuple[float, ...]) -> FloatArray:
         """Basis rows ``(3, slots, p)`` (value, first, second derivative) at added limit points.
 

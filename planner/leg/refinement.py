@@ -81,11 +81,21 @@ def repair_limits(
         return solution
     repairer = transcription_for(dataclasses.replace(transcription.shape, added_limit_points=slots))
     best, spent_s, iterations = solution, solution.solve_time_s, solution.iterations
+    # With ``solver.warm_repair`` each round starts from the last one's primal-dual point (the
+    # new slots' multipliers at 0), else from its primal point alone.
+    warm = (
+        dataclasses.replace(
+            solution,
+            lam_g=repairer.leg_nlp.multipliers_from(transcription.leg_nlp, solution.lam_g),
+        )
+        if problem.solver.warm_repair
+        else None
+    )
     for round_no in range(problem.solver.limit_rounds):
         problem = dataclasses.replace(
             problem, added_limit_tau=problem.added_limit_tau + tuple(float(t) for t in tau)
         )
-        again = repairer.solve(problem, best.x)
+        again = repairer.solve(problem, best.x, warm)
         spent_s += again.solve_time_s
         iterations += again.iterations
         if not again.success:
@@ -93,6 +103,7 @@ def repair_limits(
         best = dataclasses.replace(
             again, limit_rounds=round_no + 1, added_limit_tau=problem.added_limit_tau
         )
+        warm = best if warm is not None else None
         tau = breach_tau(repairer, best, problem, slots - len(problem.added_limit_tau))
         if not tau.size:
             break

@@ -71,7 +71,11 @@ def ipopt_options(solver: SolverOptions, warm: bool) -> dict[str, Any]:
     warm_options: dict[str, Any] = (
         {
             "warm_start_init_point": "yes",
-            "mu_init": 1e-6,
+            # Measured on limit repairs (26 of fig9's plan and pop-up re-plans; the reversal's
+            # two): 1e-4 took 651 repair iterations against 1,057 cold, fewer in 25 of the 26;
+            # 1e-6 took 385 there but 121 and 178 on the reversals against 85 and 23 cold
+            # (its breaches are larger: a barrier that small leaves no room to move).
+            "mu_init": 1e-4,
             "warm_start_bound_push": 1e-9,
             "warm_start_bound_frac": 1e-9,
             "warm_start_slack_bound_push": 1e-9,

@@ -10,7 +10,8 @@ lies in R4's zone and must be flown to either way) and the side and place of the
 flight of the plan without re-planning is the baseline: both are scored on the tables from the
 flown tracks, under the threats with R4, from the handover to ``END_S``.
 
-Prints one row per run and the summary: update -> verified (p50, p95), the steps' medians,
+Prints the machine's speed (:func:`machine_probe_s`) at the start and end, one row per run and
+the summary: update -> verified (p50, p95), the steps' medians,
 exposure to R4 with and without re-planning, the flown limits around the splice and the largest
 distance from the plan in force; draws docs/figures/live_fig9.png of the first run. Where a
 handover falls inside R4's zone some exposure cannot be avoided: the "exit floor" column is what
@@ -126,6 +127,22 @@ def flight(
         return fly(plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, END_S, HandoverLead())
 
 
+def machine_probe_s() -> float:
+    """Return fig7's plan time (median of 5, warm): how fast this machine runs right now.
+
+    This 2-core machine's speed drifts by up to 2x within an hour; the bench prints this at its
+    start and end so that runs on different days can be compared (0.08 s on a fast hour).
+    """
+    fig7 = load_scenario("fig7")
+    plan_mission(fig7)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        plan_mission(fig7)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
 def main() -> None:
     """Run the benchmark and print its table."""
     parser = argparse.ArgumentParser()
@@ -140,6 +157,7 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/live_fig9.png"))
     args = parser.parse_args()
+    print(f"machine probe at the start: fig7 planned in {machine_probe_s():.3f} s")
     scenario = load_scenario("fig9")
     # The flights measure re-plans, not gcc: the shapes a pop-up needs are compiled first (a
     # live mission also starts compiling them, but at 40x the pop-up comes 18 s later).
@@ -234,6 +252,7 @@ def main() -> None:
           f"flight: {anywhere.turn_radius_ratio:.3f}); largest distance from the plan in force "
           f"{max(r[5] for r in rows):.0f} m")  # fmt: skip
     print(f"figure: {args.figure}")
+    print(f"machine probe at the end: fig7 planned in {machine_probe_s():.3f} s")
 
 
 def draw(

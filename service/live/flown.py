@@ -13,7 +13,7 @@ import time
 from dataclasses import astuple
 from typing import Any
 
-from service.live.following import FlownPoint
+from service.live.flown_track import FlownPoint
 from service.store import FlownRow, Store
 
 

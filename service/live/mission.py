@@ -30,7 +30,8 @@ from planner.leg.solver_processes import workers_ready
 from planner.leg.transcription import compile_ahead, popup_shapes
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
-from service.live.following import FlownPoint, VehicleFollower
+from service.live.flown_track import FlownPoint
+from service.live.following import VehicleFollower
 from service.live.preparation import Prepared, prepare
 from service.live.records import HandoverLead, Laps, ReplanRecord
 from service.live.rehearsal import rehearsal_update
@@ -88,11 +89,11 @@ class LiveMission:
     @property
     def flown(self) -> list[FlownPoint]:
         """Every position heard, on the plan's clock (a restart puts the stored ones back)."""
-        return self.follower.flown
+        return self.follower.track.flown
 
     @flown.setter
     def flown(self, points: list[FlownPoint]) -> None:
-        self.follower.flown = points
+        self.follower.track.flown = points
 
     def poll(self, duration_s: float) -> VehicleState:
         """Listen for ``duration_s`` (telemetry is recorded as it comes)."""
@@ -101,11 +102,11 @@ class LiveMission:
     @property
     def plan_time_now_s(self) -> float | None:
         """The vehicle's plan time at its last position (None before one was heard)."""
-        return self.follower.plan_time_now_s
+        return self.follower.track.plan_time_now_s
 
     def flown_track(self, since_s: float = -math.inf) -> TrackSamples:
         """Return the flown positions on the plan's clock, at most 1 s apart (for the evaluator)."""
-        return self.follower.flown_track(since_s)
+        return self.follower.track.flown_track(since_s)
 
     def flown_metrics(self, since_s: float = -math.inf) -> FlightMetrics:
         """Return the flown track scored on the tables, under the threats in force."""
@@ -137,7 +138,7 @@ class LiveMission:
 
     def _handover_s(self, now_s: float) -> float:
         """Return the plan time of a handover placed now: the lead ahead of ``now_s``."""
-        return now_s + self.lead.mission_s(self.follower.pace())
+        return now_s + self.lead.mission_s(self.follower.track.pace())
 
     def rehearse_when_ready(self) -> ReplanRecord | None:
         """Run :meth:`rehearse` once, where no re-plan was measured yet, when it can be run.

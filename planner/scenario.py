@@ -172,11 +172,11 @@ class SolverOptions(StrictModel):
     added_limit_points: Annotated[int, Field(ge=0, le=200)] = 24
     limit_rounds: Annotated[int, Field(ge=0, le=10)] = 3
     #: Each repair round warm-starts IPOPT from the last round's primal-dual point, not from
-    #: its primal point alone. Re-plans in flight set it (README: Live missions): 26 repairs of
-    #: fig9's plan and its pop-up re-plans took 651 iterations against 1,057, at the same cost
-    #: (median; -4.0 % .. +3.9 %). Off for plans: on fig9 leg 1's repair ends 0.4 % cheaper and
-    #: sends leg 2 into a worse basin (the plan 14 % faster but 0.8 % dearer, 431.7k against
-    #: 428.5k; 125.4 detecting scans against 124.3).
+    #: its primal point alone. Re-plans in flight set it (README: Limits): 26 repairs (fig9's
+    #: plan solved twice, 30 of its pop-up re-plans) took 651 iterations against 1,057, at the
+    #: same median cost (-4.0 % .. +3.9 %). Off for plans: on fig9 leg 1's repair ends 0.4 %
+    #: cheaper and sends leg 2 into a worse basin (the plan 14 % faster but 0.8 % dearer,
+    #: 431.7k against 428.5k; 125.4 detecting scans against 124.3).
     warm_repair: bool = False
     corridor_km: Annotated[float, Field(gt=0, le=10_000)] = 80.0
     final_radius_km: Annotated[float, Field(gt=0, le=1000)] = 0.5

@@ -103,7 +103,8 @@ def repair_limits(
         best = dataclasses.replace(
             again, limit_rounds=round_no + 1, added_limit_tau=problem.added_limit_tau
         )
-        warm = best if warm is not None else None
+        if warm is not None:
+            warm = best
         tau = breach_tau(repairer, best, problem, slots - len(problem.added_limit_tau))
         if not tau.size:
             break

@@ -71,8 +71,9 @@ def ipopt_options(solver: SolverOptions, warm: bool) -> dict[str, Any]:
     warm_options: dict[str, Any] = (
         {
             "warm_start_init_point": "yes",
-            # Measured on limit repairs (26 of fig9's plan and pop-up re-plans; the reversal's
-            # two): 1e-4 took 651 repair iterations against 1,057 cold, fewer in 25 of the 26;
+            # Measured on limit repairs (26: fig9's plan solved twice, 8, and 30 of its pop-up
+            # re-plans, 18; the reversal's two): 1e-4 took 651 repair iterations against 1,057
+            # cold, fewer in 25 of the 26;
             # 1e-6 took 385 there but 121 and 178 on the reversals against 85 and 23 cold
             # (its breaches are larger: a barrier that small leaves no room to move).
             "mu_init": 1e-4,

@@ -288,24 +288,39 @@ def test_the_plan_is_flown_on_the_mock_vehicle_and_the_aircraft_moves_on_the_map
     assert vehicle.mission and vehicle.current >= 1
 
     # A pop-up radar by a click, 12 km east of the middle of leg T1 -> W2 (ahead of the vehicle).
-    p.keyboard.press("x")
-    x, y = p.evaluate(
-        """() => {
-          const { state, map, toLatLng } = lowobs;
-          const leg = state.plan.legs[2], i = Math.floor(leg.t_s.length / 2);
-          const ll = toLatLng(state.plan.scenario.origin, leg.north_km[i], leg.east_km[i] + 12);
-          const pt = map.latLngToContainerPoint(ll);
-          const box = document.getElementById('map').getBoundingClientRect();
-          return [box.left + pt.x, box.top + pt.y];
-        }"""
-    )
-    p.mouse.click(x, y)
+    def pop_up(leg: int) -> None:
+        p.keyboard.press("x")
+        x, y = p.evaluate(
+            """(k) => {
+              const { state, map, toLatLng } = lowobs;
+              const leg = state.plan.legs[k], i = Math.floor(leg.t_s.length / 2);
+              const ll = toLatLng(state.plan.scenario.origin, leg.north_km[i], leg.east_km[i] + 12);
+              const pt = map.latLngToContainerPoint(ll);
+              const box = document.getElementById('map').getBoundingClientRect();
+              return [box.left + pt.x, box.top + pt.y];
+            }""",
+            leg,
+        )
+        p.mouse.click(x, y)
+
+    pop_up(2)
+    first = p.locator(".lo-replan").first
+    first.wait_for(timeout=90_000)
+    popups = 1
+    if "spliced" not in first.inner_text():
+        # Chromium drawing the 40x flight shares this machine's 2 cores with the solve: the
+        # re-plan has taken 4.6 s against the 4.5 s lead the rehearsal set (3.0 s when it
+        # spliced). Late, the vehicle keeps its mission and the lead learns the re-plan's time,
+        # so an operator's next pop-up (ahead, on the next leg) splices.
+        assert ": late (" in first.inner_text(), first.inner_text()
+        pop_up(3)
+        popups = 2
     p.locator(".lo-replan", has_text="spliced").wait_for(timeout=90_000)
     # Then the page fetches the plan in force (which holds the pop-up) and draws it.
     p.wait_for_function(
         "() => lowobs.state.plan.scenario.radars.some(r => r.name === 'P4')", timeout=30_000
     )
-    assert page.count(".lo-radar") == 4
+    assert page.count(".lo-radar") == 3 + popups
     page.shot("6-fig9-popup-replanned")
     # Stop following: the service lets the vehicle go (and the later tests run beside no mission).
     p.locator("#stop-live").click()

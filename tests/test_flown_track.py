@@ -63,3 +63,16 @@ def test_a_restored_track_keeps_what_is_heard_after_it() -> None:
     restored.heard(_heard(5.0, 0.0, _line(0.0), 4.0))
     track.flown = restored.flown  # as a restart puts the stored positions back
     assert [p.wall_s for p in track.flown] == [4.0, 5.0]
+
+
+def test_the_pace_is_read_over_the_last_ten_wall_seconds() -> None:
+    track = FlownTrack(ORIGIN)
+    line = _line(0.0)
+    # 20 wall seconds at 1 km per wall second (4 plan seconds on a 400 s / 100 km line), then
+    # 10 at 2 km per wall second: the pace is the second's, 8 plan seconds per wall second.
+    for wall in range(21):
+        track.heard(_heard(1.0 * wall, 0.0, line, float(wall)))
+    for k in range(1, 11):
+        track.heard(_heard(20.0 + 2.0 * k, 0.0, line, 20.0 + k))
+    assert track.pace() == pytest.approx(8.0, rel=1e-6)
+    assert FlownTrack(ORIGIN).pace() == 1.0  # nothing heard: unknown

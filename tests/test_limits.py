@@ -279,13 +279,13 @@ def test_multipliers_carry_over_to_the_repair_shape_block_by_block() -> None:
     assert carried.size == repair.n_g > plain.n_g
     added = [row for row, _ in repair.rows if row not in dict(plain.rows)]
     assert added == [Row.ADDED_SPEED, Row.ADDED_CURVATURE]
-    at, source = 0, {row: n for row, n in plain.rows}
-    offsets, k = {}, 0
+    offsets, k = {}, 0  # where each block starts in the source's multipliers
     for row, n in plain.rows:
         offsets[row], k = k, k + n
+    at = 0
     for row, n in repair.rows:
         block = carried[at : at + n]
-        if row in source:
+        if row in offsets:
             np.testing.assert_array_equal(block, lam_g[offsets[row] : offsets[row] + n])
         else:
             assert n == 6 and np.all(block == 0.0), row

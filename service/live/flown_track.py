@@ -8,6 +8,7 @@ Its plan time is read off the line it flew (:mod:`service.live.progress`).
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 from collections.abc import Iterator, Sequence
@@ -107,7 +108,14 @@ class FlownTrack:
     def pace(self) -> float:
         """Mission seconds flown per wall second, over the last 10 wall seconds (1 if unknown)."""
         flown = self.flown
-        recent = [p for p in flown if p.wall_s >= flown[-1].wall_s - 10.0] if flown else []
+        # Positions are kept in the order heard, so the last 10 s are a slice (a long flight
+        # at 5 Hz holds 18,000).
+        first = (
+            bisect.bisect_left(flown, flown[-1].wall_s - 10.0, key=lambda p: p.wall_s)
+            if flown
+            else 0
+        )
+        recent = flown[first:]
         if len(recent) < 2 or recent[-1].wall_s - recent[0].wall_s < 0.5:
             return 1.0
         rate = (recent[-1].plan_time_s - recent[0].plan_time_s) / (

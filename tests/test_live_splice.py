@@ -94,7 +94,11 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     kept = plan.track().between(record.handover_time_s, end)
     flown_exposure = score_track(flown, scenario).radars[k].expected_detections
     old_exposure = score_track(kept, scenario).radars[k].expected_detections
-    assert flown_exposure <= 0.3 * old_exposure, (flown_exposure, old_exposure, record.line())
+    assert flown_exposure <= 0.3 * old_exposure, (
+        flown_exposure, old_exposure, record.line(), record.starts
+    )  # fmt: skip
+    # The record says which start each re-planned leg was solved from, and what each found.
+    assert {int(line.split()[1]) for line in record.starts} == set(record.replanned_legs)
     print(
         f"{record.line()}; R4 exposure flown {flown_exposure:.1f} against {old_exposure:.1f} "
         f"without the re-plan; at most {away_m.max():.0f} m from the plan in force (at "

@@ -194,6 +194,38 @@ def test_popup_radar_is_avoided_from_the_handover_on(
         np.testing.assert_allclose(np.diff(now.t_s), np.diff(was.t_s), atol=1e-9)
 
 
+#: A state at which the starts beside the pop-up converged through its zone (CasADi 3.7,
+#: IPOPT 3.14): handover 909 s, 28.748 m south and 9.283 m west of the plan. Found in a sweep
+#: of 36 states around the one a test flight re-planned from (908.5-909.5 s, offsets within
+#: 30 m), after that flight kept 98 % of the pop-up's exposure; the basins change with metres.
+THROUGH_ZONE_HANDOVER_S, THROUGH_ZONE_OFFSET_KM = 909.0, (-0.028748, -0.009283)
+
+
+def test_a_leg_whose_starts_all_enter_the_new_zone_gets_a_start_around_it(
+    fig9_document: PlanDocument,
+) -> None:
+    north, east = point_beside(fig9_document, POPUP_TIME_S, POPUP_SIDE_KM)
+    update = read_update({"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]})
+    handover = predict_handover(fig9_document, THROUGH_ZONE_HANDOVER_S, THROUGH_ZONE_OFFSET_KM)
+    scenario = apply_update(fig9_document.scenario, update, handover.first_leg_ahead)
+    result = replan(fig9_document, scenario, update, handover)
+    assert result.accepted, result.reason
+    r4 = len(scenario.radars) - 1
+    leg = result.document.legs[2]
+    lines = [a.line() for a in leg.attempts]
+    # The bows and the warm start converged through R4's zone (433.7k and 424.8k on the tables
+    # when measured); the start around it found the way round (10.4k, R4 not seen).
+    others = [
+        a for a in leg.attempts if a.start != "around" and a.ipopt_status == "Solve_Succeeded"
+    ]
+    assert others and all(a.reference_cost > 100_000 for a in others), (
+        f"this state no longer exercises the start around the zone: {lines}"
+    )
+    assert [a.start for a in leg.attempts][-1] == "around", lines
+    assert result.remainder.radars[r4].expected_detections < 0.5, lines
+    assert leg.metrics.limits is not None and leg.metrics.limits.holds()
+
+
 def test_a_radar_removed_ahead_shortens_the_remainder(fig9_document: PlanDocument) -> None:
     """R2 guards T2; without it the legs around T2 fly straighter, in less time.
 

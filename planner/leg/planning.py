@@ -10,7 +10,13 @@ from functools import cached_property, partial
 
 import numpy as np
 
-from planner.detour import DetourReport, detour_report, straightened_samples, zone_free_flight
+from planner.detour import (
+    DetourReport,
+    detour_report,
+    straightened_samples,
+    zone_disks,
+    zone_free_flight,
+)
 from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.results import Attempt, LegResult
@@ -20,6 +26,7 @@ from planner.leg.transcription import transcription_for
 from planner.scenario import Scenario
 from planner.track import TrackSamples
 from planner.trajectory import LegTrajectory
+from planner.zone_free import inside_any
 
 #: A radar left out of a leg's NLP must stay this far (km) beyond its zone's edge, or the leg is
 #: solved again with every radar. The optimiser's zone edge is a tanh 0.5 km wide, so at 5 km its
@@ -56,8 +63,9 @@ class Candidate:
     trajectory: LegTrajectory
     flight: ScoredFlight
     #: How the start was made: ``bowed`` (a lateral bow; 0 is the straight start),
-    #: ``zone_free`` (the shortest zone-free flight) or ``straightened`` (a chosen track with
-    #: its wasted flight outside the zones cut out).
+    #: ``zone_free`` (the shortest zone-free flight), ``straightened`` (a chosen track with
+    #: its wasted flight outside the zones cut out), ``previous`` (a re-plan's warm start) or
+    #: ``around`` (a re-plan's flight around the new zones its chosen track entered).
     start: str = "bowed"
 
     @property
@@ -125,6 +133,11 @@ def plan_leg(
         if converged and not loses:
             chosen, repaired = _choose_within_limits(converged, starts.repair)
             candidates = [repaired.get(id(c), c) for c in candidates]
+            around = starts.around(chosen, bows_around) if bows_around is not None else None
+            if around is not None:
+                candidates.append(around)
+                if around.solution.success and around.preference > chosen.preference:
+                    chosen = around
         if indices == every or not _near_omitted(scenario, chosen, indices):
             break
         indices = every
@@ -309,6 +322,40 @@ class _LegStarts:
         if solution is unrepaired.solution:
             return unrepaired
         return self.candidate(unrepaired.offset_km, solution, unrepaired.start)
+
+    def around(self, chosen: Candidate, radars: list[int]) -> Candidate | None:
+        """One more start where ``chosen`` enters the zone of one of ``radars`` (new zones).
+
+        The start is the shortest flight around every zone neither end lies in. The bows
+        beside a new zone usually find the way round, but not always: of 36 fig9 re-plans
+        around one pop-up (handovers 908.5-909.5 s, the start moved by up to 30 m), one bow
+        converged through the zone (109 expected detections of 142 left), and in a test run
+        the re-plan kept 98 % of them. None where ``chosen`` keeps out of those zones, or no
+        zone neither end lies in is entered.
+        """
+        scenario, boundary = self.scenario, self.boundary
+        ends = np.array([boundary.start_km, boundary.end_km])
+        avoidable = [
+            k for k, radar in enumerate(scenario.radars)
+            if not inside_any(ends, zone_disks([radar]), slack_km=0.0).any()
+        ]  # fmt: skip
+        entered = [
+            k for k in radars
+            if k in avoidable
+            and chosen.flight.metrics.radars[k].closest_horizontal_km
+            < scenario.radars[k].engagement_radius_km
+        ]  # fmt: skip
+        if not entered:
+            return None
+        path = zone_free_flight(
+            boundary.start_km, _initial_direction(boundary), boundary.end_km,
+            [scenario.radars[k] for k in avoidable], scenario.vehicle.speed_max_km_s,
+            2 * scenario.vehicle.min_turn_radius_km, self.t0_s, ZONE_FREE_CLEARANCE_KM,
+        )  # fmt: skip
+        if path is None:
+            return None
+        retry = self.candidate(0.0, self.strategy.solve_path(path), "around")
+        return self.repair(retry) if retry.solution.success else retry
 
     def straightened(self, chosen: Candidate, detour: DetourReport) -> Candidate | None:
         """One more start: ``chosen`` with its wasteful zone-free pieces made shortest."""

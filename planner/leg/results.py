@@ -30,10 +30,18 @@ class Attempt:
     reference_cost: float | None
     #: Rounds of limit points added where the flown samples broke a limit (0: none needed).
     limit_rounds: int = 0
-    #: ``bowed`` (a lateral bow, 0: straight), ``zone_free`` (the shortest zone-free flight) or
+    #: ``bowed`` (a lateral bow, 0: straight), ``zone_free`` (the shortest zone-free flight),
     #: ``straightened`` (a chosen track whose wasted flight outside the zones was cut out,
-    #: :data:`planner.leg.planning.WASTE_LIMIT`).
+    #: :data:`planner.leg.planning.WASTE_LIMIT`), ``previous`` (a re-plan's warm start: what
+    #: was left of the leg) or ``around`` (a re-plan's shortest flight around the new zones
+    #: its chosen track entered).
     start: str = "bowed"
+
+    def line(self) -> str:
+        """One line: the start, IPOPT's status and iterations, the cost on the tables."""
+        offset = f" {self.lateral_offset_km:+.0f} km" if self.start == "bowed" else ""
+        cost = "-" if self.reference_cost is None else f"{self.reference_cost:.0f}"
+        return f"{self.start}{offset}: {self.ipopt_status}, {self.iterations} it, cost {cost}"
 
 
 @dataclass

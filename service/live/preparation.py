@@ -73,9 +73,11 @@ def prepare(
     with listening(), compiling_in_background():
         result = replan(plan, scenario, update, handover)
     lap("solve")
+    legs = result.document.legs
     record = ReplanRecord(
         update_id, "kept", result.reason, now_s, handover.time_s, result.replanned,
         result.kept, lap.timings, result.remainder_cost, result.old_remainder_cost,
+        [f"leg {i} {a.line()}" for i in result.replanned for a in legs[i].attempts],
     )  # fmt: skip
     # Whatever becomes of the new mission, the threats in force are the new ones (the next
     # update and the flown score need them); the plan flown changes only with a splice.

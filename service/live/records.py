@@ -61,6 +61,9 @@ class ReplanRecord:
     timings_s: dict[str, float] = field(default_factory=dict)
     remainder_cost: float | None = None
     old_remainder_cost: float | None = None
+    #: Every start of each re-planned leg (N as in ``replanned_legs``), as ``leg N <start>:
+    #: <IPOPT status>, <iterations>, <cost on the tables>``: which basins the starts found.
+    starts: list[str] = field(default_factory=list)
 
     @property
     def total_s(self) -> float:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -154,12 +155,8 @@ class MissionConversion:
     items: list[MissionItem]
     waypoints: list[Waypoint]
     options: ConversionOptions
-    #: Reference-evaluated metrics of the waypoint polyline flown at the segment speeds.
-    waypoint_metrics: FlightMetrics
-    #: The same metrics of the optimised track, for comparison.
-    track_metrics: FlightMetrics
-    #: Largest distance (m) of any planned sample from the waypoint polyline.
-    max_deviation_m: float
+    #: The plan converted (what the scores below are worked out from, when first read).
+    plan: PlanDocument
     home: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
     #: Every DO_CHANGE_SPEED: the airspeed commanded and the ground speed it is meant to give.
     speed_commands: list[SpeedCommand] = field(default_factory=list)
@@ -167,6 +164,23 @@ class MissionConversion:
     loiter: Loiter | None = None
     #: Exclusion circles and rally point for the vehicle's FENCE and RALLY missions.
     geofence: Geofence | None = None
+
+    # The scores are worked out when read: a live splice reads none of them, and they were
+    # two thirds of its conversion (fig9's remainder: 0.047 of 0.072 s).
+    @cached_property
+    def waypoint_metrics(self) -> FlightMetrics:
+        """Reference-evaluated metrics of the waypoint polyline flown at the segment speeds."""
+        return score_track(fly_waypoints(self.waypoints, self.waypoints[0].t_s), self.plan.scenario)
+
+    @cached_property
+    def track_metrics(self) -> FlightMetrics:
+        """The same metrics of the optimised track, for comparison."""
+        return score_track(self.plan.track(), self.plan.scenario)
+
+    @cached_property
+    def max_deviation_m(self) -> float:
+        """Largest distance (m) of any planned sample from the waypoint polyline."""
+        return _max_deviation_m(self.plan.track(), self.waypoints)
 
     def route_point_items(self) -> dict[str, int]:
         """Return the NAV_WAYPOINT seq of each route point, by name (a leg runs between two)."""
@@ -435,7 +449,7 @@ def convert_plan(
     -------
     MissionConversion
         Items (seq from 0, the first marked current), waypoints, and the reference-evaluated
-        metrics of the waypoint polyline beside the optimised track's.
+        metrics of the waypoint polyline beside the optimised track's (worked out when read).
     """
     options = options or ConversionOptions()
     if not isinstance(plan, PlanDocument):
@@ -446,8 +460,6 @@ def convert_plan(
     origin = scenario.origin
     loiter = plan_loiter(waypoints, scenario)
     items, speed_commands = mission_items(waypoints, scenario, options, loiter)
-    flown = fly_waypoints(waypoints, waypoints[0].t_s)
-    samples = plan.track()
     return MissionConversion(
         items=items,
         speed_commands=speed_commands,
@@ -455,8 +467,6 @@ def convert_plan(
         geofence=geofence(plan, loiter),
         waypoints=waypoints,
         options=options,
-        waypoint_metrics=score_track(flown, scenario),
-        track_metrics=score_track(samples, scenario),
-        max_deviation_m=_max_deviation_m(samples, waypoints),
+        plan=plan,
         home=(origin.lat_deg, origin.lon_deg, origin.alt_m),
     )

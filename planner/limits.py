@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 from pydantic.dataclasses import dataclass as pydantic_dataclass
-from scipy.signal import find_peaks
 
 from planner.arrays import FloatArray, IntArray
 from planner.scenario import Vehicle
@@ -106,6 +105,10 @@ def limit_breaches(
             TURN_RADIUS_REPAIR_TOLERANCE,
         ),
     )
+    # Imported here: scipy.signal brings scipy.stats, 1.2 s of every process's start (the
+    # service's, the CLI's, each test server's), and only a limit check needs it.
+    from scipy.signal import find_peaks
+
     found: list[tuple[float, int]] = []
     for excess, tolerance in excesses:
         # Pad with -inf so a breach at either end is a peak too.

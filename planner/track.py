@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate import trapezoid
 from scipy.optimize import brentq
 
 from planner.arrays import FloatArray
@@ -87,6 +86,8 @@ class TrackSamples:
 
 def time_integral(values: FloatArray, t: FloatArray) -> float:
     """Trapezoidal integral of sampled ``values`` over the sample times ``t``."""
+    from scipy.integrate import trapezoid  # here: scipy.integrate takes 0.8 s to import
+
     return float(trapezoid(values, t)) if t.size > 1 else 0.0
 
 

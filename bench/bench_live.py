@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import socket
 import statistics
 import subprocess
@@ -162,7 +163,7 @@ def main() -> None:
     # The flights measure re-plans, not gcc: the shapes a pop-up needs are compiled first (a
     # live mission also starts compiling them, but at 40x the pop-up comes 18 s later).
     t0 = time.perf_counter()
-    statuses = compile_shapes(popup_shapes(scenario))
+    statuses = compile_shapes(popup_shapes(scenario), jobs=os.cpu_count() or 1)
     print(f"pop-up shapes: {', '.join(statuses)} ({time.perf_counter() - t0:.1f} s)")
     plan = plan_mission(scenario).to_document()
     baseline = flight(plan, UpdateSchedule(updates=[]), args.time_scale, args.mock)

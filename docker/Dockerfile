@@ -7,32 +7,34 @@ ARG EXTRAS=
 
 FROM ${BASE_IMAGE} AS build
 ARG EXTRAS
-ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
+ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache
 WORKDIR /src
-COPY pyproject.toml README.md ./
-COPY planner ./planner
-COPY service ./service
-COPY sitl_mock ./sitl_mock
-# The runtime dependencies only (no [dev], no [train]: torch stays out of the image).
+# The sources in one layer (.dockerignore lets in pyproject.toml, README.md and the three
+# packages), and one RUN: every layer is a whole copy of the file system on podman's vfs storage.
+COPY . .
+# The runtime dependencies only (no [dev], no [train]: torch stays out of the image). Then the
+# leg NLPs of the built-in scenarios, compiled to C (planner/leg/compiled.py): the image ships
+# the libraries and no compiler; a scenario of another shape is solved in CasADi's virtual
+# machine (about half as fast), which the service logs. The three plans at once: their shapes
+# compile side by side (3 min 21 s one after another here, 2 min 58 s at once, fig9's alone the
+# longest).
 RUN python3 -m venv /opt/lowobs \
  && /opt/lowobs/bin/pip install -q --upgrade pip \
  && /opt/lowobs/bin/pip install -q ".${EXTRAS:+[$EXTRAS]}" \
  && /opt/lowobs/bin/python -c "import casadi, planner.guidance, service.api.app" \
- && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null
-# The leg NLPs of the built-in scenarios, compiled to C here (planner/leg/compiled.py): the image
-# ships the libraries and no compiler; a scenario of another shape is solved in CasADi's virtual
-# machine (about half as fast), which the service logs.
-ENV LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache
-RUN apt-get update -q >/dev/null \
+ && ! /opt/lowobs/bin/python -c "import torch" 2>/dev/null \
+ && apt-get update -q >/dev/null \
  && apt-get install -y -q --no-install-recommends gcc libc6-dev >/dev/null \
- && for s in fig7 fig8 fig9; do /opt/lowobs/bin/lowobs plan "$s" >/dev/null 2>&1 || exit 1; done \
+ && pids= && for s in fig7 fig8 fig9; do /opt/lowobs/bin/lowobs plan "$s" >/dev/null 2>&1 & pids="$pids $!"; done \
+ && for p in $pids; do wait "$p" || exit 1; done \
  && ls /opt/lowobs/nlp-cache/*.so
 
 FROM ${BASE_IMAGE}
-COPY --from=build /opt/lowobs /opt/lowobs
+# The user first, on the small base; the environment last, in one layer.
 RUN (getent group lowobs >/dev/null || groupadd --system lowobs) \
  && (id lowobs >/dev/null 2>&1 || useradd --system --gid lowobs --home-dir /var/lib/lowobs --create-home lowobs) \
  && mkdir -p /var/lib/lowobs/data && chown -R lowobs:lowobs /var/lib/lowobs
+COPY --from=build /opt/lowobs /opt/lowobs
 USER lowobs
 WORKDIR /var/lib/lowobs
 ENV PATH=/opt/lowobs/bin:$PATH \

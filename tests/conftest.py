@@ -87,7 +87,7 @@ def fig9_plan() -> MissionPlan:
     those compiles take, and a first re-plan would solve in the virtual machine beside them.
     """
     scenario = load_scenario("fig9")
-    compile_shapes(popup_shapes(scenario))
+    compile_shapes(popup_shapes(scenario), jobs=os.cpu_count() or 1)
     return plan_mission(scenario)
 
 

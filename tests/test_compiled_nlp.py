@@ -11,7 +11,7 @@ import numdifftools as nd
 import numpy as np
 import pytest
 
-from planner.leg.compiled import compile_nlp, compiler, compiling_in_background
+from planner.leg.compiled import compile_nlp, compile_nlps, compiler, compiling_in_background
 from planner.leg.problem import LegProblem, LegShape
 from planner.leg.transcription import (
     LegTranscription,
@@ -105,6 +105,32 @@ def test_a_library_is_compiled_once_and_found_again(cache: Path) -> None:
     assert (first.compiled.status, second.compiled.status) == ("compiled", "cached")
     assert first.library == second.library
     assert [p.suffix for p in cache.iterdir() if not p.name.startswith(".")] == [".so"]
+
+
+@needs_compiler
+def test_several_libraries_compile_at_once_and_each_solves_its_own_problem(cache: Path) -> None:
+    # min (x - a - k)^2 + (y - 2 a)^2 s.t. x + y >= b, k = 0, 1, 2: three NLPs, the first of
+    # them twice in the list (the second waits for the first's library and finds it).
+    x, p = ca.MX.sym("x", 2), ca.MX.sym("p", 2)
+    nlps = [
+        ({"x": x, "p": p, "f": (x[0] - p[0] - k) ** 2 + (x[1] - 2 * p[0]) ** 2,
+          "g": x[0] + x[1] - p[1]}, f"toy{k}")
+        for k in range(3)
+    ]  # fmt: skip
+    outcomes = compile_nlps([*nlps, nlps[0]], jobs=2)
+    assert [o.status for o in outcomes] == ["compiled", "compiled", "compiled", "cached"]
+    assert outcomes[3].library == outcomes[0].library
+    for k, outcome in enumerate(outcomes[:3]):
+        assert outcome.library is not None and outcome.library.parent == cache
+        quiet = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
+        solver = ca.nlpsol("toy", "ipopt", str(outcome.library), quiet)
+        # a = 1, b = 6: the unconstrained optimum (1 + k, 2) breaks x + y >= 6; the nearest
+        # point on the line is ((5 + k) / 2, (7 - k) / 2), so each library must be its own.
+        solution = solver(x0=[0.0, 0.0], p=[1.0, 6.0], lbg=0.0, ubg=ca.inf)
+        np.testing.assert_allclose(
+            np.array(solution["x"]).ravel(), [(5 + k) / 2, (7 - k) / 2], atol=1e-6
+        )
+    assert [o.status for o in compile_nlps(nlps, jobs=2)] == ["cached"] * 3
 
 
 @needs_compiler

@@ -33,6 +33,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -125,42 +126,77 @@ def compile_nlp(
     CompiledNlp
         The library or, when none can be had, why (a failure is also logged).
     """
+    return compile_nlps([(nlp, name)], settings)[0]
+
+
+def compile_nlps(
+    nlps: list[tuple[dict[str, Any], str]], settings: PlannerSettings | None = None, jobs: int = 1
+) -> list[CompiledNlp]:
+    """:func:`compile_nlp` of each ``(nlp, name)``, up to ``jobs`` compilers running at once.
+
+    The sources are written here, one after another (CasADi's graphs are not for several
+    threads at once); gcc, most of the time (a two-radar fig9 shape: the source written in
+    0.4 s, compiled in 13.5 s), runs in processes of its own.
+    """
     # Read at each build: a changed environment takes effect.
     settings = settings if settings is not None else PlannerSettings()
     if settings.nlp_compile == "off":
-        return CompiledNlp(None, "off")
+        return [CompiledNlp(None, "off") for _ in nlps]
     cc = compiler(settings)
     directory = settings.nlp_cache_dir
+    outcomes: list[CompiledNlp | None] = []
+    todo: list[tuple[int, Path, Path, float]] = []  # (index, source, library, generate_s)
     with tempfile.TemporaryDirectory(prefix="lowobs-nlp-") as scratch:
-        t0 = time.perf_counter()
-        source = _generate(nlp, name, Path(scratch))
-        # What the library depends on: the source, how it is compiled, for which machine (a
-        # library built elsewhere, e.g. in a container's build stage, is found by this name).
-        stamp = " ".join([*COMPILE_FLAGS, ca.CasadiMeta.version(), platform.machine()])
-        digest = hashlib.sha256(source.read_bytes() + stamp.encode()).hexdigest()[:20]
-        generate_s = time.perf_counter() - t0
-        library = directory / f"{name}-{digest}.so"
-        if library.exists():
-            return CompiledNlp(library, "cached", generate_s)
-        if cc is None:
-            log.info("%s: not in %s and no C compiler: solving in CasADi's virtual machine",
-                     name, directory)  # fmt: skip
-            return CompiledNlp(None, "no compiler", generate_s)
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            return _failed(f"cache directory {directory}: {error}")
-        if _in_background():
-            _start_background_compile(cc, source, library)
-            return CompiledNlp(None, "compiling", generate_s, pending=library)
-        outcome = _compile(cc, source, library)
-        return replace(outcome, generate_s=generate_s)
+        for i, (nlp, name) in enumerate(nlps):
+            t0 = time.perf_counter()
+            folder = Path(scratch) / str(i)
+            folder.mkdir()
+            source = _generate(nlp, name, folder)
+            # What the library depends on: the source, how it is compiled, for which machine (a
+            # library built elsewhere, e.g. in a container's build stage, is found by this name).
+            stamp = " ".join([*COMPILE_FLAGS, ca.CasadiMeta.version(), platform.machine()])
+            digest = hashlib.sha256(source.read_bytes() + stamp.encode()).hexdigest()[:20]
+            generate_s = time.perf_counter() - t0
+            library = directory / f"{name}-{digest}.so"
+            outcome: CompiledNlp | None = None
+            if library.exists():
+                outcome = CompiledNlp(library, "cached", generate_s)
+            elif cc is None:
+                log.info("%s: not in %s and no C compiler: solving in CasADi's virtual machine",
+                         name, directory)  # fmt: skip
+                outcome = CompiledNlp(None, "no compiler", generate_s)
+            else:
+                try:
+                    directory.mkdir(parents=True, exist_ok=True)
+                except OSError as error:
+                    outcome = _failed(f"cache directory {directory}: {error}")
+                else:
+                    if _in_background():
+                        _start_background_compile(cc, source, library)
+                        outcome = CompiledNlp(None, "compiling", generate_s, pending=library)
+                    else:
+                        todo.append((i, source, library, generate_s))
+            outcomes.append(outcome)
+        if todo:
+            assert cc is not None
+            compiler_path = cc
+
+            def run(item: tuple[int, Path, Path, float]) -> CompiledNlp:
+                _, source, library, generate_s = item
+                return replace(_compile(compiler_path, source, library), generate_s=generate_s)
+
+            with ThreadPoolExecutor(max(1, min(jobs, len(todo)))) as pool:
+                for (i, *_), compiled in zip(todo, pool.map(run, todo), strict=True):
+                    outcomes[i] = compiled
+    return [o for o in outcomes if o is not None]
 
 
 def _compile(cc: str, source: Path, library: Path) -> CompiledNlp:
     """Compile ``source`` to ``library`` (or find it there, compiled by another process)."""
-    # One process compiles, others wait for it (a service's workers may meet the same shape).
-    with _locked(library.parent / ".compile.lock"):
+    # One process compiles a library, others wait for it (a service's workers may meet the
+    # same shape); different libraries compile at once (one lock for the whole cache held each
+    # gcc back until the one before had finished).
+    with _locked(library.parent / f".{library.name}.lock"):
         if library.exists():
             return CompiledNlp(library, "cached")
         partial = library.parent / f".{library.name}.{os.getpid()}.{threading.get_ident()}.tmp"

@@ -21,7 +21,7 @@ from planner.flat_basis import FlatBasis
 from planner.guidance import load_guidance
 from planner.leg import guesses
 from planner.leg.bounds import Bounds, leg_bounds
-from planner.leg.compiled import compile_nlp
+from planner.leg.compiled import compile_nlp, compile_nlps
 from planner.leg.nlp import build_leg_nlp
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.solver import CONVERGED, LegSolution, SolverPool, ipopt_options
@@ -189,11 +189,15 @@ def shapes_of(scenario: Scenario, radars: int) -> list[LegShape]:
     return shapes
 
 
-def compile_shapes(shapes: list[LegShape], settings: PlannerSettings | None = None) -> list[str]:
-    """Compile the libraries of ``shapes`` not yet cached, here and now; return each status."""
-    return [
-        compile_nlp(build_leg_nlp(shape).nlp, shape.identifier, settings).status for shape in shapes
-    ]
+def compile_shapes(
+    shapes: list[LegShape], settings: PlannerSettings | None = None, jobs: int = 1
+) -> list[str]:
+    """Compile the libraries of ``shapes`` not yet cached, here and now; return each status.
+
+    ``jobs`` compilers run at once (:func:`planner.leg.compiled.compile_nlps`).
+    """
+    nlps = [(build_leg_nlp(shape).nlp, shape.identifier) for shape in shapes]
+    return [outcome.status for outcome in compile_nlps(nlps, settings, jobs)]
 
 
 def popup_shapes(scenario: Scenario) -> list[LegShape]:

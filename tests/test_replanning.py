@@ -218,7 +218,7 @@ def test_a_leg_whose_starts_all_enter_the_new_zone_gets_a_start_around_it(
     others = [
         a for a in leg.attempts if a.start != "around" and a.ipopt_status == "Solve_Succeeded"
     ]
-    assert others and all(a.reference_cost > 100_000 for a in others), (
+    assert others and all((a.reference_cost or 0.0) > 100_000 for a in others), (
         f"this state no longer exercises the start around the zone: {lines}"
     )
     assert [a.start for a in leg.attempts][-1] == "around", lines

@@ -218,6 +218,9 @@ def main() -> None:
               flush=True)  # fmt: skip
         if record.outcome != "spliced":  # why, and where the time went
             print(f"       {record.line()}", flush=True)
+        else:  # where the time went
+            steps = " ".join(f"{k} {v:.2f}" for k, v in record.timings_s.items())
+            print(f"       {steps}", flush=True)
         if len(rows) == 1:
             draw(plan, report, with_r4, handover, args.figure)
     totals = [r[0].total_s for r in rows if r[0].outcome == "spliced"]

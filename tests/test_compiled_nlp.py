@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numdifftools as nd
@@ -122,7 +123,7 @@ def test_several_libraries_compile_at_once_and_each_solves_its_own_problem(cache
     assert outcomes[3].library == outcomes[0].library
     for k, outcome in enumerate(outcomes[:3]):
         assert outcome.library is not None and outcome.library.parent == cache
-        quiet = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
+        quiet: dict[str, Any] = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
         solver = ca.nlpsol("toy", "ipopt", str(outcome.library), quiet)
         # a = 1, b = 6: the unconstrained optimum (1 + k, 2) breaks x + y >= 6; the nearest
         # point on the line is ((5 + k) / 2, (7 - k) / 2), so each library must be its own.

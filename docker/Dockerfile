@@ -10,7 +10,8 @@ ARG EXTRAS
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 LOWOBS_NLP_CACHE=/opt/lowobs/nlp-cache
 WORKDIR /src
 # The sources in one layer (.dockerignore lets in pyproject.toml, README.md and the three
-# packages), and one RUN: every layer is a whole copy of the file system on podman's vfs storage.
+# packages), and one RUN (on podman's vfs storage each layer is a whole copy of the file system;
+# measured, the smoke took 8 min 52 s so, 8 min 53 s with seven build-stage layers).
 COPY . .
 # The runtime dependencies only (no [dev], no [train]: torch stays out of the image). Then the
 # leg NLPs of the built-in scenarios, compiled to C (planner/leg/compiled.py): the image ships

@@ -143,8 +143,7 @@ def compile_nlps(
     if settings.nlp_compile == "off":
         return [CompiledNlp(None, "off") for _ in nlps]
     cc = compiler(settings)
-    directory = settings.nlp_cache_dir
-    outcomes: list[CompiledNlp | None] = []
+    outcomes: dict[int, CompiledNlp] = {}
     todo: list[tuple[int, Path, Path, float]] = []  # (index, source, library, generate_s)
     with tempfile.TemporaryDirectory(prefix="lowobs-nlp-") as scratch:
         for i, (nlp, name) in enumerate(nlps):
@@ -156,39 +155,48 @@ def compile_nlps(
             # library built elsewhere, e.g. in a container's build stage, is found by this name).
             stamp = " ".join([*COMPILE_FLAGS, ca.CasadiMeta.version(), platform.machine()])
             digest = hashlib.sha256(source.read_bytes() + stamp.encode()).hexdigest()[:20]
+            library = settings.nlp_cache_dir / f"{name}-{digest}.so"
             generate_s = time.perf_counter() - t0
-            library = directory / f"{name}-{digest}.so"
-            outcome: CompiledNlp | None = None
-            if library.exists():
-                outcome = CompiledNlp(library, "cached", generate_s)
-            elif cc is None:
-                log.info("%s: not in %s and no C compiler: solving in CasADi's virtual machine",
-                         name, directory)  # fmt: skip
-                outcome = CompiledNlp(None, "no compiler", generate_s)
+            found = _without_compiling_here(cc, source, library, generate_s)
+            if found is not None:
+                outcomes[i] = found
             else:
-                try:
-                    directory.mkdir(parents=True, exist_ok=True)
-                except OSError as error:
-                    outcome = _failed(f"cache directory {directory}: {error}")
-                else:
-                    if _in_background():
-                        _start_background_compile(cc, source, library)
-                        outcome = CompiledNlp(None, "compiling", generate_s, pending=library)
-                    else:
-                        todo.append((i, source, library, generate_s))
-            outcomes.append(outcome)
+                todo.append((i, source, library, generate_s))
         if todo:
-            assert cc is not None
-            compiler_path = cc
+            assert cc is not None  # _without_compiling_here answers where there is none
 
             def run(item: tuple[int, Path, Path, float]) -> CompiledNlp:
                 _, source, library, generate_s = item
-                return replace(_compile(compiler_path, source, library), generate_s=generate_s)
+                return replace(_compile(cc, source, library), generate_s=generate_s)
 
             with ThreadPoolExecutor(max(1, min(jobs, len(todo)))) as pool:
                 for (i, *_), compiled in zip(todo, pool.map(run, todo), strict=True):
                     outcomes[i] = compiled
-    return [o for o in outcomes if o is not None]
+    return [outcomes[i] for i in range(len(nlps))]
+
+
+def _without_compiling_here(
+    cc: str | None, source: Path, library: Path, generate_s: float
+) -> CompiledNlp | None:
+    """Return the outcome where no compiler is to run in this call, else None (compile it).
+
+    Cached; no compiler; no cache directory; or, inside :func:`compiling_in_background`,
+    handed to a background thread.
+    """
+    if library.exists():
+        return CompiledNlp(library, "cached", generate_s)
+    if cc is None:
+        log.info("%s: not in %s and no C compiler: solving in CasADi's virtual machine",
+                 library.name, library.parent)  # fmt: skip
+        return CompiledNlp(None, "no compiler", generate_s)
+    try:
+        library.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        return _failed(f"cache directory {library.parent}: {error}")
+    if _in_background():
+        _start_background_compile(cc, source, library)
+        return CompiledNlp(None, "compiling", generate_s, pending=library)
+    return None
 
 
 def _compile(cc: str, source: Path, library: Path) -> CompiledNlp:

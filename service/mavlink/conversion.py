@@ -165,8 +165,8 @@ class MissionConversion:
     #: Exclusion circles and rally point for the vehicle's FENCE and RALLY missions.
     geofence: Geofence | None = None
 
-    # The scores are worked out when read: a live splice reads none of them, and they were
-    # two thirds of its conversion (fig9's remainder: 0.047 of 0.072 s).
+    # The scores are worked out when read: a live splice reads none of them (fig9's pop-up
+    # remainder, 304 items, side by side: converted in 0.054-0.056 s with them, 0.019-0.020 s).
     @cached_property
     def waypoint_metrics(self) -> FlightMetrics:
         """Reference-evaluated metrics of the waypoint polyline flown at the segment speeds."""
@@ -175,12 +175,16 @@ class MissionConversion:
     @cached_property
     def track_metrics(self) -> FlightMetrics:
         """The same metrics of the optimised track, for comparison."""
-        return score_track(self.plan.track(), self.plan.scenario)
+        return score_track(self._planned_track, self.plan.scenario)
 
     @cached_property
     def max_deviation_m(self) -> float:
         """Largest distance (m) of any planned sample from the waypoint polyline."""
-        return _max_deviation_m(self.plan.track(), self.waypoints)
+        return _max_deviation_m(self._planned_track, self.waypoints)
+
+    @cached_property
+    def _planned_track(self) -> TrackSamples:
+        return self.plan.track()
 
     def route_point_items(self) -> dict[str, int]:
         """Return the NAV_WAYPOINT seq of each route point, by name (a leg runs between two)."""

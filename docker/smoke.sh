@@ -20,12 +20,11 @@ if ! "${P[@]}" image exists localhost/deb-base:bookworm; then
     "$state/rootfs" >/dev/null
   tar -C "$state/rootfs" -c . | "${P[@]}" import - localhost/deb-base:bookworm >/dev/null
 fi
-# docker format: the OCI format has no HEALTHCHECK.
-"${P[@]}" build -q --format docker --build-arg BASE_IMAGE=localhost/deb-base:bookworm \
+# docker format: the OCI format has no HEALTHCHECK. --layers=false: one commit per stage, not one
+# per instruction (on vfs each commit copies the whole file system).
+"${P[@]}" build -q --layers=false --format docker --build-arg BASE_IMAGE=localhost/deb-base:bookworm \
   -v /etc/ssl/certs:/etc/ssl/certs:ro --network=host -t localhost/lowobs:latest -f docker/Dockerfile .
 size=$("${P[@]}" image inspect localhost/lowobs:latest --format '{{.Size}}')
-venv=$("${P[@]}" run --rm --runtime runc localhost/lowobs:latest du -sm /opt/lowobs | cut -f1)
-echo "image localhost/lowobs:latest: $((size / 1000000)) MB (the virtual environment: $venv MB)"
 
 free_port() { python3 -c 'import socket; s=socket.socket(socket.AF_INET, socket.SOCK_'"$1"'); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 vport=$(free_port DGRAM); aport=$(free_port STREAM)
@@ -36,7 +35,8 @@ cleanup() {
 }
 trap cleanup EXIT
 cleanup
-"${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-vehicle localhost/lowobs:latest \
+"${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-vehicle --health-interval=disable \
+  localhost/lowobs:latest \
   lowobs mock-vehicle --connection "udpin:127.0.0.1:$vport" --time-scale 200 >/dev/null
 # No systemd here to run health checks on a timer: they are run by hand below.
 "${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-api --health-interval=disable \
@@ -46,6 +46,9 @@ for _ in $(seq 120); do
   if python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$aport/readyz', timeout=1)" 2>/dev/null; then break; fi
   sleep 0.5
 done
+# Measured in the service's own container: each container started on vfs copies the image.
+venv=$("${P[@]}" exec lowobs-smoke-api du -sm /opt/lowobs | cut -f1)
+echo "image localhost/lowobs:latest: $((size / 1000000)) MB (the virtual environment: $venv MB)"
 uid=$("${P[@]}" exec lowobs-smoke-api id -u)
 [ "$uid" != 0 ] || { echo "the service runs as root" >&2; exit 1; }
 if "${P[@]}" exec lowobs-smoke-api python3 -c 'import torch' 2>/dev/null; then

@@ -182,9 +182,9 @@ class FixedWingModel:
 
     def step(self, dt_s: float, target_m: FloatArray, alt_m: float, acceptance_m: float) -> bool:
         """Fly ``dt_s`` toward ``target_m``; return True when the waypoint is reached."""
-        if self.segment_start_m is None:
-            self.segment_start_m = self.position_m.copy()
-        start = self.segment_start_m
+        start = self.segment_start_m  # read once: a set-current may clear it meanwhile
+        if start is None:
+            start = self.segment_start_m = self.position_m.copy()
         # L1 guidance: aim at the point L1 ahead along the segment and turn toward it with
         # the L1 law's lateral acceleration (4 v at ArduPlane's defaults).
         lookahead = self.guidance.distance_m(self.ground_speed_m_s)

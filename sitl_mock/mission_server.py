@@ -114,6 +114,9 @@ class VehicleCommands(Protocol):
     def run_do(self, item: MissionItem) -> None:
         """Run a DO item (DO_CHANGE_SPEED) as the autopilot of the profile does."""
 
+    def track_from_here(self) -> None:
+        """Track the next segment from where the aircraft is, not from the last waypoint."""
+
 
 @dataclass
 class _Upload:
@@ -401,6 +404,11 @@ class MissionServer:
                 # Both autopilots start the item afresh (ArduPlane SITL: "Mission: 22 WP", then
                 # it flew to the item's new position).
                 self._fly_from(seq)
+                if self.autopilot == "ardupilot":
+                    # From where it is: ArduPlane's set-current handlers clear
+                    # auto_state.next_wp_crosstrack, so set_next_WP takes prev_WP_loc =
+                    # current_loc, not the last waypoint reached (GCS_Mavlink.cpp, commands.cpp).
+                    self.vehicle.track_from_here()
             else:
                 state.current = seq
             return True

@@ -392,6 +392,10 @@ class MockVehicle:
         self.model.commanded_speed_m_s = min(max(wanted, cfg.airspeed_min_m_s),
                                              cfg.airspeed_max_m_s)  # fmt: skip
 
+    def track_from_here(self) -> None:
+        """Track the next segment from where the aircraft is (ArduPlane after a set-current)."""
+        self.model.segment_start_m = None  # the next step starts the segment at its position
+
     def _advance(self) -> None:
         """Move past the current item (report it reached); run DO items on the way."""
         state = self.state

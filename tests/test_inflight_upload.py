@@ -95,7 +95,23 @@ def test_ardupilot_flies_on_to_the_old_item_unless_the_current_item_is_set(
             client.upload(moved)
             assert vehicle.current == middle  # the index is kept, not reset to the first item
             if set_current:
+                model = vehicle.model
+                old_start, here = model.segment_start_m, model.position_m.copy()
+                assert old_start is not None
                 client.set_current(middle)
+                # ArduPlane tracks from where it is then (set-current clears next_wp_crosstrack,
+                # so set_next_WP takes prev_WP_loc = current_loc), not from the last waypoint.
+                assert _wait(
+                    lambda: (
+                        model.segment_start_m is not None and model.segment_start_m is not old_start
+                    ),
+                    5.0,
+                )
+                new_start = model.segment_start_m
+                assert new_start is not None
+                assert math.dist(new_start, here) < 0.25 * math.dist(old_start, here), (
+                    new_start, old_start, here
+                )  # fmt: skip
 
         def passed() -> bool:
             return vehicle.current > middle

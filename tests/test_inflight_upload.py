@@ -107,10 +107,13 @@ def test_ardupilot_flies_on_to_the_old_item_unless_the_current_item_is_set(
                     ),
                     5.0,
                 )
-                new_start = model.segment_start_m
+                new_start, now = model.segment_start_m, model.position_m.copy()
                 assert new_start is not None
-                assert math.dist(new_start, here) < 0.25 * math.dist(old_start, here), (
-                    new_start, old_start, here
+                # Set before the item was reached (a reached waypoint also starts a segment),
+                # and on the path flown since the set-current was sent.
+                assert vehicle.current == middle, vehicle.current
+                assert math.dist(new_start, here) <= math.dist(now, here) + 1.0, (
+                    new_start, here, now
                 )  # fmt: skip
 
         def passed() -> bool:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -10,39 +9,25 @@ from functools import cached_property, partial
 
 import numpy as np
 
-from planner.detour import (
-    DetourReport,
-    detour_report,
-    straightened_samples,
-    zone_disks,
-    zone_free_flight,
-)
+from planner.detour import DetourReport, detour_report
 from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.problem import LegBoundary, LegProblem, LegShape
 from planner.leg.results import Attempt, LegResult
 from planner.leg.solver import LegSolution
+from planner.leg.start_paths import WASTE_LIMIT, around_path, straightened_path, zone_free_path
 from planner.leg.starts import StartStrategy, lateral_offsets, relevant_radars
 from planner.leg.transcription import transcription_for
 from planner.scenario import Scenario
 from planner.track import TrackSamples
 from planner.trajectory import LegTrajectory
-from planner.zone_free import inside_any
 
 #: A radar left out of a leg's NLP must stay this far (km) beyond its zone's edge, or the leg is
 #: solved again with every radar. The optimiser's zone edge is a tanh 0.5 km wide, so at 5 km its
 #: contribution is below e^-20.
 OMITTED_RADAR_MARGIN_KM = 5.0
 
-#: A leg whose zone-free pieces are flown more than this times their shortest zone-free path
-#: gets one more start from its track with those pieces replaced by that path.
-WASTE_LIMIT = 1.25
 #: The straightened start's spline has this many times the scenario's pieces.
 STRAIGHTENED_INTERVALS_FACTOR = 2
-
-#: The zone-free start keeps this far (km) outside the zones: the NLP's zone edge is a tanh
-#: 0.5 km wide, and from a start on the edge IPOPT stopped at a longer track (fig7: 1249.2
-#: against 1240.3 at 2 km; 4 km took 39 iterations against 25).
-ZONE_FREE_CLEARANCE_KM = 2.0
 
 #: Two converged starts whose spline control points lie within this (km) and final times
 #: within :data:`SAME_SOLVE_S` of each other are one optimum reached twice (a re-plan's warm
@@ -224,12 +209,6 @@ def _same_solve(a: Candidate, b: Candidate) -> bool:
     )
 
 
-def _initial_direction(boundary: LegBoundary) -> tuple[float, float] | None:
-    """Return the unit (north, east) direction the leg must start in, or None when it is free."""
-    heading = boundary.imposed_heading_rad
-    return None if heading is None else (math.cos(heading), math.sin(heading))
-
-
 def _near_omitted(scenario: Scenario, chosen: Candidate, modelled: list[int]) -> bool:
     """Whether the chosen track came near the zone of a radar the NLP left out."""
     return any(
@@ -299,14 +278,9 @@ class _LegStarts:
         against 71 for the straight start into a poor optimum). Built only when the starts are
         solved (not for the straightened retry's finer spline, which never uses it).
         """
-        scenario, boundary = self.scenario, self.boundary
-        if self.references.unseen_floor_cost is None or not scenario.solver.multistart:
+        if self.references.unseen_floor_cost is None or not self.scenario.solver.multistart:
             return None
-        return zone_free_flight(
-            boundary.start_km, _initial_direction(boundary), boundary.end_km, scenario.radars,
-            scenario.vehicle.speed_max_km_s, 2 * scenario.vehicle.min_turn_radius_km, self.t0_s,
-            ZONE_FREE_CLEARANCE_KM,
-        )  # fmt: skip
+        return zone_free_path(self.scenario, self.boundary, self.t0_s)
 
     def candidate(self, offset_km: float, solution: LegSolution, start: str = "bowed") -> Candidate:
         """Score one solve on the reference evaluator."""
@@ -333,25 +307,7 @@ class _LegStarts:
         the re-plan kept 98 % of them. None where ``chosen`` keeps out of those zones, or no
         zone neither end lies in is entered.
         """
-        scenario, boundary = self.scenario, self.boundary
-        ends = np.array([boundary.start_km, boundary.end_km])
-        avoidable = [
-            k for k, radar in enumerate(scenario.radars)
-            if not inside_any(ends, zone_disks([radar]), slack_km=0.0).any()
-        ]  # fmt: skip
-        entered = [
-            k for k in radars
-            if k in avoidable
-            and chosen.flight.metrics.radars[k].closest_horizontal_km
-            < scenario.radars[k].engagement_radius_km
-        ]  # fmt: skip
-        if not entered:
-            return None
-        path = zone_free_flight(
-            boundary.start_km, _initial_direction(boundary), boundary.end_km,
-            [scenario.radars[k] for k in avoidable], scenario.vehicle.speed_max_km_s,
-            2 * scenario.vehicle.min_turn_radius_km, self.t0_s, ZONE_FREE_CLEARANCE_KM,
-        )  # fmt: skip
+        path = around_path(self.scenario, self.boundary, chosen.flight.metrics, radars, self.t0_s)
         if path is None:
             return None
         retry = self.candidate(0.0, self.strategy.solve_path(path), "around")
@@ -359,10 +315,7 @@ class _LegStarts:
 
     def straightened(self, chosen: Candidate, detour: DetourReport) -> Candidate | None:
         """One more start: ``chosen`` with its wasteful zone-free pieces made shortest."""
-        path = straightened_samples(
-            chosen.flight.samples, detour, self.scenario.radars, WASTE_LIMIT,
-            self.scenario.vehicle.speed_max_km_s, 2 * self.scenario.vehicle.min_turn_radius_km,
-        )  # fmt: skip
+        path = straightened_path(self.scenario, chosen.flight.samples, detour)
         if path is None:
             return None
         finer = _LegStarts(

@@ -32,7 +32,7 @@ class Attempt:
     limit_rounds: int = 0
     #: ``bowed`` (a lateral bow, 0: straight), ``zone_free`` (the shortest zone-free flight),
     #: ``straightened`` (a chosen track whose wasted flight outside the zones was cut out,
-    #: :data:`planner.leg.planning.WASTE_LIMIT`), ``previous`` (a re-plan's warm start: what
+    #: :data:`planner.leg.start_paths.WASTE_LIMIT`), ``previous`` (a re-plan's warm start: what
     #: was left of the leg) or ``around`` (a re-plan's shortest flight around the new zones
     #: its chosen track entered).
     start: str = "bowed"

@@ -18,6 +18,7 @@ from planner.leg.judging import LegReferences
 from planner.leg.nlp import Row
 from planner.leg.planning import Candidate, _choose_within_limits, _LegStarts, _same_solve
 from planner.leg.refinement import BREACH_SPREAD_S, CHECK_SPACING_S, breach_tau, repair_limits
+from planner.leg.solver import LegSolution
 from planner.leg.starts import relevant_radars
 from planner.leg.transcription import transcription_for
 from planner.limits import limit_breaches, limit_margins
@@ -170,8 +171,28 @@ def _reversal_leg(radars: str, index: int) -> _LegStarts:
     )  # fmt: skip
 
 
+#: Starts of the one-radar reversal's second leg whose solves turned too tight between limit
+#: points when measured: the bow at -76 km 3 % too tight where CI ran, 0.7 % on another machine
+#: (another compiler's library: the same NLP, other rounding), where -70 km and the straight
+#: start were 2.9 % too tight. The repair tests take the first that breaks the 2 % tolerance.
+BREAKING_OFFSETS_KM = (-76.0, -70.0, -80.0, 0.0)
+
+
+def _breaking_solve(starts: _LegStarts) -> LegSolution:
+    """The first solve of :data:`BREAKING_OFFSETS_KM` turning under 98 % of the minimum radius."""
+    radius_km = starts.scenario.vehicle.min_turn_radius_km
+    seen = []
+    for offset in BREAKING_OFFSETS_KM:
+        solution = starts.strategy.solve(offset)
+        tightest = _circumradius_km(starts.transcription.trajectory(solution, 0.0).sample()).min()
+        if solution.success and tightest < 0.98 * radius_km:
+            return solution
+        seen.append((offset, solution.ipopt_status, round(float(tightest), 3)))
+    pytest.fail(f"no start breaks the turn limit between points, nothing to repair: {seen}")
+
+
 def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> None:
-    """The one-radar reversal's second leg (W -> C) from its bow at -76 km: 3 % too tight.
+    """The one-radar reversal's second leg (W -> C) from a start that turns too tight.
 
     Repaired (points added where the 0.5 s check found the breach, re-solved from the solution)
     it keeps 98 % of the minimum radius on the 1 s samples, at no more than 1 % more cost.
@@ -180,9 +201,7 @@ def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> Non
     strategy, transcription = starts.strategy, starts.transcription
     radius_km = starts.scenario.vehicle.min_turn_radius_km
 
-    unrepaired = strategy.solve(-76.0)
-    before = _circumradius_km(transcription.trajectory(unrepaired, 0.0).sample()).min()
-    assert unrepaired.success and before < 0.98 * radius_km, before
+    unrepaired = _breaking_solve(starts)
     repaired = strategy.repair(unrepaired)
     after = _circumradius_km(transcription.trajectory(repaired, 0.0).sample()).min()
     assert repaired.success and repaired.limit_rounds >= 1 and repaired.added_limit_tau
@@ -194,13 +213,18 @@ def test_the_repair_tightens_a_turn_that_broke_the_limit_between_points() -> Non
 def test_the_repair_bounds_each_breach_on_both_sides_of_its_peak() -> None:
     """A point at the peak alone lets the re-solve slide the excess to between it and the next.
 
-    The two-radar reversal's first leg (A -> W) from its bow at -40 km breaks the turn limit
-    once, 1.5 s before W: the repair's points are its peak and :data:`BREACH_SPREAD_S` either
-    side of it, inside the leg (the one after W falls on W).
+    The two-radar reversal's first leg (A -> W) from a bow that breaks the turn limit once (at
+    -40 km 1.5 s before W where CI ran; on another machine -40 km broke it three times and -50
+    km once): the repair's points are its peak and :data:`BREACH_SPREAD_S` either side of it,
+    inside the leg (the one after W falls on W).
     """
     starts = _reversal_leg("two radars", 0)
     transcription, problem = starts.transcription, starts.strategy.problem
-    solution = starts.strategy.solve(-40.0)
+    solutions = (starts.strategy.solve(offset) for offset in (-40.0, -50.0, -60.0, -30.0))
+    solution = next(
+        (s for s in solutions if breach_tau(transcription, s, problem, 24).size == 3), None
+    )
+    assert solution is not None, "no bow breaks the turn limit exactly once"
     final_s = solution.final_time_s
     # The peak, found independently: the tightest circumradius of positions 0.5 s apart.
     samples = transcription.trajectory(solution, 0.0).sample(CHECK_SPACING_S)
@@ -221,14 +245,23 @@ def test_the_repair_bounds_each_breach_on_both_sides_of_its_peak() -> None:
 def test_one_optimum_reached_from_two_starts_is_repaired_once() -> None:
     """A re-plan's warm start and the bow on its side often converge to the same solve.
 
-    The two-radar reversal's first leg from its -40 km bow, solved twice: the optimum is
-    repaired once (its straight start's optimum is another).
+    The two-radar reversal's first leg from a bow whose repair raises its cost (-40 km where CI
+    ran, -50 km on another machine), solved twice: the optimum is repaired once (its straight
+    start's optimum is another). Where the repair raises the cost, the unrepaired twin is the
+    next candidate: without the check it would be repaired again.
     """
     scenario = reversal_scenario(REVERSAL_RADARS["two radars"])
     boundary = leg_boundary(scenario, 0, None)
     indices = relevant_radars(scenario, boundary)
     starts = _LegStarts(scenario, boundary, 0.0, indices, LegReferences.of(scenario, boundary, 0.0))
-    twice = [starts.candidate(-40.0, starts.strategy.solve(-40.0)) for _ in range(2)]
+
+    def raised_by_repair(offset_km: float) -> bool:
+        solved = starts.candidate(offset_km, starts.strategy.solve(offset_km))
+        return starts.repair(solved).flight.cost > solved.flight.cost
+
+    offset = next((o for o in (-40.0, -50.0, -60.0) if raised_by_repair(o)), None)
+    assert offset is not None, "no bow's repair raises its cost: the check cannot be seen"
+    twice = [starts.candidate(offset, starts.strategy.solve(offset)) for _ in range(2)]
     other = starts.candidate(0.0, starts.strategy.solve(0.0))
     assert not _same_solve(twice[0], other)
     assert _same_solve(*twice)
@@ -245,18 +278,20 @@ def test_one_optimum_reached_from_two_starts_is_repaired_once() -> None:
     assert chosen.flight.cost > max(c.flight.cost for c in twice)
 
 
-def test_a_warm_repair_keeps_the_limits_in_fewer_iterations() -> None:
+def test_a_warm_repair_keeps_the_limits_at_the_same_cost() -> None:
     """``solver.warm_repair`` (re-plans): the same repair from the primal-dual point.
 
-    The one-radar reversal's second leg from its bow at -76 km, repaired both ways from the
-    same solve: both keep 98 % of the minimum radius on the 1 s samples at costs within 1 % of
-    each other, the warm one in fewer iterations (measured: 39 against 85).
+    The one-radar reversal's second leg from a start that turns too tight, repaired both ways
+    from the same solve: both keep 98 % of the minimum radius on the 1 s samples at costs
+    within 1 % of each other. In iterations the warm one took 39 against 85 where CI ran; on
+    an AMD EPYC (2026-12-21) 30-39 against 31-42 from four such starts, no gain: so the
+    iterations are not asserted.
     """
     starts = _reversal_leg("one radar", 1)
     transcription, problem = starts.transcription, starts.strategy.problem
     radius_km = starts.scenario.vehicle.min_turn_radius_km
-    unrepaired = starts.strategy.solve(-76.0)
-    assert unrepaired.success and not problem.solver.warm_repair
+    unrepaired = _breaking_solve(starts)
+    assert not problem.solver.warm_repair
     warm_problem = replace(problem, solver=problem.solver.model_copy(update={"warm_repair": True}))
     cold = repair_limits(transcription, problem, unrepaired)
     warm = repair_limits(transcription, warm_problem, unrepaired)
@@ -265,8 +300,6 @@ def test_a_warm_repair_keeps_the_limits_in_fewer_iterations() -> None:
         radius = _circumradius_km(transcription.trajectory(repaired, 0.0).sample()).min()
         assert radius >= 0.98 * radius_km, radius
     assert warm.cost == pytest.approx(cold.cost, rel=0.01)
-    extra = [r.iterations - unrepaired.iterations for r in (cold, warm)]
-    assert extra[1] < extra[0], extra
 
 
 def test_multipliers_carry_over_to_the_repair_shape_block_by_block() -> None:

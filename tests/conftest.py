@@ -129,12 +129,18 @@ class ArduPlaneSitl:
 
 
 def _free_sitl_instance() -> int:
-    """An instance number whose SERIAL0 port (5760 + 10 N) nothing listens on."""
-    for instance in range(1, 40):
+    """An instance number whose SERIAL0 port (5760 + 10 N) nothing listens on.
+
+    Each pytest-xdist worker looks in a range of its own (gw0: 1-19, gw1: 20-38, ...): two
+    SITLs starting at once in two workers would otherwise both find instance 1 free.
+    """
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    first = 1 + 19 * (int(worker) if worker.isdigit() else 0)
+    for instance in range(first, first + 19):
         with socket.socket() as sock:
             if sock.connect_ex(("127.0.0.1", 5760 + 10 * instance)) != 0:
                 return instance
-    raise RuntimeError("no free ArduPlane SITL instance port in 5770-6150")
+    raise RuntimeError(f"no free ArduPlane SITL instance port for instances {first}-{first + 18}")
 
 
 @contextmanager

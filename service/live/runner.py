@@ -241,7 +241,7 @@ class MissionRunner:
                 live.flown, live.records = restored, records
                 self.flown_log.resume(restored)
                 live.lead.measured_s = [
-                    r.total_s for r in records if r.outcome in ("spliced", "late")
+                    r.own_s for r in records if r.outcome in ("spliced", "late")
                 ]
                 self.live = live
                 self._set_status("flying")
@@ -332,19 +332,22 @@ class MissionRunner:
             return
         self.store.update_live_update(update_id, status="applying")
         record = live.apply(update, update_id, since_s=posted_at or None)
-        # The mission in force first: whoever reads the record then finds the mission it made.
-        if record.outcome == "spliced":
+        self.store.update_live_update(update_id, status=record.outcome, record=record.to_json())
+
+    def _replanned(self, record: ReplanRecord) -> None:
+        # The mission in force first, then the record's event and the update's record: whoever
+        # reads either then finds the mission it made (a map that fetched the plan on a splice's
+        # event drew the old one when the event came first: seen with the suite on two workers).
+        live = self.live
+        if live is not None and record.outcome == "spliced":
             self.plan = live.plan
             self.in_force = StoredMission(live.in_force.items, live.in_force.waypoints)
             self.store.update_live_mission(
                 self.id, plan=live.plan.model_dump(mode="json"), in_force=self.in_force.to_json()
             )
-        elif live.plan is not self.plan:  # the threats in force changed, the plan did not
+        elif live is not None and live.plan is not self.plan:  # threats changed, the plan not
             self.plan = live.plan
             self.store.update_live_mission(self.id, plan=live.plan.model_dump(mode="json"))
-        self.store.update_live_update(update_id, status=record.outcome, record=record.to_json())
-
-    def _replanned(self, record: ReplanRecord) -> None:
         self.events.publish("replan", record.to_json())
 
     def _flush(self) -> None:

@@ -35,10 +35,10 @@ cleanup() {
 }
 trap cleanup EXIT
 cleanup
+# No systemd here to run health checks on a timer: they are run by hand below.
 "${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-vehicle --health-interval=disable \
   localhost/lowobs:latest \
   lowobs mock-vehicle --connection "udpin:127.0.0.1:$vport" --time-scale 200 >/dev/null
-# No systemd here to run health checks on a timer: they are run by hand below.
 "${P[@]}" run -d --runtime runc --network=host --name lowobs-smoke-api --health-interval=disable \
   -e LOWOBS_API_TOKEN="$token" -e LOWOBS_UPLOAD_ALLOWLIST="udpout:127.0.0.1:$vport" \
   -e LOWOBS_PORT="$aport" localhost/lowobs:latest lowobs serve --host 127.0.0.1 >/dev/null

@@ -39,7 +39,8 @@ def zone_free_path(
 ) -> TrackSamples | None:
     """Return the shortest flight from the leg's start to its end outside ``radars``' zones.
 
-    Every radar's zone when ``radars`` is None; None where the straight line crosses none.
+    Every radar's zone when ``radars`` is None; None where the straight line crosses none or
+    no zone-free flight exists (an end inside a zone, or a wall of zones).
     """
     chosen = scenario.radars if radars is None else [scenario.radars[k] for k in radars]
     vehicle = scenario.vehicle

@@ -1,4 +1,5 @@
-"""Live missions when things go wrong: a 20 % lossy radio, a vehicle silent in mid-splice.
+"""Live missions when things go wrong: a 20 % lossy radio, a vehicle silent in mid-splice, a late
+re-plan.
 
 Real sockets throughout: the mock flies fig9 behind :class:`sitl_mock.lossy_link.LossyRelay`, a
 UDP relay that drops, duplicates and reorders datagrams (seeded). In each case the vehicle ends
@@ -130,3 +131,36 @@ def test_a_vehicle_silent_in_mid_splice_keeps_the_mission_in_force(
     assert compare_missions(outcome.conversion.items, vehicle.mission) == []  # as stored
     assert state.mode == "AUTO" and not vehicle.finished
     assert any("abandoned" in e for e in vehicle.events), vehicle.events[-5:]
+
+
+def test_a_late_replan_is_made_again_with_the_lead_it_measured(fig9_plan: MissionPlan) -> None:
+    """A lead far too short (a re-plan measured at 5 ms): the vehicle passes the handover while
+    the pop-up's first re-plan solves, keeps its mission, and the second try, from the plan the
+    update was made for with the lead the first measured, splices the mission that avoids R4.
+    """
+    plan = fig9_plan.to_document()
+    schedule = UpdateSchedule.model_validate(
+        {"updates": [{"at_s": 100.0, "id": "popup", "update": _popup(fig9_plan, 600.0)}]}
+    )
+    port = free_udp_port()
+    config = VehicleConfig(autopilot="ardupilot", time_scale=40.0)
+    with MockVehicle(f"udpin:127.0.0.1:{port}", config):
+        connection = f"udpout:127.0.0.1:{port}"
+        report = fly(
+            plan, UploadRequest(connection), schedule, until_s=450.0,
+            lead=HandoverLead(floor_s=0.0, margin=3.0, measured_s=[0.005]),
+        )  # fmt: skip
+        with MavlinkLink(connection) as link:
+            link.wait_heartbeat(10.0)
+            held = MissionClient(link).download()
+    late, again = report.records
+    assert late.outcome == "late" and "made again" in late.reason, late.line()
+    assert again.outcome == "spliced", again.line()
+    assert late.handover_time_s is not None and again.handover_time_s is not None
+    assert again.handover_time_s > late.handover_time_s
+    # Its total runs from the update: the late try's, then its own steps.
+    assert again.timings_s["late try"] == late.total_s
+    assert again.total_s > late.total_s + again.timings_s["solve"]
+    assert compare_missions(report.items, held, "ardupilot") == []
+    assert [r.name for r in report.plan.scenario.radars].count("R4") == 1
+    print(f"{late.line()}\n{again.line()}")

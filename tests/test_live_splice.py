@@ -20,7 +20,7 @@ from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.mission import MissionPlan
 from service.cli import main
 from service.live.fly import FlightReport, UpdateSchedule, fly
-from service.live.records import HandoverLead
+from service.live.records import HandoverLead, ReplanRecord
 from service.mavlink.upload import UploadRequest
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port
@@ -116,6 +116,15 @@ def test_the_first_lead_is_the_guess_or_the_rehearsal_whichever_is_longer() -> N
     lead = HandoverLead(rehearsed_s=5.0, measured_s=[1.0, 2.0])
     assert lead.mission_s(pace) == pytest.approx(1.5 * 2.0 * pace)
     assert HandoverLead(rehearsed_s=5.0).mission_s(1.0) == 30.0  # the floor
+
+
+def test_the_lead_learns_a_replans_own_steps_not_what_it_waited_for() -> None:
+    """A wait in the queue and a late first try ran before the try placed its handover."""
+    record = ReplanRecord(
+        "u", "spliced", "", timings_s={"queued": 5.0, "late try": 3.0, "solve": 1.0, "verify": 0.5}
+    )
+    assert record.total_s == pytest.approx(9.5)  # the update's POST to verified
+    assert record.own_s == pytest.approx(1.5)  # what the next lead must cover
 
 
 def test_a_radar_removed_and_a_waypoint_moved_ahead_are_flown(fig9_plan: MissionPlan) -> None:

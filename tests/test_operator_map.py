@@ -306,21 +306,18 @@ def test_the_plan_is_flown_on_the_mock_vehicle_and_the_aircraft_moves_on_the_map
     pop_up(2)
     first = p.locator(".lo-replan").first
     first.wait_for(timeout=90_000)
-    popups = 1
     if "spliced" not in first.inner_text():
         # Chromium drawing the 40x flight shares this machine's 2 cores with the solve: the
         # re-plan has taken 4.6 s against the 4.5 s lead the rehearsal set (3.0 s when it
-        # spliced). Late, the vehicle keeps its mission and the lead learns the re-plan's time,
-        # so an operator's next pop-up (ahead, on the next leg) splices.
+        # spliced). Late, the vehicle keeps its mission and the re-plan is made again with the
+        # lead it measured; the page shows both.
         assert ": late (" in first.inner_text(), first.inner_text()
-        pop_up(3)
-        popups = 2
     p.locator(".lo-replan", has_text="spliced").wait_for(timeout=90_000)
     # Then the page fetches the plan in force (which holds the pop-up) and draws it.
     p.wait_for_function(
         "() => lowobs.state.plan.scenario.radars.some(r => r.name === 'P4')", timeout=30_000
     )
-    assert page.count(".lo-radar") == 3 + popups
+    assert page.count(".lo-radar") == 3 + 1
     page.shot("6-fig9-popup-replanned")
     # Stop following: the service lets the vehicle go (and the later tests run beside no mission).
     p.locator("#stop-live").click()

@@ -15,7 +15,8 @@ old one:
 
 A re-plan that is not accepted, an upload or a verification that fails, or a handover that the
 vehicle reaches first: the vehicle keeps (or is given back, verified) the mission in force, and
-the record says why. One thread drives a live mission (:meth:`poll`, :meth:`apply`).
+the record says why; a late one is then made once more with the lead it measured. One thread
+drives a live mission (:meth:`poll`, :meth:`apply`).
 """
 
 from __future__ import annotations
@@ -120,8 +121,9 @@ class LiveMission:
         """
         self._ahead = compile_ahead(popup_shapes(self.plan.scenario))
 
-    def _record(self, record: ReplanRecord) -> ReplanRecord:
-        self._compile_for_next_popup()  # after the upload, not beside the solve
+    def _record(self, record: ReplanRecord, compile_ahead: bool = True) -> ReplanRecord:
+        if compile_ahead:
+            self._compile_for_next_popup()  # after the upload, not beside the solve
         self.records.append(record)
         if self.on_record is not None:
             self.on_record(record)
@@ -198,29 +200,50 @@ class LiveMission:
 
         ``since_s``: when the update arrived (``time.monotonic()``), if it waited in a queue:
         the wait is the record's first timing (``queued``).
+
+        A re-plan that comes late (the vehicle reached its handover first) is made once more,
+        from the plan it was made for, with the lead it has just measured: the update still
+        holds and the vehicle has not been given it. The late record is published as it is; the
+        one returned is the second try's, whose first timing (``late try``) is the first's
+        total, so its total runs from the update to the second try's end.
         """
+        before = self.plan
         lap = Laps()
         if since_s is not None:
             lap.timings["queued"] = lap.clock - since_s
+        record = self._apply_once(update, update_id, lap, again=True)
+        if record.outcome != "late":
+            return self._record(record)
+        self._record(record, compile_ahead=False)  # no gcc beside the second try's solve
+        self.plan = before
+        lap = Laps()
+        lap.timings["late try"] = record.total_s
+        return self._record(self._apply_once(update, update_id, lap, again=False))
+
+    def _apply_once(
+        self, update: MissionUpdate, update_id: str, lap: Laps, again: bool
+    ) -> ReplanRecord:
+        """One try of :meth:`apply` (``again``: a late one will be tried once more)."""
+        then = "; made again with the lead it measured" if again else ""
         now_s = self.plan_time_now_s
         if now_s is None:
-            return self._record(ReplanRecord(update_id, "failed", "no position heard yet"))
+            return ReplanRecord(update_id, "failed", "no position heard yet")
         prepared = self._prepare(update, update_id, now_s, self._handover_s(now_s), lap)
         record, kept = prepared.record, prepared.kept
         if prepared.spliced is None:  # rejected, kept or failed before the upload
             if kept is not None:
                 self.plan = kept
-            return self._record(record)
+            return record
         assert kept is not None and prepared.result is not None and prepared.handover is not None
         result, handover, spliced = prepared.result, prepared.handover, prepared.spliced
         if (self.plan_time_now_s or now_s) >= handover.time_s:
-            self.lead.measured_s.append(record.total_s)  # the lead was too short for it
+            self.lead.measured_s.append(record.own_s)  # the lead was too short for it
             record.outcome, record.reason = (
                 "late",
-                "the vehicle reached the handover before the upload",
+                f"the vehicle reached the handover before the upload{then}",
             )
             self.plan = kept
-            return self._record(record)
+            return record
         client = MissionClient(self.link)
         previous = list(self.in_force.items)
         try:
@@ -232,16 +255,18 @@ class LiveMission:
             restored = restore_mission(client, previous, self.options.profile)
             record.outcome, record.reason = "failed", f"{type(exc).__name__}: {exc}; {restored}"
             self.plan = kept
-            return self._record(record)
+            return record
         current = self.state.current_seq if self.state.current_seq is not None else -1
         late = spliced.missed(current) or (self.plan_time_now_s or now_s) >= handover.time_s
         if late:
             restored = restore_mission(client, previous, self.options.profile)
-            self.lead.measured_s.append(record.total_s)  # the lead was too short for it
+            self.lead.measured_s.append(record.own_s)  # the lead was too short for it
             record.outcome = "late"
-            record.reason = f"the vehicle passed the handover (item {current}) first; {restored}"
+            record.reason = (
+                f"the vehicle passed the handover (item {current}) first; {restored}{then}"
+            )
             self.plan = kept
-            return self._record(record)
+            return record
         try:
             if spliced.needs_set_current(current):
                 client.set_current(current)
@@ -249,13 +274,13 @@ class LiveMission:
             restored = restore_mission(client, previous, self.options.profile)
             record.outcome, record.reason = "failed", f"set current: {exc}; {restored}"
             self.plan = kept
-            return self._record(record)
+            return record
         lap("handover")
         self.plan, self.in_force = result.document, spliced
         self.follower.follow(spliced.waypoints, waypoint_seqs(spliced.items, self.options.profile))
-        self.lead.measured_s.append(record.total_s)
+        self.lead.measured_s.append(record.own_s)
         record.outcome = "spliced"
         record.reason = (
             f"{result.reason}; flying item {spliced.handover_seq} from {handover.time_s:.0f} s"
         )
-        return self._record(record)
+        return record

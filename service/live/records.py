@@ -47,6 +47,12 @@ class HandoverLead:
         return max(self.floor_s, self.margin * wall * pace)
 
 
+#: Timings of a record that ran before its try placed the handover: the update's wait in the
+#: queue, and the whole of a first try that came late
+#: (:meth:`service.live.mission.LiveMission.apply`).
+WAITED_STEPS = ("queued", "late try")
+
+
 @dataclass
 class ReplanRecord:
     """What became of one update: its outcome, why, and how long each step took (s)."""
@@ -69,6 +75,15 @@ class ReplanRecord:
     def total_s(self) -> float:
         """From the update to the last step (verified, or the step that ended it)."""
         return sum(self.timings_s.values())
+
+    @property
+    def own_s(self) -> float:
+        """From the handover placed to the last step: what a handover lead must cover.
+
+        Not the wait in the queue nor a late first try (:data:`WAITED_STEPS`): both ran before
+        this try placed its handover.
+        """
+        return sum(v for k, v in self.timings_s.items() if k not in WAITED_STEPS)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-able data."""

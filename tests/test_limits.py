@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from planner.arrays import FloatArray
+from planner.leg.candidates import Candidate, choose_within_limits, same_solve
 from planner.leg.judging import LegReferences
+from planner.leg.multistart import LegStarts
 from planner.leg.nlp import Row
-from planner.leg.planning import Candidate, _choose_within_limits, _LegStarts, _same_solve
 from planner.leg.refinement import BREACH_SPREAD_S, CHECK_SPACING_S, breach_tau, repair_limits
 from planner.leg.solver import LegSolution
 from planner.leg.starts import relevant_radars
@@ -160,12 +161,12 @@ def test_a_reversal_keeps_its_limits_on_the_flown_samples(reversal_plan: Mission
     _assert_within_limits(reversal_plan)
 
 
-def _reversal_leg(radars: str, index: int) -> _LegStarts:
+def _reversal_leg(radars: str, index: int) -> LegStarts:
     """The starts of one leg of the reversal (the second from the first's planned end)."""
     scenario = reversal_scenario(REVERSAL_RADARS[radars])
     previous = plan_mission(scenario).legs[0] if index else None
     boundary = leg_boundary(scenario, index, previous)
-    return _LegStarts(
+    return LegStarts(
         scenario, boundary, 0.0, relevant_radars(scenario, boundary),
         LegReferences.of(scenario, boundary, 0.0),
     )  # fmt: skip
@@ -178,7 +179,7 @@ def _reversal_leg(radars: str, index: int) -> _LegStarts:
 BREAKING_OFFSETS_KM = (-76.0, -70.0, -80.0, 0.0)
 
 
-def _breaking_solve(starts: _LegStarts) -> LegSolution:
+def _breaking_solve(starts: LegStarts) -> LegSolution:
     """The first solve of :data:`BREAKING_OFFSETS_KM` turning under 98 % of the minimum radius."""
     radius_km = starts.scenario.vehicle.min_turn_radius_km
     seen = []
@@ -253,7 +254,7 @@ def test_one_optimum_reached_from_two_starts_is_repaired_once() -> None:
     scenario = reversal_scenario(REVERSAL_RADARS["two radars"])
     boundary = leg_boundary(scenario, 0, None)
     indices = relevant_radars(scenario, boundary)
-    starts = _LegStarts(scenario, boundary, 0.0, indices, LegReferences.of(scenario, boundary, 0.0))
+    starts = LegStarts(scenario, boundary, 0.0, indices, LegReferences.of(scenario, boundary, 0.0))
 
     def raised_by_repair(offset_km: float) -> bool:
         solved = starts.candidate(offset_km, starts.strategy.solve(offset_km))
@@ -263,15 +264,15 @@ def test_one_optimum_reached_from_two_starts_is_repaired_once() -> None:
     assert offset is not None, "no bow's repair raises its cost: the check cannot be seen"
     twice = [starts.candidate(offset, starts.strategy.solve(offset)) for _ in range(2)]
     other = starts.candidate(0.0, starts.strategy.solve(0.0))
-    assert not _same_solve(twice[0], other)
-    assert _same_solve(*twice)
+    assert not same_solve(twice[0], other)
+    assert same_solve(*twice)
     repaired: list[Candidate] = []
 
     def repair(candidate: Candidate) -> Candidate:
         repaired.append(candidate)
         return starts.repair(candidate)
 
-    chosen, by_id = _choose_within_limits(twice, repair)
+    chosen, by_id = choose_within_limits(twice, repair)
     assert len(repaired) == 1 and list(by_id) == [id(repaired[0])]
     assert chosen is by_id[id(repaired[0])] and chosen.within_limits
     # The repair raised the cost above the unrepaired twin's: without the check, it is next.

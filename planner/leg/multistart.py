@@ -1,0 +1,194 @@
+"""Solving one leg from its starts: the order they run in, their repairs, the extra starts.
+
+:class:`LegStarts` holds one leg with one set of modelled radars: its transcription, its start
+strategy and its bows; it solves them (:meth:`LegStarts.solve_all`), repairs a solve that
+breaks a limit between the limit points, and makes the starts that follow a choice (around the
+new zones a re-plan's track entered, the straightened track).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from functools import cached_property, partial
+
+from planner.detour import DetourReport
+from planner.leg.candidates import Candidate
+from planner.leg.judging import LegReferences, ScoredFlight
+from planner.leg.problem import LegBoundary, LegProblem, LegShape
+from planner.leg.solver import LegSolution
+from planner.leg.start_paths import around_path, straightened_path, zone_free_path
+from planner.leg.starts import StartStrategy, lateral_offsets
+from planner.leg.transcription import transcription_for
+from planner.scenario import Scenario
+from planner.track import TrackSamples
+
+#: The straightened start's spline has this many times the scenario's pieces.
+STRAIGHTENED_INTERVALS_FACTOR = 2
+
+#: Called after each start of a leg with (starts done, starts of the leg).
+StartsDone = Callable[[int, int], None]
+
+
+class LegStarts:
+    """The starts of one leg with one set of modelled radars: solve, repair, straighten.
+
+    ``intervals`` overrides the scenario's spline pieces (the straightened start uses twice as
+    many: a 14-coefficient spline over a 150 km leg cannot fly a 5 km-radius turn onto a nose-in
+    entry, and loops wide instead).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        boundary: LegBoundary,
+        t0_s: float,
+        indices: list[int],
+        references: LegReferences,
+        intervals: int | None = None,
+        previous: TrackSamples | None = None,
+        previous_alone: bool = True,
+        bows_around: list[int] | None = None,
+    ) -> None:
+        self.scenario, self.boundary, self.t0_s = scenario, boundary, t0_s
+        self.indices, self.references, self.previous = indices, references, previous
+        self.previous_alone = previous_alone
+        radars = [scenario.radars[k] for k in indices]
+        solver = scenario.solver
+        if intervals is not None:
+            solver = solver.model_copy(update={"intervals": intervals})
+        shape = LegShape.of(
+            len(radars), solver, scenario.guidance, scenario.objective, scenario.temporal
+        )
+        self.transcription = transcription_for(shape)
+        problem = LegProblem(
+            boundary, scenario.vehicle, radars, scenario.objective, solver, scenario.temporal
+        )
+        self.strategy = StartStrategy(
+            scenario,
+            problem,
+            self.transcription,
+            references.flyable.samples if references.flyable_differs else None,
+        )
+        bowed = indices if bows_around is None else bows_around
+        self.offsets = (
+            lateral_offsets(scenario, boundary, bowed) if scenario.solver.multistart else [0.0]
+        )
+        if bows_around is not None and previous is not None:
+            # Around a new zone the straight start ends where the warm start does, through the
+            # zone: in 30 fig9 pop-up re-plans it was never chosen, and without it the re-plans
+            # solved in 0.56 s median, 0.97-1.01 s p95 in two runs (0.74, 1.12 with it), at the
+            # same exposures.
+            self.offsets = [o for o in self.offsets if o != 0.0]
+
+    @cached_property
+    def zone_free(self) -> TrackSamples | None:
+        """The first start: the shortest zone-free flight, where the straight line crosses a zone.
+
+        It usually converges at the unseen floor, which ends the starts (fig7: 25 iterations,
+        against 71 for the straight start into a poor optimum). Built only when the starts are
+        solved (not for the straightened retry's finer spline, which never uses it).
+        """
+        if self.references.unseen_floor_cost is None or not self.scenario.solver.multistart:
+            return None
+        return zone_free_path(self.scenario, self.boundary, self.t0_s)
+
+    def candidate(self, offset_km: float, solution: LegSolution, start: str = "bowed") -> Candidate:
+        """Score one solve on the reference evaluator."""
+        trajectory = self.transcription.trajectory(solution, self.t0_s)
+        return Candidate(
+            offset_km, solution, trajectory, ScoredFlight.of(trajectory.sample(), self.scenario),
+            start,
+        )  # fmt: skip
+
+    def repair(self, unrepaired: Candidate) -> Candidate:
+        """Return the candidate re-solved where its flown samples break a limit (or itself)."""
+        solution = self.strategy.repair(unrepaired.solution)
+        if solution is unrepaired.solution:
+            return unrepaired
+        return self.candidate(unrepaired.offset_km, solution, unrepaired.start)
+
+    def around(self, chosen: Candidate, radars: list[int]) -> Candidate | None:
+        """One more start where ``chosen`` enters the zone of one of ``radars`` (new zones).
+
+        The start is the shortest flight around every zone neither end lies in. The bows
+        beside a new zone usually find the way round, but not always: of 36 fig9 re-plans
+        around one pop-up (handovers 908.5-909.5 s, the start moved by up to 30 m), one bow
+        converged through the zone (109 expected detections of 142 left), and in a test run
+        the re-plan kept 98 % of them. None where ``chosen`` keeps out of those zones, or no
+        zone neither end lies in is entered.
+        """
+        path = around_path(self.scenario, self.boundary, chosen.flight.metrics, radars, self.t0_s)
+        if path is None:
+            return None
+        retry = self.candidate(0.0, self.strategy.solve_path(path), "around")
+        return self.repair(retry) if retry.solution.success else retry
+
+    def straightened(self, chosen: Candidate, detour: DetourReport) -> Candidate | None:
+        """One more start: ``chosen`` with its wasteful zone-free pieces made shortest."""
+        path = straightened_path(self.scenario, chosen.flight.samples, detour)
+        if path is None:
+            return None
+        finer = LegStarts(
+            self.scenario, self.boundary, self.t0_s, self.indices, self.references,
+            intervals=STRAIGHTENED_INTERVALS_FACTOR * self.scenario.solver.intervals,
+        )  # fmt: skip
+        retry = finer.candidate(0.0, finer.strategy.solve_path(path), "straightened")
+        return finer.repair(retry) if retry.solution.success else retry
+
+    def solve_all(self, starts_done: StartsDone | None) -> list[Candidate]:
+        """Solve the leg from every start (in threads), in start order, until one reaches the floor.
+
+        A previous flight (a re-plan's warm start) is solved first and, where it converges,
+        alone (with ``previous_alone`` False: queued first beside the bows, and no zone-free
+        start, the previous flight being the better guess). The zone-free start, where there is
+        one and no previous flight, is solved next and alone: it usually
+        reaches the floor, and a bow solved beside it would hold the leg until it ended. The bows
+        are then queued at once, so a slow start does not hold a whole batch back; results are
+        taken in the order of the starts, and once one reaches the floor the rest are dropped:
+        the chosen plan does not depend on which thread finished first.
+        """
+        candidates: list[Candidate] = []
+        total = len(self.offsets) + (self.previous is not None)
+
+        def done(candidate: Candidate) -> bool:
+            candidates.append(candidate)
+            if starts_done:
+                starts_done(len(candidates), total)
+            return candidate.solution.success and self.references.reaches_floor(
+                candidate.flight.cost
+            )
+
+        def from_previous() -> Candidate:
+            assert self.previous is not None
+            return self.candidate(0.0, self.strategy.solve_path(self.previous), "previous")
+
+        jobs: list[Callable[[], Candidate]] = []
+        if self.previous is not None and self.previous_alone:
+            warm = from_previous()
+            if done(warm) or warm.solution.success:
+                return candidates
+        elif self.previous is not None:
+            jobs.append(from_previous)  # beside the bows: they run in any case
+        if self.previous is None:
+            total += self.zone_free is not None
+            if self.zone_free is not None and done(
+                self.candidate(0.0, self.strategy.solve_path(self.zone_free), "zone_free")
+            ):
+                return candidates
+
+        def attempt(offset_km: float) -> Candidate:
+            return self.candidate(offset_km, self.strategy.solve(offset_km))
+
+        jobs += [partial(attempt, offset) for offset in self.offsets]
+        width = max(1, min(self.scenario.solver.parallel_starts, len(jobs)))
+        with ThreadPoolExecutor(width) as pool:
+            futures = [pool.submit(job) for job in jobs]
+            try:
+                for future in futures:
+                    if done(future.result()):
+                        break  # nothing can beat this one
+            finally:
+                for future in futures:
+                    future.cancel()  # those not started yet
+        return candidates

@@ -233,7 +233,8 @@ def main() -> None:
     rehearsed = [r[8] for r in rows if r[8] is not None]
     if rehearsed:
         print(
-            f"  rehearsal at the start (the first lead where longer than the 3 s guess): "
+            f"  rehearsal at the start (the first lead where longer than the "
+            f"{HandoverLead().first_guess_s:.0f} s guess): "
             f"median {statistics.median(rehearsed):.2f} s, max {max(rehearsed):.2f} s"
         )
     savings = [r[3] for r in rows]

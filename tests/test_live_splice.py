@@ -110,9 +110,9 @@ def test_the_first_lead_is_the_guess_or_the_rehearsal_whichever_is_longer() -> N
     """Until a re-plan is measured: a rehearsal longer than the guess lengthens the lead, a
     shorter one does not shorten it (one sample); measured re-plans, late ones too, then rule."""
     pace = 40.0
-    assert HandoverLead().mission_s(pace) == pytest.approx(1.5 * 3.0 * pace)
+    assert HandoverLead().mission_s(pace) == pytest.approx(1.5 * 2.0 * pace)
     assert HandoverLead(rehearsed_s=5.0).mission_s(pace) == pytest.approx(1.5 * 5.0 * pace)
-    assert HandoverLead(rehearsed_s=1.0).mission_s(pace) == pytest.approx(1.5 * 3.0 * pace)
+    assert HandoverLead(rehearsed_s=1.0).mission_s(pace) == pytest.approx(1.5 * 2.0 * pace)
     lead = HandoverLead(rehearsed_s=5.0, measured_s=[1.0, 2.0])
     assert lead.mission_s(pace) == pytest.approx(1.5 * 2.0 * pace)
     assert HandoverLead(rehearsed_s=5.0).mission_s(1.0) == 30.0  # the floor

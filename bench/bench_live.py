@@ -1,14 +1,16 @@
 """Live re-planning benchmark: fig9 flown by the mock, a radar popping up ahead (a script).
 
 Run: .venv/bin/python bench/bench_live.py [--runs 10] [--time-scale 40] [--mock thread]
+[--max-bank-deg 60]
 Each run flies fig9 with ``lowobs fly``'s loop (``service.live.fly``) against the mock (ArduPilot
 profile, real UDP sockets; in a process of its own, as a real vehicle is, unless ``--mock thread``:
-its Python then shares this process's interpreter lock); a radar named R4 appears at plan time
+its Python then shares this process's interpreter lock; its roll limit the mock's 60 degrees
+unless ``--max-bank-deg`` says otherwise); a radar named R4 appears at plan time
 ``at_s`` 12 km to one side of the planned track at ``beside_s`` (on leg T1 -> W2, the paper's leg
-3). Runs vary the pop-up time (700-780 s, so that the handover falls after T1 at about 900 s: T1
-lies in R4's zone and must be flown to either way) and the side and place of the radar. One more
-flight of the plan without re-planning is the baseline: both are scored on the tables from the
-flown tracks, under the threats with R4, from the handover to ``END_S``.
+3). Runs vary the pop-up time (700-780 s, so that the handover falls about T1) and the side and
+place of the radar. One more flight of the plan without re-planning is the baseline: both are
+scored on the tables from the flown tracks, under the threats with R4, from the handover to
+``END_S``.
 
 Prints the machine's speed (:func:`machine_probe_s`) at the start and end, one row per run and
 the summary: update -> verified (p50, p95), the steps' medians,
@@ -30,6 +32,7 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 
 import matplotlib
@@ -95,7 +98,9 @@ def exit_floor(state: TrackSamples, radar: Radar, scenario: Scenario, t_s: float
 
 
 @contextmanager
-def mock_vehicle(connection: str, time_scale: float, where: str) -> Iterator[None]:
+def mock_vehicle(
+    connection: str, time_scale: float, where: str, max_bank_deg: float
+) -> Iterator[None]:
     """Run a mock ArduPilot vehicle on ``connection``: in a process of its own, or a thread here.
 
     A process of its own is how a ground station meets a real vehicle (or the SITL): nothing
@@ -103,12 +108,15 @@ def mock_vehicle(connection: str, time_scale: float, where: str) -> Iterator[Non
     that lock with the re-plan's solves (``lowobs mock-vehicle`` is the same mock either way).
     """
     if where == "thread":
-        config = VehicleConfig(autopilot="ardupilot", time_scale=time_scale)
+        config = VehicleConfig(
+            autopilot="ardupilot", time_scale=time_scale, max_bank_deg=max_bank_deg
+        )
         with MockVehicle(connection, config):
             yield
         return
     command = [sys.executable, "-c", "from service.cli import main; main()", "mock-vehicle",
-               "--connection", connection, "--time-scale", str(time_scale)]  # fmt: skip
+               "--connection", connection, "--time-scale", str(time_scale),
+               "--max-bank-deg", str(max_bank_deg)]  # fmt: skip
     with subprocess.Popen(command, stdout=subprocess.PIPE, text=True) as process:
         try:
             assert process.stdout is not None
@@ -120,11 +128,12 @@ def mock_vehicle(connection: str, time_scale: float, where: str) -> Iterator[Non
 
 
 def flight(
-    plan: PlanDocument, schedule: UpdateSchedule, time_scale: float, mock: str = "process"
-) -> FlightReport:
+    plan: PlanDocument, schedule: UpdateSchedule, time_scale: float, mock: str,
+    max_bank_deg: float,
+) -> FlightReport:  # fmt: skip
     """Fly ``plan`` on a fresh mock with ``schedule``'s updates, until END_S."""
     port = _port()
-    with mock_vehicle(f"udpin:127.0.0.1:{port}", time_scale, mock):
+    with mock_vehicle(f"udpin:127.0.0.1:{port}", time_scale, mock, max_bank_deg):
         return fly(plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, END_S, HandoverLead())
 
 
@@ -157,6 +166,10 @@ def main() -> None:
         help="the mock vehicle in a process of its own (as a real one) or in a thread here",
     )  # fmt: skip
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/live_fig9.png"))
+    parser.add_argument(
+        "--max-bank-deg", type=float, default=VehicleConfig().max_bank_deg,
+        help="the mock's roll limit (52.1: the bank fig9's 5 km turns need at its top speed)",
+    )  # fmt: skip
     args = parser.parse_args()
     print(f"machine probe at the start: fig7 planned in {machine_probe_s():.3f} s")
     scenario = load_scenario("fig9")
@@ -166,7 +179,11 @@ def main() -> None:
     statuses = compile_shapes(popup_shapes(scenario), jobs=os.cpu_count() or 1)
     print(f"pop-up shapes: {', '.join(statuses)} ({time.perf_counter() - t0:.1f} s)")
     plan = plan_mission(scenario).to_document()
-    baseline = flight(plan, UpdateSchedule(updates=[]), args.time_scale, args.mock)
+    print(f"the mock's roll limit: {args.max_bank_deg:.1f} deg")
+    fly_mock = partial(
+        flight, time_scale=args.time_scale, mock=args.mock, max_bank_deg=args.max_bank_deg
+    )
+    baseline = fly_mock(plan, UpdateSchedule(updates=[]))
     assert baseline.track is not None
     rows = []
     print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
@@ -183,7 +200,7 @@ def main() -> None:
         schedule = UpdateSchedule.model_validate(
             {"updates": [{"at_s": at_s, "id": "popup", "update": update}]}
         )
-        report = flight(plan, schedule, args.time_scale, args.mock)
+        report = fly_mock(plan, schedule)
         record = report.records[0]
         with_r4 = scenario.model_copy(
             update={"radars": [*scenario.radars, Radar(name="R4", north_km=north, east_km=east)]}

@@ -67,7 +67,14 @@ def vehicle_and_client(
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_upload_download_set_current_clear(autopilot: str) -> None:
     items = waypoints(40)
-    with vehicle_and_client(VehicleConfig(autopilot=autopilot)) as (vehicle, client):  # type: ignore[arg-type]
+    config = VehicleConfig(autopilot=autopilot)  # type: ignore[arg-type]
+    # No resend on a lossless link needs a wait a busy machine cannot overrun: the spec's fixed
+    # 250 ms per item. FAST's adaptive wait (10-20 ms here) re-sent twice in CI with the suite's
+    # other worker and a SITL beside it; its retries are what the lossy-link tests are about.
+    with vehicle_and_client(config, replace(FAST, item_s=0.25, adaptive=False)) as (
+        vehicle,
+        client,
+    ):
         report = client.upload(items)
         assert report.resends == 0
         assert vehicle.mission == items

@@ -1,16 +1,15 @@
-"""Solving one leg from its starts: the order they run in, their repairs, the extra starts.
+"""One leg's starts: each solved and scored, their repairs, the extra starts.
 
 :class:`LegStarts` holds one leg with one set of modelled radars: its transcription, its start
-strategy and its bows; it solves them (:meth:`LegStarts.solve_all`), repairs a solve that
-breaks a limit between the limit points, and makes the starts that follow a choice (around the
-new zones a re-plan's track entered, the straightened track).
+strategy and its bows; it solves and scores one start (:meth:`LegStarts.candidate`), repairs a
+solve that breaks a limit between the limit points, and makes the starts that follow a choice
+(around the new zones a re-plan's track entered, the straightened track). The order the starts
+run in is :mod:`planner.leg.start_order`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
-from functools import cached_property, partial
+from functools import cached_property
 
 from planner.detour import DetourReport
 from planner.leg.candidates import Candidate
@@ -26,12 +25,9 @@ from planner.track import TrackSamples
 #: The straightened start's spline has this many times the scenario's pieces.
 STRAIGHTENED_INTERVALS_FACTOR = 2
 
-#: Called after each start of a leg with (starts done, starts of the leg).
-StartsDone = Callable[[int, int], None]
-
 
 class LegStarts:
-    """The starts of one leg with one set of modelled radars: solve, repair, straighten.
+    """The starts of one leg with one set of modelled radars: solve one, repair, straighten.
 
     ``intervals`` overrides the scenario's spline pieces (the straightened start uses twice as
     many: a 14-coefficient spline over a 150 km leg cannot fly a 5 km-radius turn onto a nose-in
@@ -135,60 +131,3 @@ class LegStarts:
         )  # fmt: skip
         retry = finer.candidate(0.0, finer.strategy.solve_path(path), "straightened")
         return finer.repair(retry) if retry.solution.success else retry
-
-    def solve_all(self, starts_done: StartsDone | None) -> list[Candidate]:
-        """Solve the leg from every start (in threads), in start order, until one reaches the floor.
-
-        A previous flight (a re-plan's warm start) is solved first and, where it converges,
-        alone (with ``previous_alone`` False: queued first beside the bows, and no zone-free
-        start, the previous flight being the better guess). The zone-free start, where there is
-        one and no previous flight, is solved next and alone: it usually
-        reaches the floor, and a bow solved beside it would hold the leg until it ended. The bows
-        are then queued at once, so a slow start does not hold a whole batch back; results are
-        taken in the order of the starts, and once one reaches the floor the rest are dropped:
-        the chosen plan does not depend on which thread finished first.
-        """
-        candidates: list[Candidate] = []
-        total = len(self.offsets) + (self.previous is not None)
-
-        def done(candidate: Candidate) -> bool:
-            candidates.append(candidate)
-            if starts_done:
-                starts_done(len(candidates), total)
-            return candidate.solution.success and self.references.reaches_floor(
-                candidate.flight.cost
-            )
-
-        def from_previous() -> Candidate:
-            assert self.previous is not None
-            return self.candidate(0.0, self.strategy.solve_path(self.previous), "previous")
-
-        jobs: list[Callable[[], Candidate]] = []
-        if self.previous is not None and self.previous_alone:
-            warm = from_previous()
-            if done(warm) or warm.solution.success:
-                return candidates
-        elif self.previous is not None:
-            jobs.append(from_previous)  # beside the bows: they run in any case
-        if self.previous is None:
-            total += self.zone_free is not None
-            if self.zone_free is not None and done(
-                self.candidate(0.0, self.strategy.solve_path(self.zone_free), "zone_free")
-            ):
-                return candidates
-
-        def attempt(offset_km: float) -> Candidate:
-            return self.candidate(offset_km, self.strategy.solve(offset_km))
-
-        jobs += [partial(attempt, offset) for offset in self.offsets]
-        width = max(1, min(self.scenario.solver.parallel_starts, len(jobs)))
-        with ThreadPoolExecutor(width) as pool:
-            futures = [pool.submit(job) for job in jobs]
-            try:
-                for future in futures:
-                    if done(future.result()):
-                        break  # nothing can beat this one
-            finally:
-                for future in futures:
-                    future.cancel()  # those not started yet
-        return candidates

@@ -1,9 +1,9 @@
 """Planning one leg: solve it from several starts, score every solve on the tables, choose.
 
-The starts and their solving are :mod:`planner.leg.multistart`, the choice among them
-:mod:`planner.leg.candidates`; here :func:`plan_leg` puts them in order: solve, choose within
-the limits, the start around new zones, the radars left out, the straightened retry, the
-judgement against flying straight.
+The starts are :mod:`planner.leg.multistart`, the order they are solved in
+:mod:`planner.leg.start_order`, the choice among them :mod:`planner.leg.candidates`; here
+:func:`plan_leg` puts them in order: solve, choose within the limits, the start around new
+zones, the radars left out, the straightened retry, the judgement against flying straight.
 """
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ from __future__ import annotations
 from planner.detour import DetourReport, detour_report
 from planner.leg.candidates import Candidate, choose_within_limits
 from planner.leg.judging import LegReferences, judge
-from planner.leg.multistart import LegStarts, StartsDone
+from planner.leg.multistart import LegStarts
 from planner.leg.problem import LegBoundary
 from planner.leg.results import LegResult
+from planner.leg.start_order import StartsDone, solve_in_start_order
 from planner.leg.start_paths import WASTE_LIMIT
 from planner.leg.starts import relevant_radars
 from planner.scenario import Scenario
@@ -62,7 +63,7 @@ def plan_leg(
             scenario, boundary, t0_s, indices, references, previous=previous,
             previous_alone=previous_alone, bows_around=bows_around,
         )  # fmt: skip
-        candidates = starts.solve_all(starts_done)
+        candidates = solve_in_start_order(starts, starts_done)
         converged = [c for c in candidates if c.solution.success]
         chosen = min(converged or candidates, key=lambda c: c.flight.cost)
         # A repair only adds constraints: when even the unrepaired best loses to flying the leg

@@ -12,7 +12,8 @@ that plan, with the radars its NLP models:
 Then the whole mission (every multi-start included, NLPs already built) is timed. Each of these
 runs twice, side by side: with the NLP's functions compiled to C (planner.leg.compiled) and in
 CasADi's virtual machine. Build times (graph, C source, compile from an empty cache, solver load)
-are a table of their own.
+are a table of their own. The machine's speed (fig7's plan time) is printed at the start and end,
+and the CPU time the hypervisor took from it meanwhile (:class:`machine.MachineWatch`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+from machine import MachineWatch, machine_probe_s
 
 from planner.leg.problem import LegProblem, LegShape
 from planner.leg.transcription import LegTranscription, clear_transcriptions, transcription_for
@@ -183,6 +185,8 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=["fig7", "fig8", "fig9"])
     parser.add_argument("--evaluation", nargs="+", default=["compiled", "vm"])
     args = parser.parse_args()
+    watch = MachineWatch()
+    print(f"machine probe at the start: fig7 planned in {machine_probe_s():.3f} s")
     rows: list[dict[str, float | str]] = []
     builds: list[dict[str, float | str]] = []
     missions: list[dict[str, float | str]] = []
@@ -209,6 +213,8 @@ def main() -> None:
     _table(builds)
     print("whole missions, every multi-start included, NLPs built")
     _table(missions)
+    print(f"machine probe at the end: fig7 planned in {machine_probe_s():.3f} s")
+    print(watch.line())
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ place of the radar. One more flight of the plan without re-planning is the basel
 scored on the tables from the flown tracks, under the threats with R4, from the handover to
 ``END_S``.
 
-Prints the machine's speed (:func:`machine_probe_s`) at the start and end, one row per run and
+Prints the machine's speed (:func:`machine_probe_s`) at the start and end and the CPU time the
+hypervisor took from it meanwhile (:class:`machine.MachineWatch`), one row per run and
 the summary: update -> verified (p50, p95), the steps' medians,
 exposure to R4 with and without re-planning, the flown limits around the splice and the largest
 distance from the plan in force; draws docs/figures/live_fig9.png of the first run. Where a
@@ -40,6 +41,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from machine import MachineWatch, machine_probe_s
 
 from planner.document import PlanDocument
 from planner.evaluation import score_track
@@ -137,22 +139,6 @@ def flight(
         return fly(plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, END_S, HandoverLead())
 
 
-def machine_probe_s() -> float:
-    """Return fig7's plan time (median of 5, warm): how fast this machine runs right now.
-
-    This 2-core machine's speed drifts by up to 2x within an hour; the bench prints this at its
-    start and end so that runs on different days can be compared (0.08 s on a fast hour).
-    """
-    fig7 = load_scenario("fig7")
-    plan_mission(fig7)
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        plan_mission(fig7)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def main() -> None:
     """Run the benchmark and print its table."""
     parser = argparse.ArgumentParser()
@@ -171,6 +157,7 @@ def main() -> None:
         help="the mock's roll limit (52.1: the bank fig9's 5 km turns need at its top speed)",
     )  # fmt: skip
     args = parser.parse_args()
+    watch = MachineWatch()
     print(f"machine probe at the start: fig7 planned in {machine_probe_s():.3f} s")
     scenario = load_scenario("fig9")
     # The flights measure re-plans, not gcc: the shapes a pop-up needs are compiled first (a
@@ -275,6 +262,7 @@ def main() -> None:
           f"{max(r[5] for r in rows):.0f} m")  # fmt: skip
     print(f"figure: {args.figure}")
     print(f"machine probe at the end: fig7 planned in {machine_probe_s():.3f} s")
+    print(watch.line())
 
 
 def draw(

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from planner.mission import MissionPlan
-from service.cli import _summary, main
+from service.cli import main
+from service.cli.planning import summary_line
 
 
 def test_plan_writes_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -43,7 +44,7 @@ def test_plan_rejects_a_missing_scenario(capsys: pytest.CaptureFixture[str]) -> 
 def test_the_summary_leads_with_the_gain_and_names_a_saturated_p_detect(
     fig9_plan: MissionPlan,
 ) -> None:
-    line = _summary(fig9_plan.metrics, fig9_plan.straight_line_metrics)
+    line = summary_line(fig9_plan.metrics, fig9_plan.straight_line_metrics)
     expected = f"mission: expected detecting scans {fig9_plan.metrics.expected_detections:.3g}"
     assert line.startswith(expected), line
     straight = fig9_plan.straight_line_metrics.expected_detections

@@ -6,8 +6,9 @@ Prints one table; every figure is measured in this run, on this machine.
 For each scenario and guidance model the mission is planned once (building and caching the NLPs,
 whose build time is reported on its own), then every leg is re-solved on the boundary it had in
 that plan, with the radars its NLP models:
-- cold, straight: one IPOPT solve from the straight line at top speed;
-- cold, best start: one IPOPT solve from the initial guess that won in the plan;
+- cold, straight: one IPOPT solve from the straight start (flown from the leg's initial heading);
+- cold, best start: one IPOPT solve from the start that won in the plan (a bow or the zone-free
+  flight; the best bow where a straightened retry won, whose spline is a shape of its own);
 - warm: a re-solve from the previous solution after every radar moved by up to 0.5 km.
 Then the whole mission (every multi-start included, NLPs already built) is timed. Each of these
 runs twice, side by side: with the NLP's functions compiled to C (planner.leg.compiled) and in
@@ -31,7 +32,12 @@ from pathlib import Path
 import numpy as np
 from machine import MachineWatch, machine_probe_s
 
+from planner.arrays import FloatArray
+from planner.leg.judging import LegReferences
 from planner.leg.problem import LegProblem, LegShape
+from planner.leg.results import LegResult
+from planner.leg.start_paths import zone_free_path
+from planner.leg.starts import StartStrategy
 from planner.leg.transcription import LegTranscription, clear_transcriptions, transcription_for
 from planner.mission import leg_boundary, plan_mission
 from planner.scenario import Scenario, load_scenario
@@ -95,6 +101,30 @@ def build_times(scenario: Scenario, n_radars: int) -> dict[str, float | str]:
     }
 
 
+def _start_guess(
+    strategy: StartStrategy, scenario: Scenario, leg: LegResult
+) -> tuple[str, FloatArray]:
+    """The start that won in the plan (its name and the NLP's initial point).
+
+    A bow or the zone-free flight is rebuilt as the plan built it; a start on a spline of its own
+    (the straightened retry) or from a previous plan is not, and the best bow stands in for it.
+    """
+    winner = min(
+        (a for a in leg.attempts if a.reference_cost is not None),
+        key=lambda a: float(a.reference_cost or 0.0),
+    )
+    boundary, t0_s = strategy.problem.boundary, float(leg.samples.t_s[0])
+    path = zone_free_path(scenario, boundary, t0_s) if winner.start == "zone_free" else None
+    if path is not None:
+        return "zone_free", strategy.through(path)
+    if winner.start != "bowed":
+        bows = [a for a in leg.attempts if a.start == "bowed" and a.reference_cost is not None]
+        winner = min(bows, key=lambda a: float(a.reference_cost or 0.0))
+    return f"bow {winner.lateral_offset_km:+.0f} km", strategy.initial_guess(
+        winner.lateral_offset_km
+    )
+
+
 def bench_legs(scenario: Scenario, repeats: int, mode: str) -> list[dict[str, float | str]]:
     """Cold and warm solve times of every leg of ``scenario``."""
     plan = plan_mission(scenario)
@@ -108,15 +138,16 @@ def bench_legs(scenario: Scenario, repeats: int, mode: str) -> list[dict[str, fl
             boundary, scenario.vehicle, radars, scenario.objective, scenario.solver,
             scenario.temporal,
         )  # fmt: skip
-        best_offset = min(
-            (a for a in leg.attempts if a.reference_cost is not None),
-            key=lambda a: float(a.reference_cost or 0.0),
-        ).lateral_offset_km
+        # The starts as the plan made them: the straight one flown from the initial heading.
+        references = LegReferences.of(scenario, boundary, float(leg.samples.t_s[0]))
+        flyable = references.flyable.samples if references.flyable_differs else None
+        strategy = StartStrategy(scenario, problem, tr, flyable)
+        start_name, start_guess = _start_guess(strategy, scenario, leg)
         straight, best, warm, warm_iters = [], [], [], []
         solution = None
         for _ in range(repeats):
-            straight.append(tr.solve(problem, tr.guess(boundary, 0.0)).solve_time_s)
-            solution = tr.solve(problem, tr.guess(boundary, best_offset))
+            straight.append(tr.solve(problem, strategy.initial_guess(0.0)).solve_time_s)
+            solution = tr.solve(problem, start_guess)
             best.append(solution.solve_time_s)
         assert solution is not None
         for _ in range(repeats):
@@ -136,6 +167,7 @@ def bench_legs(scenario: Scenario, repeats: int, mode: str) -> list[dict[str, fl
             {
                 "case": f"{scenario.name} leg {i + 1} / {scenario.guidance} / {mode}",
                 "radars": str(len(radars)),
+                "best_start": start_name,
                 "straight_med_s": statistics.median(straight),
                 "best_med_s": statistics.median(best),
                 "best_p90_s": _p90(best),

@@ -179,8 +179,8 @@ class StartStrategy:
         """The transcription a start is solved in first (without events when there are any)."""
         return self.relaxed if self.relaxed is not None else self.transcription
 
-    def _through(self, path: TrackSamples) -> FloatArray:
-        """Unknowns of the first NLP closest to a sampled path (timed as sampled)."""
+    def through(self, path: TrackSamples) -> FloatArray:
+        """Return the unknowns of the first NLP closest to a sampled path (timed as sampled)."""
         elapsed = path.t_s - path.t_s[0]
         boundary = self.problem.boundary
         return guesses.initial_point(
@@ -197,7 +197,7 @@ class StartStrategy:
         if offset_km != 0.0 or self.flyable is None:
             return self._first.guess(self.problem.boundary, offset_km)
         # The straight start, flown as the aircraft can from its initial heading.
-        return self._through(self.flyable)
+        return self.through(self.flyable)
 
     def repair(self, solution: LegSolution) -> LegSolution:
         """Re-solve a start's solution where its flown samples break a limit (or return it)."""
@@ -209,7 +209,7 @@ class StartStrategy:
 
     def solve_path(self, path: TrackSamples) -> LegSolution:
         """Solve the leg from a sampled path (its spline fit, timed as sampled)."""
-        return self._solve_from(self._through(path))
+        return self._solve_from(self.through(path))
 
     def _solve_from(self, guess: FloatArray) -> LegSolution:
         if self.relaxed is None:

@@ -1,0 +1,270 @@
+"""The mock's AUTO mode: the mission it holds, flown item by item as its profile's autopilot does.
+
+:class:`AutoMode` starts a flight at the first navigation item (a take-off from home on the
+ground, anything else in the air at that item), steps the flight model toward the active item,
+runs the DO_CHANGE_SPEED items on the way, reports MISSION_ITEM_REACHED, and after the last item
+flies what the autopilot does then (ArduPilot: RTL home and loiter; PX4: loiter where it is). It
+keeps the flight's track (:class:`FlownSample`, recorded by the vehicle's flight loop).
+:func:`mode_heartbeat` is the HEARTBEAT each mode sends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from planner.arrays import FloatArray
+from planner.geodesy import geodetic_to_local, local_to_geodetic
+from planner.scenario import Origin
+from service.mavlink.dialect import mavlink
+from service.mavlink.items import MissionItem
+from service.mavlink.link import Heartbeat, MavlinkLink
+from sitl_mock.config import VehicleConfig
+from sitl_mock.flight import FixedWingModel
+from sitl_mock.mission_server import (
+    ARDUPLANE_AUTO,
+    ARDUPLANE_RTL,
+    NAV_COMMANDS,
+    PX4_AUTO_LOITER,
+    PX4_AUTO_MISSION,
+    Autopilot,
+    MissionState,
+)
+
+
+@dataclass
+class FlownSample:
+    """One recorded instant of the flight (sim time from the start command)."""
+
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    velocity_north_m_s: float
+    velocity_east_m_s: float
+
+
+def mode_heartbeat(
+    autopilot: Autopilot, auto: bool, armed: bool | None = None, rtl: bool = False
+) -> Heartbeat:
+    """Return the HEARTBEAT of a fixed wing of ``autopilot`` in AUTO, RTL (or loiter) or neither.
+
+    ``armed`` defaults to ``auto``: the mode's custom number is the autopilot's own (ArduPlane
+    AUTO / RTL, PX4 AUTO_MISSION / AUTO_LOITER).
+    """
+    armed = auto if armed is None else armed
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED if auto else 0
+    base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    ardupilot = autopilot == "ardupilot"
+    custom = 0
+    if rtl:
+        custom = ARDUPLANE_RTL if ardupilot else PX4_AUTO_LOITER
+    elif auto:
+        custom = ARDUPLANE_AUTO if ardupilot else PX4_AUTO_MISSION
+    autopilot_id = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA if ardupilot else mavlink.MAV_AUTOPILOT_PX4
+    return Heartbeat(
+        mavlink.MAV_TYPE_FIXED_WING, autopilot_id, base, custom, mavlink.MAV_STATE_ACTIVE
+    )
+
+
+class AutoMode:
+    """The held mission flown on ``model``, its progress in ``state``, reported on ``link``.
+
+    The caller holds ``state.lock`` around :meth:`start`; :meth:`step` takes it itself.
+    """
+
+    def __init__(
+        self,
+        config: VehicleConfig,
+        state: MissionState,
+        model: FixedWingModel,
+        link: MavlinkLink,
+    ) -> None:
+        self.config, self.state, self.model, self.link = config, state, model, link
+        #: The airspeed commanded (DO_CHANGE_SPEED type 0) and the ground-speed floor (type 1).
+        self._target_airspeed_m_s = config.cruise_speed_m_s
+        self._min_groundspeed_m_s = 0.0
+        #: Sim time at which the mission finished (completed or joined its final loiter).
+        self.finished_at_s: float | None = None
+        #: What it flies after the mission: None, or ("rtl" | "loiter", centre in metres).
+        self._after_mission: tuple[str, FloatArray] | None = None
+        self.home: Origin | None = None  # where the flight started: its local frame's origin
+        self._nav_cache: tuple[Any, FloatArray] = (None, np.zeros(2))
+        self.track: list[FlownSample] = []
+
+    def nav_indices(self) -> list[int]:
+        """Return the indices of the navigation items it flies (ArduPilot: not the home slot)."""
+        return [
+            i for i, it in enumerate(self.state.mission)
+            if it.command in NAV_COMMANDS and not (self.config.autopilot == "ardupilot" and i == 0)
+        ]  # fmt: skip
+
+    def start(self) -> bool:
+        """Fly from the first navigation item.
+
+        A take-off starts from home on the ground, anything else in the air at the first item;
+        that point is the local frame's origin either way.
+        """
+        state = self.state
+        with state.lock:
+            navs = self.nav_indices()
+            first = state.mission[navs[0]]
+            takeoff = first.command == mavlink.MAV_CMD_NAV_TAKEOFF
+            if takeoff and self.config.autopilot == "ardupilot":
+                at = state.mission[0]  # the home slot: where the mock stands
+            else:
+                at = first
+            self.home = Origin(lat_deg=at.lat_deg, lon_deg=at.lon_deg, alt_m=0.0)
+            state.home = (at.lat_deg, at.lon_deg, 0.0)  # as ArduPilot sets home at arming
+            if takeoff:
+                heading = math.radians(self.config.home_heading_deg)
+                self.model.reset(heading, 0.0)
+                self.model.speed_m_s = 0.0
+            else:
+                heading = self.model.heading_rad
+                following = [i for i in navs if i > navs[0]]
+                if following:
+                    target, _ = self._nav_position(state.mission[following[0]])
+                    heading = math.atan2(target[1], target[0])
+                self.model.reset(heading, first.z)
+            for it in state.mission[: navs[0]]:
+                self.run_do(it)
+            if not takeoff:
+                self.model.speed_m_s = self.model.commanded_speed_m_s
+            state.current = navs[0]
+            state.active = first
+            self.track = []
+            state.reached, state.reached_at_s = [], []
+            state.complete = False
+            state.loitering = False
+            self._after_mission = None
+            self.finished_at_s = None
+            state.flying = True
+            self.link.set_heartbeat(mode_heartbeat(self.config.autopilot, auto=True, armed=True))
+            state.events.append(f"flight started at item {state.current}")
+            return True
+
+    def _nav_position(self, item: MissionItem) -> tuple[FloatArray, float]:
+        assert self.home is not None
+        key = (item.seq, item.x, item.y)
+        if self._nav_cache[0] != key:
+            n, e, _ = geodetic_to_local(self.home, item.lat_deg, item.lon_deg)
+            self._nav_cache = (key, np.array([float(n), float(e)]) * 1000.0)
+        return self._nav_cache[1], float(item.z)
+
+    def run_do(self, item: MissionItem) -> None:
+        """Run a DO item as the autopilot of the profile does (DO_CHANGE_SPEED only)."""
+        if item.command != mavlink.MAV_CMD_DO_CHANGE_SPEED or item.param2 <= 0:
+            return
+        cfg = self.config
+        if int(item.param1) == mavlink.SPEED_TYPE_AIRSPEED:
+            self._target_airspeed_m_s = min(max(item.param2, cfg.airspeed_min_m_s),
+                                            cfg.airspeed_max_m_s)  # fmt: skip
+        elif int(item.param1) == mavlink.SPEED_TYPE_GROUNDSPEED and cfg.autopilot == "ardupilot":
+            self._min_groundspeed_m_s = item.param2  # ArduPlane: only a floor (MIN_GROUNDSPEED)
+        else:
+            self.state.events.append(f"item {item.seq}: speed type {item.param1:g} ignored")
+        self._update_speed_command()
+
+    def _update_speed_command(self) -> None:
+        """Set the airspeed flown: the target, raised where the ground speed is below the floor."""
+        cfg = self.config
+        wanted = self._target_airspeed_m_s
+        shortfall = self._min_groundspeed_m_s - self.model.ground_speed_m_s
+        if self._min_groundspeed_m_s > 0 and shortfall > 0:
+            wanted = max(wanted, self.model.speed_m_s + shortfall)
+        self.model.commanded_speed_m_s = min(max(wanted, cfg.airspeed_min_m_s),
+                                             cfg.airspeed_max_m_s)  # fmt: skip
+
+    def track_from_here(self) -> None:
+        """Track the next segment from where the aircraft is (ArduPlane after a set-current)."""
+        self.model.segment_start_m = None  # the next step starts the segment at its position
+
+    def _advance(self) -> None:
+        """Move past the current item (report it reached); run DO items on the way."""
+        state = self.state
+        with state.lock:
+            reached = state.current
+            state.reached.append(reached)
+            state.reached_at_s.append(self.model.sim_time_s)
+            # ArduPilot sends one MISSION_ITEM_REACHED per step with the index of the last item
+            # completed in it, so a DO item right after the waypoint reports its own seq
+            # (GCS_Frontend::send_mission_item_reached_message; seen on SITL). PX4: the waypoint.
+            completed = reached
+            while True:
+                state.current += 1
+                if state.current >= len(state.mission):
+                    state.current = len(state.mission) - 1
+                    state.complete = True
+                    self.finished_at_s = self.model.sim_time_s
+                    self._mission_complete()
+                    break
+                item = state.mission[state.current]
+                if item.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+                    # The planned flight is over: what follows circles for ever.
+                    state.loitering = True
+                    self.finished_at_s = self.model.sim_time_s
+                    state.events.append(f"loitering at item {item.seq}")
+                if item.command in NAV_COMMANDS:
+                    state.active = item
+                    break
+                self.run_do(item)
+                completed = item.seq
+            ardupilot = self.config.autopilot == "ardupilot"
+            self.link.send("mission_item_reached", completed if ardupilot else reached)
+
+    def _mission_complete(self) -> None:
+        """ArduPilot: "Mission complete, changing mode to RTL"; PX4: loiter where it is."""
+        state = self.state
+        if self.config.autopilot == "ardupilot":
+            self._after_mission = ("rtl", np.zeros(2))
+            state.events.append("mission complete, changing mode to RTL")
+        else:
+            self._after_mission = ("loiter", self.model.position_m.copy())
+            state.events.append("mission complete, loitering")
+        self.link.set_heartbeat(
+            mode_heartbeat(self.config.autopilot, auto=False, armed=True, rtl=True)
+        )
+
+    def step(self, dt_s: float) -> None:
+        """Fly ``dt_s`` of simulated time toward the active item (or after the mission)."""
+        self._update_speed_command()
+        model, radius = self.model, self.config.loiter_radius_m
+        if self._after_mission is not None:
+            _, centre = self._after_mission
+            model.loiter_step(dt_s, centre, radius, model.alt_m)
+            return
+        with self.state.lock:
+            item = self.state.active or self.state.mission[self.state.current]
+            target, alt = self._nav_position(item)
+        if item.command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            if model.takeoff_step(dt_s, alt, 1.1 * self.config.airspeed_min_m_s):
+                self._advance()
+        elif item.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+            model.loiter_step(dt_s, target, abs(item.param3) or radius, alt)
+        elif model.step(dt_s, target, alt, item.param2):
+            self._advance()
+
+    def geodetic(self) -> tuple[float, float, float] | None:
+        """Return where the aircraft is (latitude, longitude in degrees, altitude in m), or None."""
+        if self.home is None:
+            return None
+        position = self.model.position_m / 1000.0
+        geo = local_to_geodetic(self.home, position[0], position[1])
+        return float(geo.lat_deg), float(geo.lon_deg), float(self.model.alt_m)
+
+    def record(self) -> None:
+        """Add the aircraft's state now to the track."""
+        position = self.geodetic()
+        assert position is not None
+        self.track.append(FlownSample(self.model.sim_time_s, *position, *self.model.velocity_m_s))
+
+    @property
+    def mission_track(self) -> list[FlownSample]:
+        """The recorded track up to the mission's end (without the final loiter or RTL)."""
+        end = self.finished_at_s
+        return [s for s in self.track if end is None or s.t_s <= end + 1e-9]

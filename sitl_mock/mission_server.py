@@ -2,8 +2,9 @@
 
 It drives uploads (requests each item, re-requests after ``item_timeout_s``, gives up with its
 mission unchanged when no item has come for its autopilot's upload timeout), serves downloads,
-clears, sets the current item and answers the commands a ground station sends before a flight.
-What the vehicle does with a start command is the vehicle's (:class:`VehicleCommands`).
+clears and sets the current item; the commands beside it (arming, the start, the mode) are
+:mod:`sitl_mock.command_server`'s. What the vehicle does with them is the vehicle's
+(:class:`VehicleCommands`).
 """
 
 from __future__ import annotations
@@ -59,9 +60,7 @@ _MISSION_MESSAGES = frozenset({
     "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
 })  # fmt: skip
 #: Every message the server handles.
-HANDLED = sorted(
-    _MISSION_MESSAGES | {"MISSION_ACK", "MISSION_SET_CURRENT", "COMMAND_LONG", "PARAM_REQUEST_READ"}
-)
+HANDLED = sorted(_MISSION_MESSAGES | {"MISSION_ACK", "MISSION_SET_CURRENT"})
 
 
 @dataclass
@@ -142,13 +141,10 @@ class MissionServer:
         capacity: int,
         item_timeout_s: float,
         upload_timeout_s: float,
-        parameters: dict[str, float] | None = None,
     ) -> None:
         self.link, self.state, self.vehicle, self.autopilot = link, state, vehicle, autopilot
         self.capacity, self.item_timeout_s = capacity, item_timeout_s
         self.upload_timeout_s = upload_timeout_s
-        #: What PARAM_REQUEST_READ by name answers (the envelope an upload checks).
-        self.parameters = dict(parameters or {})
         self._upload: _Upload | None = None
         self._completed_count: int | None = None
 
@@ -394,7 +390,8 @@ class MissionServer:
                 state.current, state.flying, state.active = 0, False, None
             self._ack(msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
 
-    def _set_current(self, seq: int) -> bool:
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current item (in flight: fly it afresh); False where there is none."""
         state = self.state
         with state.lock:
             if not 0 <= seq < len(state.mission):
@@ -414,65 +411,5 @@ class MissionServer:
             return True
 
     def _on_mission_set_current(self, msg: Any) -> None:
-        if self._set_current(int(msg.seq)):
+        if self.set_current(int(msg.seq)):
             self.vehicle.send_mission_current()
-
-    # -- parameters --------------------------------------------------------------------------
-    def _on_param_request_read(self, msg: Any) -> None:
-        name = str(msg.param_id).rstrip("\x00")
-        if name not in self.parameters:
-            return  # an unknown name goes unanswered
-        index = sorted(self.parameters).index(name)
-        self.link.send(
-            "param_value", name.encode(), self.parameters[name],
-            mavlink.MAV_PARAM_TYPE_REAL32, len(self.parameters), index,
-        )  # fmt: skip
-
-    # -- commands ----------------------------------------------------------------------------
-    def _command_ack(self, msg: Any, command: int, result: int) -> None:
-        self.link.send(
-            "command_ack", command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-        )
-
-    def _on_command_long(self, msg: Any) -> None:
-        command = int(msg.command)
-        accepted, denied = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
-        if command == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
-            ok = self._set_current(int(msg.param1))
-            self._command_ack(msg, command, accepted if ok else denied)
-            if ok:
-                self.vehicle.send_mission_current()
-        elif command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            ok = self.vehicle.arm(bool(round(msg.param1)))
-            self._command_ack(msg, command, accepted if ok else denied)
-        elif command == mavlink.MAV_CMD_MISSION_START:
-            self._command_ack(msg, command, accepted if self.vehicle.begin_flight() else denied)
-        elif command == mavlink.MAV_CMD_DO_SET_MODE:
-            auto = int(msg.param2) in (
-                ARDUPLANE_AUTO,
-                PX4_AUTO_MISSION,
-                mavutil.PX4_CUSTOM_MAIN_MODE_AUTO,
-            )
-            ok = self.vehicle.begin_flight() if auto else True
-            self._command_ack(msg, command, accepted if ok else denied)
-        elif command in (
-            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-            mavlink.MAV_CMD_REQUEST_MESSAGE,
-        ) and (
-            command != mavlink.MAV_CMD_REQUEST_MESSAGE
-            or int(msg.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
-        ):
-            self._command_ack(msg, command, accepted)
-            self._send_autopilot_version()
-        else:
-            self._command_ack(msg, command, mavlink.MAV_RESULT_UNSUPPORTED)
-
-    def _send_autopilot_version(self) -> None:
-        capabilities = (
-            mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        )
-        self.link.send(
-            "autopilot_version", capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0,
-        )  # fmt: skip

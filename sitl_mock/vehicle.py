@@ -1,6 +1,7 @@
 """A mock fixed-wing vehicle that speaks the MAVLink mission protocol and flies what it holds.
 
-Four parts, each in its module: the protocol server (:mod:`sitl_mock.mission_server`), the flight
+Four parts, each in its module: the protocol servers (:mod:`sitl_mock.mission_server`, and
+:mod:`sitl_mock.command_server` for the commands and parameters beside it), the flight
 model (:mod:`sitl_mock.flight`, pure kinematics), AUTO mode (:mod:`sitl_mock.auto_mode`: the
 mission flown item by item) and telemetry (:mod:`sitl_mock.telemetry`); what it is, its
 :class:`~sitl_mock.config.VehicleConfig`. :class:`MockVehicle` ties them to one MAVLink link and
@@ -29,6 +30,7 @@ from service.mavlink.envelope import ENVELOPE_PARAMETERS
 from service.mavlink.items import MissionItem
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from sitl_mock.auto_mode import AutoMode, FlownSample, mode_heartbeat
+from sitl_mock.command_server import COMMAND_MESSAGES, CommandServer
 from sitl_mock.config import VehicleConfig
 from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
 from sitl_mock.mission_server import (
@@ -41,6 +43,9 @@ from sitl_mock.mission_server import (
 from sitl_mock.telemetry import Telemetry
 
 __all__ = ["FlownSample", "MockVehicle", "VehicleConfig"]
+
+#: What the vehicle listens for: the mission protocol's messages, commands, parameter reads.
+_HANDLED = sorted({*HANDLED, *COMMAND_MESSAGES})
 
 
 class MockVehicle:
@@ -72,6 +77,9 @@ class MockVehicle:
         self.server = MissionServer(
             self.link, self.state, self, cfg.autopilot, cfg.capacity, self.item_timeout_s,
             upload_timeout_s,
+        )  # fmt: skip
+        self.commands = CommandServer(
+            self.link, self, self.server,
             {names.airspeed_min: cfg.airspeed_min_m_s, names.airspeed_max: cfg.airspeed_max_m_s,
              names.roll_limit_deg: cfg.max_bank_deg},
         )  # fmt: skip
@@ -169,14 +177,17 @@ class MockVehicle:
     def _serve(self) -> None:
         while not self._stop.is_set():
             try:
-                msg = self.link.recv(HANDLED, min(self.item_timeout_s, 0.05))
+                msg = self.link.recv(_HANDLED, min(self.item_timeout_s, 0.05))
             except LinkTimeoutError:
                 self.server.check_upload_timeout()
                 continue
             except OSError:
                 continue
             try:
-                self.server.handle(msg)
+                if msg.get_type() in COMMAND_MESSAGES:
+                    self.commands.handle(msg)
+                else:
+                    self.server.handle(msg)
             except Exception as exc:  # one bad message must not kill the vehicle
                 self.events.append(f"error handling {msg.get_type()}: {exc!r}")
             self.server.check_upload_timeout()

@@ -21,8 +21,8 @@ from planner.scenario import load_scenario
 def machine_probe_s() -> float:
     """Return fig7's plan time (median of 5, warm): how fast this machine plans right now.
 
-    0.06-0.08 s on a fast hour; printed at a bench's start and end so that runs on different
-    days can be compared.
+    0.07-0.09 s on 2026-12-21's quieter hours; printed at a bench's start and end so that runs on
+    different days can be compared.
     """
     fig7 = load_scenario("fig7")
     plan_mission(fig7)

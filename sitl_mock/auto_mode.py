@@ -74,7 +74,8 @@ def mode_heartbeat(
 class AutoMode:
     """The held mission flown on ``model``, its progress in ``state``, reported on ``link``.
 
-    The caller holds ``state.lock`` around :meth:`start`; :meth:`step` takes it itself.
+    :meth:`start` and :meth:`step` take ``state.lock`` themselves (a re-entrant lock: the
+    vehicle's arming and start commands call :meth:`start` holding it already).
     """
 
     def __init__(

@@ -16,7 +16,7 @@ from planner.handover import plan_offset_km, point_beside, predict_handover
 from planner.mission import MissionPlan
 from planner.replanning import remainder_plan, replan
 from planner.updates import apply_update, read_update
-from service.live.progress import line_position_km
+from service.live.progress import HANDOVER_SNAP_S, line_position_km, snapped_handover_s
 from service.mavlink.conversion import ConversionOptions, Waypoint, convert_plan, waypoint_seqs
 from service.mavlink.items import MAV_CMD_NAV_WAYPOINT
 from service.mavlink.splice import MIN_HANDOVER_SEGMENT_M, splice_mission
@@ -31,7 +31,7 @@ def _segments_m(waypoints: list[Waypoint]) -> list[float]:
     ]
 
 
-@pytest.mark.parametrize("past_m", [30.0, 250.0])
+@pytest.mark.parametrize("past_m", [0.0, 30.0, 250.0])
 def test_a_handover_just_past_a_waypoint_makes_no_short_segment(
     fig9_plan: MissionPlan, past_m: float
 ) -> None:
@@ -73,9 +73,30 @@ def test_a_handover_just_past_a_waypoint_makes_no_short_segment(
         assert spliced.handover_seq == waypoint_seqs(in_force.items, "ardupilot")[m]
         assert item == in_force.items[spliced.handover_seq]
         assert spliced.waypoints[k + 1] == remainder.waypoints[1]
+        # The vehicle flying to it has the right item already: no set-current (on ArduPlane
+        # that would track it afresh from where the aircraft is, a chord of its turn).
+        assert spliced.handover_kept
+        assert not spliced.needs_set_current(spliced.handover_seq)
     else:
         # The handover point on the segment, with the seq of the waypoint it replaces.
         assert spliced.handover_seq == waypoint_seqs(in_force.items, "ardupilot")[m + 1]
         assert spliced.waypoints[k] == remainder.waypoints[0]
         assert abs(near[1] - past_m) < 1.0, near
+        # ArduPilot flies on to the old item at that seq unless it is told it again.
+        assert not spliced.handover_kept
+        assert spliced.needs_set_current(spliced.handover_seq)
+        assert not spliced.needs_set_current(spliced.handover_seq - 1)
     assert min(near) >= MIN_HANDOVER_SEGMENT_M, near
+
+
+def test_a_handover_is_put_off_to_a_waypoint_within_the_snap_never_earlier() -> None:
+    def at(t_s: float) -> Waypoint:
+        return Waypoint(0.0, t_s / 1000.0, t_s, 250.0, 30.0)
+
+    waypoints = [at(0.0), at(100.0), at(104.0), at(200.0)]
+    assert snapped_handover_s(waypoints, 95.0) == 100.0  # 5 s on: the waypoint's time
+    assert snapped_handover_s(waypoints, 101.0) == 104.0
+    assert snapped_handover_s(waypoints, 104.0) == 104.0  # on a waypoint already
+    assert snapped_handover_s(waypoints, 150.0) == 150.0  # 50 s to the next: on the segment
+    assert snapped_handover_s(waypoints, 100.0 - HANDOVER_SNAP_S - 0.1) == pytest.approx(89.9)
+    assert snapped_handover_s(waypoints, 195.0) == 195.0  # never onto the last waypoint

@@ -34,6 +34,7 @@ from planner.updates import MissionUpdate
 from service.live.flown_track import FlownPoint
 from service.live.following import VehicleFollower
 from service.live.preparation import Prepared, prepare
+from service.live.progress import snapped_handover_s
 from service.live.records import HandoverLead, Laps, ReplanRecord
 from service.live.rehearsal import rehearsal_update
 from service.mavlink.conversion import ConversionOptions, waypoint_seqs
@@ -139,8 +140,13 @@ class LiveMission:
         )  # fmt: skip
 
     def _handover_s(self, now_s: float) -> float:
-        """Return the plan time of a handover placed now: the lead ahead of ``now_s``."""
-        return now_s + self.lead.mission_s(self.follower.track.pace())
+        """Return the plan time of a handover placed now: the lead ahead of ``now_s``.
+
+        Put off to the next waypoint of the mission in force where that is close
+        (:func:`service.live.progress.snapped_handover_s`).
+        """
+        lead_s = self.lead.mission_s(self.follower.track.pace())
+        return snapped_handover_s(self.in_force.waypoints, now_s + lead_s)
 
     def rehearse_when_ready(self) -> ReplanRecord | None:
         """Run :meth:`rehearse` once, where no re-plan was measured yet, when it can be run.

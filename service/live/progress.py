@@ -64,3 +64,28 @@ def line_position_km(waypoints: Sequence[Waypoint], time_s: float) -> tuple[floa
         a.north_km + along * (b.north_km - a.north_km),
         a.east_km + along * (b.east_km - a.east_km),
     )
+
+
+#: The longest a handover is put off (mission s) to fall on a waypoint of the mission in force.
+#: There the splice keeps that waypoint's item as it is, so the vehicle needs no new current
+#: item: ArduPlane's set-current tracks the next segment from where the aircraft is, a chord
+#: of the arc it flies, and on fig9's 5 km turn around T1 that chord's L1 transient banked the
+#: mock to 0.67-0.77 of the minimum radius at the splice. A turn's waypoints are 3-8 s apart
+#: (:func:`service.mavlink.conversion.densify_turns`); on a straight, where waypoints are far
+#: apart, a handover between two is flown as the line it is, set-current or not.
+HANDOVER_SNAP_S = 10.0
+
+
+def snapped_handover_s(
+    waypoints: Sequence[Waypoint], time_s: float, snap_s: float = HANDOVER_SNAP_S
+) -> float:
+    """Return ``time_s``, or the time of the first waypoint at or after it within ``snap_s``.
+
+    The handover is never moved earlier: the lead before it is what re-planning and uploading
+    need.
+    """
+    times = [w.t_s for w in waypoints]
+    ahead = bisect.bisect_left(times, time_s)
+    if ahead < len(times) - 1 and times[ahead] - time_s <= snap_s:
+        return times[ahead]
+    return time_s

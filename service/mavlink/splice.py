@@ -64,6 +64,9 @@ class SplicedMission:
         The remainder's own conversion (its speed commands, loiter and scores).
     profile
         The autopilot profile of the items.
+    handover_kept
+        Whether the item at ``handover_seq`` is the mission in force's own, unchanged (a
+        handover at or just past one of its waypoints).
     """
 
     items: list[MissionItem]
@@ -71,14 +74,22 @@ class SplicedMission:
     handover_seq: int
     remainder: MissionConversion
     profile: Profile
+    handover_kept: bool = False
 
     def needs_set_current(self, current_seq: int) -> bool:
         """Whether the vehicle, at ``current_seq`` after the upload, must be told its item again.
 
         ArduPilot flies on to the old item at its index until it reaches it: at the handover
         item that is the old segment's end, beyond the handover point. PX4 flies the new item.
+        Where the handover item is the one in force, the old item is the new one: a set-current
+        would only make ArduPlane track it afresh from where the aircraft is (a chord of the
+        turn it flies, banked into at the L1 law's rate).
         """
-        return self.profile == "ardupilot" and current_seq == self.handover_seq
+        return (
+            self.profile == "ardupilot"
+            and current_seq == self.handover_seq
+            and not self.handover_kept
+        )
 
     def missed(self, current_seq: int) -> bool:
         """Whether a vehicle at ``current_seq`` is past the handover item (the splice is late)."""
@@ -125,11 +136,11 @@ def splice_mission(
         kept = [replace(it, current=0) for it in in_force.items[: seqs[m] + 1]]
         items = remainder.items[firsts[0] + 1 :]
         waypoints = [*in_force.waypoints[: m + 1], *remainder.waypoints[1:]]
-        handover_seq = seqs[m]
+        handover_seq, handover_kept = seqs[m], True
     else:
         kept = [replace(it, current=0) for it in in_force.items[: seqs[m + 1]]]
         items = remainder.items[firsts[0] :]
         waypoints = [*in_force.waypoints[: m + 1], *remainder.waypoints]
-        handover_seq = len(kept)
+        handover_seq, handover_kept = len(kept), False
     tail = [replace(it, seq=len(kept) + k, current=0) for k, it in enumerate(items)]
-    return SplicedMission(kept + tail, waypoints, handover_seq, remainder, profile)
+    return SplicedMission(kept + tail, waypoints, handover_seq, remainder, profile, handover_kept)

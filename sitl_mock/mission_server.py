@@ -400,6 +400,7 @@ class MissionServer:
             if state.flying:
                 # Both autopilots start the item afresh (ArduPlane SITL: "Mission: 22 WP", then
                 # it flew to the item's new position).
+                state.events.append(f"current item set to {seq} in flight")
                 self._fly_from(seq)
                 if self.autopilot == "ardupilot":
                     # From where it is: ArduPlane's set-current handlers clear

@@ -34,6 +34,15 @@ class Telemetry:
         The aircraft and its mission.
     geodetic
         (lat deg, lon deg, alt m) of the aircraft, or None before its first flight.
+    autopilot, time_scale
+        Whose messages, and the vehicle's simulated seconds per wall second.
+    clock_s
+        The vehicle's clock (s since boot); None: wall time scaled.
+    step_lock
+        Held by the vehicle over a simulation step and its clock's tick, and here over reading
+        them, so that a message's state is the one of its ``time_boot_ms`` (read apart, 5 of
+        150 GLOBAL_POSITION_INT at 40x carried the next step's position with this step's
+        time: 0.2 s off, which put a 1 s turn rate up to 20 % out).
     """
 
     def __init__(
@@ -45,6 +54,7 @@ class Telemetry:
         autopilot: Autopilot = "ardupilot",
         time_scale: float = 1.0,
         clock_s: Callable[[], float] | None = None,
+        step_lock: threading.Lock | None = None,
     ) -> None:
         self.link, self.model, self.state, self.geodetic = link, model, state, geodetic
         self.autopilot, self.time_scale = autopilot, time_scale
@@ -52,6 +62,7 @@ class Telemetry:
         boot = time.monotonic()
         #: The vehicle's clock (s since boot) for ``time_boot_ms``; else wall time scaled.
         self.clock_s = clock_s or (lambda: (time.monotonic() - boot) * time_scale)
+        self.step_lock = step_lock or threading.Lock()
 
     def send_wind(self) -> None:
         """Send the wind estimate as the autopilot does: WIND (blowing from) or WIND_COV."""
@@ -74,30 +85,34 @@ class Telemetry:
         while not stop.wait(TICK_S / self.time_scale):
             tick += 1
             try:
-                self.publish(tick, int(self.clock_s() * 1000) & 0xFFFFFFFF)
+                self.publish(tick)
             except OSError:
                 pass  # udpin before the peer is known
 
-    def publish(self, tick: int, ms: int) -> None:
-        """Send what is due at ``tick`` (``ms``: time since boot)."""
+    def publish(self, tick: int) -> None:
+        """Send what is due at ``tick``, each message stamped with its state's time since boot."""
+        model = self.model
+        with self.step_lock:
+            ms = int(self.clock_s() * 1000) & 0xFFFFFFFF
+            # The position is read every second tick, when it is sent (one conversion took
+            # 240 us: at 40x, 400 a second were a tenth of a core); before the first flight
+            # there is none.
+            if tick % 2 == 0 or self._position is None:
+                self._position = self.geodetic()
+            position = self._position
+            heading = model.heading_rad % (2 * math.pi)
+            bank_rad, alt_m = model.bank_rad, model.alt_m
+            vn, ve = model.velocity_m_s
+            speed_m_s, ground_speed_m_s = model.speed_m_s, model.ground_speed_m_s
         if tick % 10 == 0:
             self.send_wind()
-        # The position is sent every second tick and read only then (one conversion took
-        # 240 us: at 40x, 400 a second were a tenth of a core); before the first flight
-        # there is none.
-        if tick % 2 == 0 or self._position is None:
-            self._position = self.geodetic()
-        position = self._position
         if position is None:
             if tick % 10 == 0 and self.state.mission:
                 self.send_mission_current()
             return
-        model = self.model
-        heading = model.heading_rad % (2 * math.pi)
-        self.link.send("attitude", ms, model.bank_rad, 0.0, heading, 0.0, 0.0, 0.0)
+        self.link.send("attitude", ms, bank_rad, 0.0, heading, 0.0, 0.0, 0.0)
         if tick % 2 == 0:
             lat, lon, alt = position
-            vn, ve = model.velocity_m_s
             self.link.send(
                 "global_position_int", ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
                 int(alt * 1000), int(vn * 100), int(ve * 100), 0,
@@ -105,9 +120,8 @@ class Telemetry:
             )  # fmt: skip
         if tick % 5 == 0:
             self.link.send(
-                "vfr_hud", model.speed_m_s, model.ground_speed_m_s,
-                int(math.degrees(heading)) % 360, 50,
-                model.alt_m, 0.0,
+                "vfr_hud", speed_m_s, ground_speed_m_s, int(math.degrees(heading)) % 360, 50,
+                alt_m, 0.0,
             )  # fmt: skip
         if tick % 10 == 0:
             self.send_mission_current()

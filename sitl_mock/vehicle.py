@@ -90,6 +90,9 @@ class MockVehicle:
             L1Guidance(cfg.l1_period_s, cfg.l1_damping),
         )
         self._clock_s = 0.0
+        #: Held over a simulation step and its clock tick, and over telemetry's reading of
+        #: them: a message's state and its ``time_boot_ms`` are of the same instant.
+        self.step_lock = threading.Lock()
         #: The mission flown: AUTO mode, with the flight's track.
         self.auto = AutoMode(cfg, self.state, self.model, self.link)
         self.telemetry = Telemetry(
@@ -100,6 +103,7 @@ class MockVehicle:
             cfg.autopilot,
             cfg.time_scale,
             self.clock_s,
+            self.step_lock,
         )
         self.armed = False
         #: AUTO was asked for while disarmed: the take-off starts at arming.
@@ -271,8 +275,9 @@ class MockVehicle:
                 next_record = 0.0
                 continue
             started = time.monotonic()
-            self.auto.step(cfg.sim_step_s)
-            self._clock_s += cfg.sim_step_s
+            with self.step_lock:
+                self.auto.step(cfg.sim_step_s)
+                self._clock_s += cfg.sim_step_s
             wall = time.monotonic()
             if self.model.sim_time_s + 1e-9 >= next_record:
                 self.auto.record()

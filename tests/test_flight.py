@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
-from pymavlink import mavwp
+from pymavlink import mavutil, mavwp
 
 from planner.evaluation import score_track
 from planner.geodesy import geodetic_to_local
@@ -233,3 +233,44 @@ def test_watching_a_silent_link_is_one_line_naming_what_was_awaited(
     assert main(args) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["lowobs mission watch: LinkTimeoutError: timeout: no HEARTBEAT within 0.5 s"]
+
+
+def test_each_position_sent_is_the_vehicles_at_its_time_boot_ms(fig7_plan: MissionPlan) -> None:
+    """A GLOBAL_POSITION_INT's position and velocity are of the instant its time_boot_ms says.
+
+    At 40x the mock steps its flight every 5 ms of wall time while its telemetry thread reads the
+    state; read apart from the clock, a message now and then carried the next step's position
+    with this step's time (0.2 s off: 50 m at fig7's speed), which put the flown track's 1 s turn
+    rates up to 20 % out. Here every pair of consecutive positions must be as far apart as the
+    mean of their velocities flown for the difference of their times.
+    """
+    port = free_udp_port()
+    with MockVehicle(f"udpin:127.0.0.1:{port}", VehicleConfig(time_scale=40.0)):
+        connection = f"udpout:127.0.0.1:{port}"
+        upload_plan(fig7_plan.to_document(), UploadRequest(connection, start=True))
+        listener = mavutil.mavlink_connection(connection, source_system=250)
+        try:
+            heard = []
+            deadline = time.monotonic() + 4.0
+            while time.monotonic() < deadline:
+                listener.mav.heartbeat_send(6, 8, 0, 0, 0)  # a GCS: the mock answers here
+                msg = listener.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.5)
+                if msg is not None:
+                    heard.append(msg)
+        finally:
+            listener.close()
+    heard = sorted({m.time_boot_ms: m for m in heard}.values(), key=lambda m: m.time_boot_ms)
+    # From 1 s after the first heard: the start puts the aircraft at the first waypoint at once.
+    heard = [m for m in heard if m.time_boot_ms >= heard[0].time_boot_ms + 1000]
+    assert len(heard) >= 100, len(heard)
+    t_s = np.array([m.time_boot_ms for m in heard]) / 1000.0
+    origin = Origin(lat_deg=heard[0].lat / 1e7, lon_deg=heard[0].lon / 1e7)
+    north_km, east_km, _ = geodetic_to_local(
+        origin, [m.lat / 1e7 for m in heard], [m.lon / 1e7 for m in heard]
+    )
+    velocity = np.array([(m.vx, m.vy) for m in heard]) / 100.0  # m/s
+    moved_m = np.column_stack([np.diff(north_km), np.diff(east_km)]) * 1000.0
+    expected_m = 0.5 * (velocity[1:] + velocity[:-1]) * np.diff(t_s)[:, None]
+    # 1 cm of position and 1 cm/s of velocity in the message, and a turn's chord: within 2 m.
+    error_m = np.hypot(*(moved_m - expected_m).T)
+    assert float(error_m.max()) < 2.0, (float(error_m.max()), int(np.sum(error_m >= 2.0)))

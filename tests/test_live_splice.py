@@ -17,6 +17,7 @@ import pytest
 from planner.document import PlanDocument
 from planner.evaluation import score_track
 from planner.handover import distance_from_plan_in_force_m, point_beside
+from planner.limits import limit_margins
 from planner.mission import MissionPlan
 from service.cli import main
 from service.live.fly import FlightReport, UpdateSchedule, fly
@@ -86,6 +87,15 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     around = report.track.between(record.handover_time_s - 120.0, 1350.0)
     away_m = distance_from_plan_in_force_m(around, plan, report.plan, record.handover_time_s)
     assert away_m.max() < 200.0, away_m.max()
+    # Through the splice the aircraft turns no tighter than the autopilot's own L1 tracking of
+    # the plan's waypoints does (on this window 0.848-0.862 of the minimum radius on the 0.5 s
+    # track in five flights, the tightest 55 s before the handover; ArduPlane SITL flies its
+    # arcs at 0.87-0.90, README).
+    splice = limit_margins(
+        report.track.between(record.handover_time_s - 60.0, record.handover_time_s + 120.0),
+        plan.scenario.vehicle,
+    )
+    assert splice.turn_radius_ratio >= 0.83, splice
     # Its exposure to the new radar, scored on the tables from the flown track, against the
     # plan in force's over the same mission time.
     scenario = report.plan.scenario

@@ -12,14 +12,21 @@ import math
 
 import pytest
 
+from planner.document import PlanDocument
 from planner.handover import plan_offset_km, point_beside, predict_handover
 from planner.mission import MissionPlan
 from planner.replanning import remainder_plan, replan
 from planner.updates import apply_update, read_update
 from service.live.progress import HANDOVER_SNAP_S, line_position_km, snapped_handover_s
-from service.mavlink.conversion import ConversionOptions, Waypoint, convert_plan, waypoint_seqs
+from service.mavlink.conversion import (
+    ConversionOptions,
+    MissionConversion,
+    Waypoint,
+    convert_plan,
+    waypoint_seqs,
+)
 from service.mavlink.items import MAV_CMD_NAV_WAYPOINT
-from service.mavlink.splice import MIN_HANDOVER_SEGMENT_M, splice_mission
+from service.mavlink.splice import MIN_HANDOVER_SEGMENT_M, SplicedMission, splice_mission
 
 OPTIONS = ConversionOptions("ardupilot")
 
@@ -29,6 +36,24 @@ def _segments_m(waypoints: list[Waypoint]) -> list[float]:
         1000.0 * math.dist((a.north_km, a.east_km), (b.north_km, b.east_km))
         for a, b in itertools.pairwise(waypoints)
     ]
+
+
+def _popup_spliced_at(
+    plan: PlanDocument, in_force: MissionConversion, handover_s: float
+) -> tuple[MissionConversion, SplicedMission]:
+    """A pop-up radar's re-plan from ``handover_s``, as a live mission makes it, spliced.
+
+    The handover state on the waypoint line, the remainder from exactly that point.
+    """
+    on_line = line_position_km(in_force.waypoints, handover_s)
+    handover = predict_handover(plan, handover_s, plan_offset_km(plan, handover_s, on_line))
+    north, east = point_beside(plan, 1150.0, -12.0)
+    update = read_update({"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]})
+    scenario = apply_update(plan.scenario, update, handover.first_leg_ahead)
+    result = replan(plan, scenario, update, handover)
+    assert result.accepted, result.reason
+    remainder = convert_plan(remainder_plan(result.document, handover_s), OPTIONS)
+    return remainder, splice_mission(in_force, remainder, handover_s)
 
 
 @pytest.mark.parametrize("past_m", [0.0, 30.0, 250.0])
@@ -45,17 +70,8 @@ def test_a_handover_just_past_a_waypoint_makes_no_short_segment(
     )  # fmt: skip
     before, after = in_force.waypoints[m], in_force.waypoints[m + 1]
     handover_s = before.t_s + (after.t_s - before.t_s) * past_m / _segments_m([before, after])[0]
-    # A pop-up radar's re-plan from there, as a live mission makes it: the handover state on
-    # the waypoint line, the remainder from exactly that point.
+    remainder, spliced = _popup_spliced_at(plan, in_force, handover_s)
     on_line = line_position_km(in_force.waypoints, handover_s)
-    handover = predict_handover(plan, handover_s, plan_offset_km(plan, handover_s, on_line))
-    north, east = point_beside(plan, 1150.0, -12.0)
-    update = read_update({"add_radars": [{"name": "R4", "north_km": north, "east_km": east}]})
-    scenario = apply_update(plan.scenario, update, handover.first_leg_ahead)
-    result = replan(plan, scenario, update, handover)
-    assert result.accepted, result.reason
-    remainder = convert_plan(remainder_plan(result.document, handover_s), OPTIONS)
-    spliced = splice_mission(in_force, remainder, handover_s)
     start = remainder.waypoints[0]
     assert 1000.0 * math.dist(on_line, (start.north_km, start.east_km)) < 5.0  # on the line
 
@@ -87,6 +103,34 @@ def test_a_handover_just_past_a_waypoint_makes_no_short_segment(
         assert spliced.needs_set_current(spliced.handover_seq)
         assert not spliced.needs_set_current(spliced.handover_seq - 1)
     assert min(near) >= MIN_HANDOVER_SEGMENT_M, near
+
+
+def test_a_handover_on_a_turns_segment_is_reached_with_that_turns_lead(
+    fig9_plan: MissionPlan,
+) -> None:
+    """The handover waypoint's acceptance radius: R tan(dpsi / 2) of the turn it joins (30-255 m).
+
+    The remainder's own conversion gives its first waypoint the 30 m floor (no turn into it);
+    spliced mid-segment in fig9's turn about T1, the turn there is the one from the old segment
+    onto the remainder's first, and an autopilot that switches 30 m short of it overshoots it.
+    """
+    plan = fig9_plan.to_document()
+    in_force = convert_plan(plan, OPTIONS)
+    m = next(i for i, w in enumerate(in_force.waypoints) if w.t_s > 845.0)
+    before, after = in_force.waypoints[m], in_force.waypoints[m + 1]
+    remainder, spliced = _popup_spliced_at(plan, in_force, 0.5 * (before.t_s + after.t_s))
+    assert not spliced.handover_kept
+    a, b, c = before, remainder.waypoints[0], remainder.waypoints[1]
+    dpsi = math.atan2(c.east_km - b.east_km, c.north_km - b.north_km) - math.atan2(
+        b.east_km - a.east_km, b.north_km - a.north_km
+    )
+    radius_m = 1000.0 * plan.scenario.vehicle.min_turn_radius_km
+    lead_m = radius_m * math.tan(abs(math.remainder(dpsi, 2 * math.pi)) / 2)
+    assert 30.0 < lead_m < 255.0, (lead_m, math.degrees(dpsi))  # a turn: the floor would not do
+    assert remainder.waypoints[0].acceptance_m == 30.0
+    assert spliced.items[spliced.handover_seq].param2 == pytest.approx(lead_m, abs=0.05)
+    k = waypoint_seqs(spliced.items, "ardupilot").index(spliced.handover_seq)
+    assert spliced.waypoints[k].acceptance_m == pytest.approx(lead_m, abs=1e-9)
 
 
 def test_a_handover_is_put_off_to_a_waypoint_within_the_snap_never_earlier() -> None:

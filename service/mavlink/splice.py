@@ -20,7 +20,12 @@ import math
 from dataclasses import dataclass, replace
 from typing import Protocol
 
-from service.mavlink.conversion import MissionConversion, Waypoint, waypoint_seqs
+from service.mavlink.conversion import (
+    MissionConversion,
+    Waypoint,
+    acceptance_radius_m,
+    waypoint_seqs,
+)
 from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MissionItem, Profile
 
 #: A handover point closer than this (m) past the waypoint before it is not made a waypoint of
@@ -139,8 +144,29 @@ def splice_mission(
         handover_seq, handover_kept = seqs[m], True
     else:
         kept = [replace(it, current=0) for it in in_force.items[: seqs[m + 1]]]
-        items = remainder.items[firsts[0] :]
-        waypoints = [*in_force.waypoints[: m + 1], *remainder.waypoints]
+        # The handover waypoint is the remainder's first, which its conversion gave the floor's
+        # acceptance radius (no turn into it); here the turn is the one from the old segment
+        # onto the remainder's, and the radius is that turn's lead, as at any other waypoint.
+        acceptance_m = _joint_acceptance_m(before, remainder, profile)
+        items = [replace(remainder.items[firsts[0]], param2=round(acceptance_m, 1))]
+        items += remainder.items[firsts[0] + 1 :]
+        waypoints = [
+            *in_force.waypoints[: m + 1],
+            replace(remainder.waypoints[0], acceptance_m=acceptance_m),
+            *remainder.waypoints[1:],
+        ]
         handover_seq, handover_kept = len(kept), False
     tail = [replace(it, seq=len(kept) + k, current=0) for k, it in enumerate(items)]
     return SplicedMission(kept + tail, waypoints, handover_seq, remainder, profile, handover_kept)
+
+
+def _joint_acceptance_m(before: Waypoint, remainder: MissionConversion, profile: Profile) -> float:
+    """Return the acceptance radius of the remainder's first waypoint, reached from ``before``."""
+    points = [before, *remainder.waypoints[:2]]
+    if len(points) < 3:
+        return remainder.waypoints[0].acceptance_m
+    (n0, e0), (n1, e1), (n2, e2) = ((w.north_km, w.east_km) for w in points)
+    turn = math.atan2(e2 - e1, n2 - n1) - math.atan2(e1 - e0, n1 - n0)
+    turn = math.atan2(math.sin(turn), math.cos(turn))
+    radius_km = remainder.plan.scenario.vehicle.min_turn_radius_km
+    return acceptance_radius_m(turn, radius_km, profile)

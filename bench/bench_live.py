@@ -175,7 +175,8 @@ def main() -> None:
     rows = []
     print(f"{'at s':>6} {'R4 beside':>10} {'outcome':>8} {'handover s':>10} {'verified s':>10} "
           f"{'R4 flown':>8} {'R4 kept':>8} {'less':>6} {'vmax':>6} {'vmin':>6} {'R min':>6} "
-          f"{'R min kept':>10} {'jump m':>7} {'exit floor':>10}")  # fmt: skip
+          f"{'R min kept':>10} {'jump m':>7} {'exit floor':>10} {'1 s: R min':>10} "
+          f"{'kept':>6}")  # fmt: skip
     # The autopilot's own tightest turn, anywhere in the flight without a re-plan: L1 guidance
     # turns at the bank limit for a moment at many of the arc's waypoints (the mock's 60 deg at
     # 248 m/s is 0.72 of fig9's 5 km), so a splice is judged against this, not against 1.
@@ -202,8 +203,13 @@ def main() -> None:
         margins = limit_margins(around, scenario.vehicle)
         # The same window of the flight without re-planning: how tight the mock turns at any
         # waypoint (bank-limited, so tighter where it flies slower), splice or not.
-        unspliced = limit_margins(baseline.track.between(handover - 60.0, handover + 120.0),
-                                  scenario.vehicle)  # fmt: skip
+        unspliced_window = baseline.track.between(handover - 60.0, handover + 120.0)
+        unspliced = limit_margins(unspliced_window, scenario.vehicle)
+        # The same two windows on 1 s samples (the issue's grid; the flown track is 0.5 s).
+        turns_1s = (
+            limit_margins(around.resampled(1.0), scenario.vehicle).turn_radius_ratio,
+            limit_margins(unspliced_window.resampled(1.0), scenario.vehicle).turn_radius_ratio,
+        )
         near = report.track.between(handover - 120.0, handover + 300.0)
         jump_m = float(np.max(distance_from_plan_in_force_m(near, plan, report.plan, handover)))
         less = 1.0 - flown.expected_detections / kept.expected_detections
@@ -212,14 +218,15 @@ def main() -> None:
         floor_less = 1.0 - floor / kept.expected_detections
         rows.append(
             (record, flown.expected_detections, kept.expected_detections, less, margins, jump_m,
-             unspliced, floor_less, report.rehearsal.total_s if report.rehearsal else None)
+             unspliced, floor_less, report.rehearsal.total_s if report.rehearsal else None,
+             turns_1s)
         )  # fmt: skip
         print(f"{at_s:6.0f} {beside_s:6.0f}{side_km:+4.0f} {record.outcome:>8} {handover:10.0f} "
               f"{record.total_s:10.2f} {flown.expected_detections:8.1f} "
               f"{kept.expected_detections:8.1f} {100 * less:5.0f}% {margins.speed_max_ratio:6.3f} "
               f"{margins.speed_min_ratio:6.3f} {margins.turn_radius_ratio:6.3f} "
-              f"{unspliced.turn_radius_ratio:10.3f} {jump_m:7.0f} {100 * floor_less:9.0f}%",
-              flush=True)  # fmt: skip
+              f"{unspliced.turn_radius_ratio:10.3f} {jump_m:7.0f} {100 * floor_less:9.0f}% "
+              f"{turns_1s[0]:6.3f} {turns_1s[1]:6.3f}", flush=True)  # fmt: skip
         if record.outcome != "spliced":  # why, and where the time went
             print(f"       {record.line()}", flush=True)
         else:  # where the time went
@@ -260,6 +267,11 @@ def main() -> None:
           f"the same windows: {min(r[6].turn_radius_ratio for r in rows):.3f}; anywhere in that "
           f"flight: {anywhere.turn_radius_ratio:.3f}); largest distance from the plan in force "
           f"{max(r[5] for r in rows):.0f} m")  # fmt: skip
+    anywhere_1s = limit_margins(baseline.track.between(0.0, END_S).resampled(1.0), scenario.vehicle)
+    print(f"  on 1 s samples: turn radius at least {min(r[9][0] for r in rows):.3f} of the "
+          f"minimum around the splice (without the re-plan, the same windows: "
+          f"{min(r[9][1] for r in rows):.3f}; anywhere: "
+          f"{anywhere_1s.turn_radius_ratio:.3f})")  # fmt: skip
     print(f"figure: {args.figure}")
     print(f"machine probe at the end: fig7 planned in {machine_probe_s():.3f} s")
     print(watch.line())

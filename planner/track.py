@@ -73,6 +73,18 @@ class TrackSamples:
             self.velocity_north_km_s[keep], self.velocity_east_km_s[keep],
         )  # fmt: skip
 
+    def resampled(self, spacing_s: float) -> TrackSamples:
+        """Return the samples interpolated onto a grid ``spacing_s`` apart from the first.
+
+        The issue's limits are judged "on the 1 s samples"; a flown track is kept finer (every
+        0.5 s), where the L1 law's turn-rate peak at each waypoint shows more sharply.
+        """
+        grid = np.arange(float(self.t_s[0]), float(self.t_s[-1]) + 1e-9, spacing_s)
+        return TrackSamples(
+            grid, *(np.interp(grid, self.t_s, getattr(self, k)) for k in (
+                "north_km", "east_km", "velocity_north_km_s", "velocity_east_km_s"))
+        )  # fmt: skip
+
     @staticmethod
     def concatenate(parts: list[TrackSamples]) -> TrackSamples:
         """Join legs end to end (a shared endpoint sample is kept once)."""

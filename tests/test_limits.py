@@ -63,6 +63,21 @@ def test_margins_of_circles_flown_by_hand() -> None:
         limit_margins(_circle(3.0, 0.2, 120.0, spacing_s=2.0), REVERSAL_VEHICLE)
 
 
+def test_a_track_resampled_at_1_s_is_the_circle_at_those_times() -> None:
+    """A 0.5 s circle put on the 1 s grid: every other sample, to interpolation's error."""
+    fine = _circle(1.65, 0.2, 60.0, spacing_s=0.5)
+    coarse = fine.resampled(1.0)
+    np.testing.assert_allclose(coarse.t_s, np.arange(0.0, 60.0 + 1e-9, 1.0), atol=1e-12)
+    exact = _circle(1.65, 0.2, 60.0)
+    np.testing.assert_allclose(coarse.north_km, exact.north_km, atol=1e-12)
+    np.testing.assert_allclose(coarse.velocity_east_km_s, exact.velocity_east_km_s, atol=1e-12)
+    # Between samples, interpolation is on the chord: at 0.75 s (the midpoint of 0.5 and 1.0 s)
+    # inside the circle by the sagitta (0.5 s x 0.2 km/s)^2 / (8 x 1.65 km) = 0.758 m.
+    between = fine.resampled(0.75)
+    inside_km = 1.65 - np.hypot(between.north_km, between.east_km - 1.65)
+    assert float(np.max(inside_km)) == pytest.approx(0.1**2 / (8 * 1.65), rel=2e-3)
+
+
 def test_breaches_are_separate_peaks_worst_first() -> None:
     """Two speed bumps (1 % and 3 % over), a 5 % tight turn, a 0.1 % bump (below tolerance)."""
     n = 200

@@ -281,23 +281,37 @@ def _turn_angles(points: np.ndarray) -> np.ndarray:
 
 
 def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypoint]:
-    """Decimate every leg of ``plan`` and attach segment speeds and acceptance radii."""
-    chosen: list[tuple[float, float, float]] = []
+    """Decimate every leg of ``plan`` and attach segment speeds and acceptance radii.
+
+    Each leg is decimated on its own (its ends, the route points, are waypoints); the turns are
+    then densified over the whole flight, so that a route point's turn, from one leg's last
+    segment onto the next one's first, is bounded like any other (per leg, it was not: a
+    re-planned remainder's 6 s first leg to T1 was one 1.4 km segment into a 9.4 degree turn
+    there, over the 8.1 degree bound, flown at 0.79 of the minimum radius).
+    """
     route = flown_route(plan.scenario)
     radius_km = plan.scenario.vehicle.min_turn_radius_km
-    names: dict[int, str] = {0: route[0].name}
-    for leg, samples in enumerate(plan.leg_tracks()):
-        kept = densify_turns(
-            samples, decimate_leg(samples, options.tolerance_m), radius_km, options.l1_period_s
-        )
-        for k, i in enumerate(kept):
-            if chosen and k == 0:
-                continue  # a leg starts where the previous one ended
-            chosen.append(
-                (float(samples.north_km[i]), float(samples.east_km[i]), float(samples.t_s[i]))
-            )
+    legs = plan.leg_tracks()
+    # The whole flight's samples, each leg's first (the previous one's last) once.
+    flight = TrackSamples(
+        **{
+            k: np.concatenate([getattr(legs[0], k)] + [getattr(leg, k)[1:] for leg in legs[1:]])
+            for k in TrackSamples.__dataclass_fields__
+        }
+    )
+    vertices: set[int] = set()
+    names_at: dict[int, str] = {0: route[0].name}
+    first = 0  # the flight's index of the leg's first sample
+    for leg, samples in enumerate(legs):
+        vertices.update(first + i for i in decimate_leg(samples, options.tolerance_m))
+        first += samples.t_s.size - 1
         if leg + 1 < len(route):
-            names[len(chosen) - 1] = route[leg + 1].name
+            names_at[first] = route[leg + 1].name
+    kept = densify_turns(flight, sorted(vertices), radius_km, options.l1_period_s)
+    chosen = [
+        (float(flight.north_km[i]), float(flight.east_km[i]), float(flight.t_s[i])) for i in kept
+    ]
+    names = {k: names_at[i] for k, i in enumerate(kept) if i in names_at}
     points = np.array([(n, e) for n, e, _ in chosen])
     turns = _turn_angles(points)
     waypoints: list[Waypoint] = []

@@ -133,6 +133,35 @@ def test_a_handover_on_a_turns_segment_is_reached_with_that_turns_lead(
     assert spliced.waypoints[k].acceptance_m == pytest.approx(lead_m, abs=1e-9)
 
 
+def test_the_turn_at_a_route_point_after_the_handover_is_bounded_like_any_other(
+    fig9_plan: MissionPlan,
+) -> None:
+    """Handed over 6 s before T1, the remainder's first leg is 1.4 km: still no vertex turns by
+    more than 0.7 L1 / R (L1 = 0.75 x 17 s x v / pi), T1's own turn from leg to leg included.
+
+    Densified leg by leg, that leg was one segment, and T1 turned by 9.4 degrees (bound 8.1),
+    flown by the mock at 0.67-0.79 of the minimum radius (bench_live).
+    """
+    plan = fig9_plan.to_document()
+    in_force = convert_plan(plan, OPTIONS)
+    handover_s = snapped_handover_s(in_force.waypoints, 836.0)
+    _, spliced = _popup_spliced_at(plan, in_force, handover_s)
+    # The minute after the handover (later, at T2, a kept leg joins the re-planned one 30-50 m
+    # off its end, a kink of its own: README, Splice).
+    waypoints = [w for w in spliced.waypoints if handover_s - 1e-6 <= w.t_s <= handover_s + 60.0]
+    assert any(w.route_point == "T1" for w in waypoints[:5])
+    radius_m = 1000.0 * plan.scenario.vehicle.min_turn_radius_km
+    for i in range(1, len(waypoints) - 1):
+        a, b, c = waypoints[i - 1], waypoints[i], waypoints[i + 1]
+        dpsi = math.atan2(c.east_km - b.east_km, c.north_km - b.north_km) - math.atan2(
+            b.east_km - a.east_km, b.north_km - a.north_km
+        )
+        turn_deg = math.degrees(abs(math.remainder(dpsi, 2 * math.pi)))
+        speed_m_s = b.speed_m_s or 0.0
+        bound_deg = math.degrees(0.7 * 0.75 * 17.0 * speed_m_s / math.pi / radius_m)
+        assert turn_deg <= bound_deg + 0.3, (i, b.route_point, turn_deg, bound_deg)
+
+
 def test_a_handover_is_put_off_to_a_waypoint_within_the_snap_never_earlier() -> None:
     def at(t_s: float) -> Waypoint:
         return Waypoint(0.0, t_s / 1000.0, t_s, 250.0, 30.0)

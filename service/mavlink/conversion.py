@@ -64,6 +64,10 @@ SPEED_CHANGE_FRACTION = 0.02
 SPEED_CHANGE_FLOOR_M_S = 0.5
 #: A kept vertex turns by at most this fraction of L1 / R (:func:`densify_turns`).
 TURN_CHORD_L1_FRACTION = 0.7
+#: Nor is a segment shorter than this fraction of L1 halved (:func:`densify_turns`).
+MIN_SPLIT_L1_FRACTION = 0.35
+#: A leg starting farther than this (km) from the previous one's end is joined with a jump.
+JOINT_GAP_KM = 0.001
 
 
 @dataclass(frozen=True)
@@ -219,7 +223,11 @@ def decimate_leg(samples: TrackSamples, tolerance_m: float) -> list[int]:
 
 
 def densify_turns(
-    samples: TrackSamples, indices: list[int], turn_radius_km: float, l1_period_s: float
+    samples: TrackSamples,
+    indices: list[int],
+    turn_radius_km: float,
+    l1_period_s: float,
+    unsplit: frozenset[int] = frozenset(),
 ) -> list[int]:
     """Add samples to ``indices`` until no kept vertex turns by more than an L1 autopilot follows.
 
@@ -242,6 +250,11 @@ def densify_turns(
         / (1000.0 * turn_radius_km)
     )
     xy = np.column_stack([samples.north_km, samples.east_km])
+    # A segment shorter than this (m) is not halved: on an arc of the minimum radius the bound
+    # needs segments of TURN_CHORD_L1_FRACTION L1, so a turn that a shorter one still breaks is
+    # a kink in the track (a kept leg joined 30-50 m off a re-planned one's end), which halving
+    # only sharpens: at T2 of a fig9 re-plan it split down to 1 s, a 14 degree corner.
+    shortest_m = MIN_SPLIT_L1_FRACTION * l1_distance_m(1.0, l1_period_s) * samples.speed_km_s * 1e3
     kept = list(indices)
     while True:
         turns = np.abs(_turn_angles(xy[kept]))
@@ -251,7 +264,10 @@ def densify_turns(
             (kept[j - 1] + kept[j]) // 2
             for k in over
             for j in (k, k + 1)
-            if 0 < j < len(kept) and kept[j] - kept[j - 1] > 1
+            if 0 < j < len(kept)
+            and kept[j] - kept[j - 1] > 1
+            and kept[j - 1] not in unsplit
+            and 1000.0 * float(np.hypot(*(xy[kept[j]] - xy[kept[j - 1]]))) > shortest_m[kept[j - 1]]
         }
         if not splits:
             return kept
@@ -301,13 +317,18 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
     )
     vertices: set[int] = set()
     names_at: dict[int, str] = {0: route[0].name}
+    # Where a leg starts off the previous one's end (a kept leg after a re-planned one: up to
+    # 50 m), the segment after the joint spreads that jump; halving it only sharpens the kink.
+    jumps: set[int] = set()
     first = 0  # the flight's index of the leg's first sample
     for leg, samples in enumerate(legs):
         vertices.update(first + i for i in decimate_leg(samples, options.tolerance_m))
+        if leg and _joint_gap_km(legs[leg - 1], samples) > JOINT_GAP_KM:
+            jumps.add(first)
         first += samples.t_s.size - 1
         if leg + 1 < len(route):
             names_at[first] = route[leg + 1].name
-    kept = densify_turns(flight, sorted(vertices), radius_km, options.l1_period_s)
+    kept = densify_turns(flight, sorted(vertices), radius_km, options.l1_period_s, frozenset(jumps))
     chosen = [
         (float(flight.north_km[i]), float(flight.east_km[i]), float(flight.t_s[i])) for i in kept
     ]
@@ -323,6 +344,13 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
         acceptance = acceptance_radius_m(turns[i], radius_km, options.profile)
         waypoints.append(Waypoint(n, e, t, speed, acceptance, names.get(i)))
     return waypoints
+
+
+def _joint_gap_km(before: TrackSamples, after: TrackSamples) -> float:
+    """Return how far ``after`` starts from where ``before`` ends (km)."""
+    return math.hypot(
+        float(after.north_km[0] - before.north_km[-1]), float(after.east_km[0] - before.east_km[-1])
+    )
 
 
 def _max_deviation_m(samples: TrackSamples, waypoints: list[Waypoint]) -> float:

@@ -67,12 +67,15 @@ def line_position_km(waypoints: Sequence[Waypoint], time_s: float) -> tuple[floa
 
 
 #: The longest a handover is put off (mission s) to fall on a waypoint of the mission in force.
-#: There the splice keeps that waypoint's item as it is, so the vehicle needs no new current
-#: item: ArduPlane's set-current tracks the next segment from where the aircraft is, a chord
-#: of the arc it flies, and on fig9's 5 km turn around T1 that chord's L1 transient banked the
-#: mock to 0.67-0.77 of the minimum radius at the splice. A turn's waypoints are 3-8 s apart
+#: There the splice keeps that waypoint's item as it is (its acceptance radius the lead of the
+#: turn there), and the vehicle flies on to it whatever its current item, with no set-current.
+#: Measured on bench_live (10 flights each, the same telemetry): the tightest turn at a splice
+#: between two waypoints of a turn 0.75-0.92 of the minimum radius (3 of 10 under 0.80), at a
+#: waypoint at least 0.84. (Between them the new waypoint on the chord had the remainder's 30 m
+#: floor radius then, not its turn's lead, which :func:`service.mavlink.splice.splice_mission`
+#: now gives it.) A turn's waypoints are 3-8 s apart
 #: (:func:`service.mavlink.conversion.densify_turns`); on a straight, where waypoints are far
-#: apart, a handover between two is flown as the line it is, set-current or not.
+#: apart, a handover between two is flown as the line it is.
 HANDOVER_SNAP_S = 10.0
 
 

@@ -22,6 +22,7 @@ from planner.limits import limit_margins
 from planner.mission import MissionPlan
 from planner.scenario import Origin
 from service.cli import main
+from service.mavlink.dialect import mavlink
 from service.mavlink.envelope import EnvelopeError
 from service.mavlink.upload import ProfileMismatchError, UploadRequest, upload_plan
 from sitl_mock.vehicle import MockVehicle, VehicleConfig
@@ -253,7 +254,10 @@ def test_each_position_sent_is_the_vehicles_at_its_time_boot_ms(fig7_plan: Missi
             heard = []
             deadline = time.monotonic() + 4.0
             while time.monotonic() < deadline:
-                listener.mav.heartbeat_send(6, 8, 0, 0, 0)  # a GCS: the mock answers here
+                # A GCS's heartbeat: the mock answers where it comes from.
+                listener.mav.heartbeat_send(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+                )
                 msg = listener.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.5)
                 if msg is not None:
                     heard.append(msg)

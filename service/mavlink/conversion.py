@@ -257,7 +257,7 @@ def densify_turns(
     shortest_m = MIN_SPLIT_L1_FRACTION * l1_distance_m(1.0, l1_period_s) * samples.speed_km_s * 1e3
     kept = list(indices)
     while True:
-        turns = np.abs(_turn_angles(xy[kept]))
+        turns = np.abs(turn_angles_rad(xy[kept]))
         limit = limit_rad[kept]
         over = np.flatnonzero(turns > limit)
         splits = {
@@ -288,7 +288,8 @@ def acceptance_radius_m(turn_angle_rad: float, turn_radius_km: float, profile: P
     return radius
 
 
-def _turn_angles(points: np.ndarray) -> np.ndarray:
+def turn_angles_rad(points: np.ndarray) -> np.ndarray:
+    """Return the signed turn at each vertex of the polyline ``points`` (0 at its two ends)."""
     seg = np.diff(points, axis=0)
     heading = np.arctan2(seg[:, 1], seg[:, 0])
     turns = np.zeros(len(points))
@@ -334,7 +335,7 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
     ]
     names = {k: names_at[i] for k, i in enumerate(kept) if i in names_at}
     points = np.array([(n, e) for n, e, _ in chosen])
-    turns = _turn_angles(points)
+    turns = turn_angles_rad(points)
     waypoints: list[Waypoint] = []
     for i, (n, e, t) in enumerate(chosen):
         speed = None

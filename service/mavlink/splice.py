@@ -20,10 +20,13 @@ import math
 from dataclasses import dataclass, replace
 from typing import Protocol
 
+import numpy as np
+
 from service.mavlink.conversion import (
     MissionConversion,
     Waypoint,
     acceptance_radius_m,
+    turn_angles_rad,
     waypoint_seqs,
 )
 from service.mavlink.items import MAV_CMD_NAV_TAKEOFF, MissionItem, Profile
@@ -165,8 +168,6 @@ def _joint_acceptance_m(before: Waypoint, remainder: MissionConversion, profile:
     points = [before, *remainder.waypoints[:2]]
     if len(points) < 3:
         return remainder.waypoints[0].acceptance_m
-    (n0, e0), (n1, e1), (n2, e2) = ((w.north_km, w.east_km) for w in points)
-    turn = math.atan2(e2 - e1, n2 - n1) - math.atan2(e1 - e0, n1 - n0)
-    turn = math.atan2(math.sin(turn), math.cos(turn))
+    turn = float(turn_angles_rad(np.array([(w.north_km, w.east_km) for w in points]))[1])
     radius_km = remainder.plan.scenario.vehicle.min_turn_radius_km
     return acceptance_radius_m(turn, radius_km, profile)

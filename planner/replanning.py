@@ -18,7 +18,8 @@ The leg flown at the handover is re-planned from the predicted state, with its v
 plan in force and solved from the usual starts too where that fails or where the old track runs
 into a new zone (its basin is the wrong one). A re-planned leg
 followed by a kept one must end where the kept one starts, heading as it does
-(:data:`JOIN_RADIUS_KM`, :data:`JOIN_HEADING_DEG`), so the kept legs fly as planned. The new
+(:data:`JOIN_RADIUS_KM`, :data:`JOIN_HEADING_DEG`, then warm to :data:`EXACT_JOIN_RADIUS_KM`),
+so the kept legs fly as planned and the waypoints have no corner at the joint. The new
 remainder is scored on the tables beside the old one under the new threats; it is accepted only
 if every leg is flyable and it is no worse.
 """
@@ -36,18 +37,30 @@ from planner.ends import flown_route
 from planner.evaluation import FlightMetrics, score_track
 from planner.handover import HandoverError, HandoverState, leg_at
 from planner.leg.judging import reference_cost
-from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg
+from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg, resolve_leg
 from planner.leg.problem import LegBoundary
+from planner.leg.results import LegResult
 from planner.leg.starts import distance_to_leg_km
 from planner.mission import leg_boundary, straight_route
 from planner.scenario import Radar, RoutePoint, Scenario
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
 
-#: A re-planned leg joins the kept leg after it within this distance of its first point...
+#: A re-planned leg is first solved to join the kept leg after it within this distance of its
+#: first point...
 JOIN_RADIUS_KM = 0.05
 #: ... and within this angle of its first heading (a 2 degree kink at 5 km radius: 175 m of turn).
 JOIN_HEADING_DEG = 2.0
+#: Then again, warm from that solve, to join within this distance and angle
+#: (:data:`EXACT_JOIN_HEADING_DEG`). The first solve's optimum sits on its bounds: 50 m and 2
+#: degrees off, which the waypoints turned into a 10-12 degree corner at T2 in fig9 re-plans
+#: (the conversion's bound there: 8 degrees). Solved this tight from the start, one of seven
+#: re-plans lost its way round the pop-up (54.5 expected detections by it, 0 with two steps);
+#: warm, the second solve took 16-34 iterations (0.05-0.18 s) in all seven and kept each one's
+#: exposure, at 0.1-1.9 % more cost on the leg.
+EXACT_JOIN_RADIUS_KM = 0.002
+#: The exact join's angle.
+EXACT_JOIN_HEADING_DEG = 0.2
 #: A track enters a new zone only where it comes this much closer to the radar than its ends
 #: (:func:`_enters`).
 DIP_KM = 1.0
@@ -194,20 +207,24 @@ def _moved_to(leg: LegDocument, start_s: float) -> LegDocument:
     )
 
 
-def _joins(leg: LegDocument, kept: LegDocument) -> bool:
+def _joins(
+    leg: LegResult, kept: LegDocument, radius_km: float = JOIN_RADIUS_KM,
+    heading_deg: float = JOIN_HEADING_DEG,
+) -> bool:  # fmt: skip
     """Whether ``leg`` ends where ``kept`` starts, heading as it does (within the join bounds)."""
     if leg.status != "succeeded":
         return False  # a straight flight ends at the point, heading wherever it comes from
-    end, start = leg.track(), kept.track()
+    end, start = leg.samples, kept.track()
     gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (start.north_km[0], start.east_km[0]))
     turn_rad = math.remainder(float(end.heading_rad[-1] - start.heading_rad[0]), 2 * math.pi)
     # The solver holds the bounds at its points; the sampled end may sit a hair beyond them.
-    return gap_km <= 2 * JOIN_RADIUS_KM and math.degrees(abs(turn_rad)) <= 2 * JOIN_HEADING_DEG
+    return gap_km <= 2 * radius_km and math.degrees(abs(turn_rad)) <= 2 * heading_deg
 
 
-def _joining(scenario: Scenario, boundary: LegBoundary, kept: LegDocument) -> tuple[
-    Scenario, LegBoundary
-]:  # fmt: skip
+def _joining(
+    scenario: Scenario, boundary: LegBoundary, kept: LegDocument,
+    radius_km: float = JOIN_RADIUS_KM, heading_deg: float = JOIN_HEADING_DEG,
+) -> tuple[Scenario, LegBoundary]:  # fmt: skip
     """Return the leg's problem ending where ``kept`` starts, heading as it does."""
     start = kept.track()
     speed = math.hypot(start.velocity_north_km_s[0], start.velocity_east_km_s[0])
@@ -219,7 +236,7 @@ def _joining(scenario: Scenario, boundary: LegBoundary, kept: LegDocument) -> tu
         boundary.initial_heading_rad,
     )
     solver = scenario.solver.model_copy(
-        update={"final_radius_km": JOIN_RADIUS_KM, "final_heading_tolerance_deg": JOIN_HEADING_DEG}
+        update={"final_radius_km": radius_km, "final_heading_tolerance_deg": heading_deg}
     )
     return scenario.model_copy(update={"solver": solver}), joined
 
@@ -313,8 +330,12 @@ class _Remainder:
 
     def _solve(
         self, index: int, boundary: LegBoundary, t0_s: float, join: LegDocument | None
-    ) -> LegDocument:
-        """Plan one leg, warm-started from what is left of it in the plan in force."""
+    ) -> LegDocument | None:
+        """Plan one leg, warm-started from what is left of it in the plan in force.
+
+        With ``join`` (the kept leg after it), the leg ends where that one starts, heading as it
+        does, or None is returned where it could not.
+        """
         warm = None
         if index in self.matched:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
@@ -332,6 +353,18 @@ class _Remainder:
             index not in self.from_scratch
         ):
             self.from_scratch.append(index)
+        if join is not None:
+            if not _joins(leg, join):
+                return None
+            exact_scenario, exact_boundary = _joining(
+                self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
+            )
+            tight = resolve_leg(exact_scenario, leg, exact_boundary, t0_s, "joined")
+            # Where the tight join does not converge within the limits, the loose one stands.
+            if tight is not None and _joins(
+                tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
+            ):
+                leg = tight
         return LegDocument.of(leg)
 
     def legs(self, first: int) -> list[LegDocument]:
@@ -358,9 +391,10 @@ class _Remainder:
                 else None
             )
             leg = self._solve(j, boundary, t0, join)
-            if join is not None and not _joins(leg, join):
+            if leg is None:
                 leg = self._solve(j, boundary, t0, None)  # its usual end, and the next leg too
                 join = None
+            assert leg is not None  # without a join there is always a leg
             joined = join is not None
             if from_handover:
                 leg = _spliced(self.scenario, plan.legs[h], leg, self.handover.time_s)

@@ -21,7 +21,7 @@ from planner.handover import (
     predict_handover,
 )
 from planner.mission import MissionPlan
-from planner.replanning import JOIN_HEADING_DEG, JOIN_RADIUS_KM, Replan, replan
+from planner.replanning import EXACT_JOIN_HEADING_DEG, EXACT_JOIN_RADIUS_KM, Replan, replan
 from planner.updates import MissionUpdate, UpdateError, apply_update, read_update
 
 #: The fig9 pop-up case measured for the README: a radar 12 km left of the planned track at
@@ -176,7 +176,8 @@ def test_popup_radar_is_avoided_from_the_handover_on(
     # Flyable on the 1 s samples through the splice and the join.
     for leg in legs[2:]:
         assert leg.metrics.limits is not None and leg.metrics.limits.holds(), leg.index
-    # The kept legs fly as planned, only later or earlier; the join within its bounds.
+    # The kept legs fly as planned, only later or earlier; the join exact (it was 50 m and 2
+    # degrees off before the warm second solve).
     last_replanned = popup.replanned[-1]
     kept = [j for j in popup.kept if j > last_replanned]
     assert kept and kept[0] == last_replanned + 1
@@ -184,10 +185,11 @@ def test_popup_radar_is_avoided_from_the_handover_on(
     gap = math.dist(
         (joined.north_km[-1], joined.east_km[-1]), (first_kept.north_km[0], first_kept.east_km[0])
     )
-    assert gap <= 2 * JOIN_RADIUS_KM
+    assert gap <= 2 * EXACT_JOIN_RADIUS_KM
     assert first_kept.t_s[0] == joined.t_s[-1]  # flown on from the re-planned leg's end
     turn = math.remainder(float(joined.heading_rad[-1] - first_kept.heading_rad[0]), 2 * math.pi)
-    assert math.degrees(abs(turn)) <= 2 * JOIN_HEADING_DEG
+    assert math.degrees(abs(turn)) <= 2 * EXACT_JOIN_HEADING_DEG
+    assert legs[last_replanned].attempts[-1].start == "joined"
     for j in kept:
         was, now = fig9_document.legs[j].track(), legs[j].track()
         np.testing.assert_array_equal(now.north_km, was.north_km)
@@ -279,7 +281,9 @@ def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
     assert result.accepted, result.reason
     assert result.replanned == [3, 4, 5] and result.from_scratch == []
     for j in result.replanned:
-        assert [a.start for a in result.document.legs[j].attempts] == ["previous"]
+        # The last re-planned leg is solved once more, warm, to join the kept leg 6 exactly.
+        joined = ["joined"] if j == result.replanned[-1] else []
+        assert [a.start for a in result.document.legs[j].attempts] == ["previous", *joined]
     assert result.old_remainder_cost is not None
     assert result.remainder_cost <= result.old_remainder_cost * (1 + 1e-3)
 
@@ -303,7 +307,7 @@ def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_al
     assert result.replanned[:2] == [2, 3]
     # The warm start and the bow to either side (no straight start: the warm one stands in).
     assert [a.start for a in result.document.legs[2].attempts] == ["previous", "bowed", "bowed"]
-    assert [a.start for a in result.document.legs[3].attempts] == ["previous"]
+    assert [a.start for a in result.document.legs[3].attempts] == ["previous", "joined"]
     assert result.old_remainder is not None
     before = result.old_remainder.radars[-1].expected_detections
     after = result.remainder.radars[-1].expected_detections

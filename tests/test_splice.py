@@ -137,18 +137,20 @@ def test_the_turn_at_a_route_point_after_the_handover_is_bounded_like_any_other(
     fig9_plan: MissionPlan,
 ) -> None:
     """Handed over 6 s before T1, the remainder's first leg is 1.4 km: still no vertex turns by
-    more than 0.7 L1 / R (L1 = 0.75 x 17 s x v / pi), T1's own turn from leg to leg included.
+    more than 0.7 L1 / R (L1 = 0.75 x 17 s x v / pi), T1's own turn from leg to leg included,
+    nor anywhere after it, the joint at T2 included.
 
     Densified leg by leg, that leg was one segment, and T1 turned by 9.4 degrees (bound 8.1),
-    flown by the mock at 0.67-0.79 of the minimum radius (bench_live).
+    flown by the mock at 0.67-0.79 of the minimum radius (bench_live). At T2, where the kept
+    leg T2 -> W3 starts, the re-planned leg W2 -> T2 ended 50 m and 2 degrees off it until
+    its join was made exact: 10.2 and 11.9 degrees at T2 and the vertex after it.
     """
     plan = fig9_plan.to_document()
     in_force = convert_plan(plan, OPTIONS)
     handover_s = snapped_handover_s(in_force.waypoints, 836.0)
     _, spliced = _popup_spliced_at(plan, in_force, handover_s)
-    # The minute after the handover (later, at T2, a kept leg joins the re-planned one 30-50 m
-    # off its end, a kink of its own: README, Splice).
-    waypoints = [w for w in spliced.waypoints if handover_s - 1e-6 <= w.t_s <= handover_s + 60.0]
+    waypoints = [w for w in spliced.waypoints if handover_s - 1e-6 <= w.t_s]
+    assert any(w.route_point == "T2" for w in waypoints)
     assert any(w.route_point == "T1" for w in waypoints[:5])
     radius_m = 1000.0 * plan.scenario.vehicle.min_turn_radius_km
     for i in range(1, len(waypoints) - 1):

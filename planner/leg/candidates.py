@@ -34,8 +34,9 @@ class Candidate:
     flight: ScoredFlight
     #: How the start was made: ``bowed`` (a lateral bow; 0 is the straight start),
     #: ``zone_free`` (the shortest zone-free flight), ``straightened`` (a chosen track with
-    #: its wasted flight outside the zones cut out), ``previous`` (a re-plan's warm start) or
-    #: ``around`` (a re-plan's flight around the new zones its chosen track entered).
+    #: its wasted flight outside the zones cut out), ``previous`` (a re-plan's warm start),
+    #: ``around`` (a re-plan's flight around the new zones its chosen track entered) or
+    #: ``joined`` (a re-planned leg again from its own solution, its join made exact).
     start: str = "bowed"
 
     @property

@@ -97,6 +97,10 @@ class LegStarts:
             start,
         )  # fmt: skip
 
+    def resolved(self, solution: LegSolution, start: str) -> Candidate:
+        """Solve the leg again warm from ``solution`` (a solve of this leg under other bounds)."""
+        return self.candidate(0.0, self.strategy.resolve(solution), start)
+
     def repair(self, unrepaired: Candidate) -> Candidate:
         """Return the candidate re-solved where its flown samples break a limit (or itself)."""
         solution = self.strategy.repair(unrepaired.solution)

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from planner.detour import DetourReport, detour_report
 from planner.leg.candidates import Candidate, choose_within_limits
-from planner.leg.judging import LegReferences, judge
+from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.multistart import LegStarts
 from planner.leg.problem import LegBoundary
-from planner.leg.results import LegResult
+from planner.leg.results import Attempt, LegResult, LegStatus
 from planner.leg.start_order import StartsDone, solve_in_start_order
 from planner.leg.start_paths import WASTE_LIMIT
 from planner.leg.starts import relevant_radars
@@ -102,7 +102,48 @@ def plan_leg(
         if waste is not None and flown is chosen.flight
         else detour_report(flown.samples, scenario.radars)
     )
-    attempts = [c.attempt for c in candidates]
+    return _result(
+        index, status, chosen, flown, trajectory, references,
+        [c.attempt for c in candidates], indices, detour,
+    )  # fmt: skip
+
+
+def resolve_leg(
+    scenario: Scenario, leg: LegResult, boundary: LegBoundary, t0_s: float, start: str
+) -> LegResult | None:
+    """Solve ``leg`` again under ``scenario``'s bounds, warm from its own primal-dual solution.
+
+    For a change of bounds that keeps the leg's basin (a re-plan's join made exact,
+    :mod:`planner.replanning`): the re-solve starts where the chosen solve ended, so IPOPT
+    only moves it as far as the new bounds need (fig9 re-plans: 16-34 iterations). It is
+    repaired, scored and judged like any start, and recorded as one more attempt named
+    ``start``. None where it does not converge, breaks a limit on the samples, or loses to
+    the straight flight: the caller keeps ``leg``.
+    """
+    if leg.solution is None or not leg.solution.success:
+        return None
+    references = LegReferences.of(scenario, boundary, t0_s)
+    starts = LegStarts(scenario, boundary, t0_s, leg.modelled_radars, references)
+    candidate = starts.resolved(leg.solution, start)
+    if not candidate.solution.success:
+        return None
+    candidate = starts.repair(candidate)
+    status = judge(candidate.flight, references, bool(scenario.temporal.enabled))
+    if status != "succeeded" or not candidate.within_limits:
+        return None
+    return _result(
+        leg.index, status, candidate, candidate.flight, candidate.trajectory, references,
+        [*leg.attempts, candidate.attempt], leg.modelled_radars,
+        detour_report(candidate.flight.samples, scenario.radars),
+    )  # fmt: skip
+
+
+def _result(
+    index: int, status: LegStatus, chosen: Candidate, flown: ScoredFlight,
+    trajectory: LegTrajectory, references: LegReferences, attempts: list[Attempt],
+    modelled: list[int], detour: DetourReport,
+) -> LegResult:  # fmt: skip
+    """Return the leg's result: ``chosen``'s solve, ``flown``'s samples (the same, or straight)."""
     return LegResult(
         index=index,
         status=status,
@@ -118,7 +159,7 @@ def plan_leg(
         metrics=flown.metrics,
         trajectory=trajectory,
         attempts=attempts,
-        modelled_radars=indices,
+        modelled_radars=modelled,
         solution=chosen.solution,
         detour=detour,
     )

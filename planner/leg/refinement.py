@@ -62,6 +62,11 @@ def breach_tau(
     return out
 
 
+def repairing_transcription(transcription: LegTranscription, slots: int) -> LegTranscription:
+    """Return the transcription of ``transcription``'s shape with ``slots`` added limit points."""
+    return transcription_for(dataclasses.replace(transcription.shape, added_limit_points=slots))
+
+
 def repair_limits(
     transcription: LegTranscription, problem: LegProblem, solution: LegSolution
 ) -> LegSolution:
@@ -76,17 +81,20 @@ def repair_limits(
     slots = problem.solver.added_limit_points
     if not solution.success or not slots or not problem.solver.limit_rounds:
         return solution
-    tau = breach_tau(transcription, solution, problem, slots)
+    repairer = repairing_transcription(transcription, slots)
+    # A re-solve of a repaired leg (StartStrategy.resolve) is in the repairer's shape already,
+    # with its points: more are added to those.
+    source = repairer if solution.added_limit_tau else transcription
+    problem = dataclasses.replace(problem, added_limit_tau=solution.added_limit_tau)
+    tau = breach_tau(repairer, solution, problem, slots - len(problem.added_limit_tau))
     if not tau.size:
         return solution
-    repairer = transcription_for(dataclasses.replace(transcription.shape, added_limit_points=slots))
     best, spent_s, iterations = solution, solution.solve_time_s, solution.iterations
     # With ``solver.warm_repair`` each round starts from the last one's primal-dual point (the
     # new slots' multipliers at 0), else from its primal point alone.
     warm = (
         dataclasses.replace(
-            solution,
-            lam_g=repairer.leg_nlp.multipliers_from(transcription.leg_nlp, solution.lam_g),
+            solution, lam_g=repairer.leg_nlp.multipliers_from(source.leg_nlp, solution.lam_g)
         )
         if problem.solver.warm_repair
         else None
@@ -101,7 +109,9 @@ def repair_limits(
         if not again.success:
             break
         best = dataclasses.replace(
-            again, limit_rounds=round_no + 1, added_limit_tau=problem.added_limit_tau
+            again,
+            limit_rounds=solution.limit_rounds + round_no + 1,
+            added_limit_tau=problem.added_limit_tau,
         )
         if warm is not None:
             warm = best

@@ -33,8 +33,9 @@ class Attempt:
     #: ``bowed`` (a lateral bow, 0: straight), ``zone_free`` (the shortest zone-free flight),
     #: ``straightened`` (a chosen track whose wasted flight outside the zones was cut out,
     #: :data:`planner.leg.start_paths.WASTE_LIMIT`), ``previous`` (a re-plan's warm start: what
-    #: was left of the leg) or ``around`` (a re-plan's shortest flight around the new zones
-    #: its chosen track entered).
+    #: was left of the leg), ``around`` (a re-plan's shortest flight around the new zones
+    #: its chosen track entered) or ``joined`` (a re-planned leg solved again from its own
+    #: solution, its join to the kept leg after it made exact).
     start: str = "bowed"
 
     def line(self) -> str:

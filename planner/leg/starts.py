@@ -19,7 +19,7 @@ from planner.evaluation import detection_profile
 from planner.leg import guesses
 from planner.leg.nlp import EVENT_EDGE_WIDTH_TAU
 from planner.leg.problem import LegBoundary, LegProblem
-from planner.leg.refinement import repair_limits
+from planner.leg.refinement import repair_limits, repairing_transcription
 from planner.leg.solver import LegSolution
 from planner.leg.transcription import LegTranscription, transcription_for
 from planner.scenario import Radar, Scenario, Temporal
@@ -202,6 +202,23 @@ class StartStrategy:
     def repair(self, solution: LegSolution) -> LegSolution:
         """Re-solve a start's solution where its flown samples break a limit (or return it)."""
         return repair_limits(self.transcription, self.problem, solution)
+
+    def resolve(self, solution: LegSolution) -> LegSolution:
+        """Solve again warm from ``solution``'s primal-dual point, its added limit points kept.
+
+        A repaired solution has limit points in the slots of a shape of its own
+        (:func:`planner.leg.refinement.repair_limits`), so it is solved in that shape.
+        """
+        problem = dataclasses.replace(self.problem, added_limit_tau=solution.added_limit_tau)
+        transcription = self.transcription
+        if solution.added_limit_tau:
+            transcription = repairing_transcription(
+                transcription, problem.solver.added_limit_points
+            )
+        again = transcription.solve(problem, solution.x, warm=solution)
+        return dataclasses.replace(
+            again, limit_rounds=solution.limit_rounds, added_limit_tau=solution.added_limit_tau
+        )
 
     def solve(self, offset_km: float) -> LegSolution:
         """Solve the leg from the start bowed by ``offset_km`` (0: the straight start)."""

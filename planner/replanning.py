@@ -18,7 +18,7 @@ The leg flown at the handover is re-planned from the predicted state, with its v
 plan in force and solved from the usual starts too where that fails or where the old track runs
 into a new zone (its basin is the wrong one). A re-planned leg
 followed by a kept one must end where the kept one starts, heading as it does
-(:data:`JOIN_RADIUS_KM`, :data:`JOIN_HEADING_DEG`, then warm to :data:`EXACT_JOIN_RADIUS_KM`),
+(:mod:`planner.joins`: loosely first, then warm to 2 m and 0.2 degrees),
 so the kept legs fly as planned and the waypoints have no corner at the joint. The new
 remainder is scored on the tables beside the old one under the new threats; it is accepted only
 if every leg is flyable and it is no worse.
@@ -32,35 +32,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.document import LegDocument, PlanDocument, SamplesDocument
+from planner.document import LegDocument, PlanDocument
 from planner.ends import flown_route
 from planner.evaluation import FlightMetrics, score_track
-from planner.handover import HandoverError, HandoverState, leg_at
+from planner.handover import HandoverState
+from planner.joins import (
+    EXACT_JOIN_HEADING_DEG,
+    EXACT_JOIN_RADIUS_KM,
+    joining,
+    joins,
+    moved_to,
+    spliced_leg,
+)
 from planner.leg.judging import reference_cost
 from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg, resolve_leg
 from planner.leg.problem import LegBoundary
-from planner.leg.results import LegResult
 from planner.leg.starts import distance_to_leg_km
 from planner.mission import leg_boundary, straight_route
-from planner.scenario import Radar, RoutePoint, Scenario
+from planner.scenario import Radar, Scenario
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
 
-#: A re-planned leg is first solved to join the kept leg after it within this distance of its
-#: first point...
-JOIN_RADIUS_KM = 0.05
-#: ... and within this angle of its first heading (a 2 degree kink at 5 km radius: 175 m of turn).
-JOIN_HEADING_DEG = 2.0
-#: Then again, warm from that solve, to join within this distance and angle
-#: (:data:`EXACT_JOIN_HEADING_DEG`). The first solve's optimum sits on its bounds: 50 m and 2
-#: degrees off, which the waypoints turned into a 10-12 degree corner at T2 in fig9 re-plans
-#: (the conversion's bound there: 8 degrees). Solved this tight from the start, one of seven
-#: re-plans lost its way round the pop-up (54.5 expected detections by it, 0 with two steps);
-#: warm, the second solve took 16-34 iterations (0.05-0.18 s) in all seven and kept each one's
-#: exposure, at 0.1-1.9 % more cost on the leg.
-EXACT_JOIN_RADIUS_KM = 0.002
-#: The exact join's angle.
-EXACT_JOIN_HEADING_DEG = 0.2
 #: A track enters a new zone only where it comes this much closer to the radar than its ends
 #: (:func:`_enters`).
 DIP_KM = 1.0
@@ -188,78 +180,6 @@ def _enters(track: TrackSamples, arrived: list[Radar]) -> bool:
     return False
 
 
-def _moved_to(leg: LegDocument, start_s: float) -> LegDocument:
-    """Return a kept leg flown from ``start_s`` (the legs before it took longer or shorter)."""
-    dt_s = start_s - float(leg.samples.t_s[0])
-    if dt_s == 0.0:
-        return leg
-    times = [t + dt_s for t in leg.samples.t_s]
-    times[0] = start_s  # exactly the previous leg's end, so the samples join
-    trajectory = leg.trajectory
-    if trajectory is not None:
-        trajectory = trajectory.model_copy(update={"start_time_s": start_s})
-    return leg.model_copy(
-        update={
-            "samples": leg.samples.model_copy(update={"t_s": times}),
-            "trajectory": trajectory,
-            "event_times_s": [t + dt_s for t in leg.event_times_s],
-        }
-    )
-
-
-def _joins(
-    leg: LegResult, kept: LegDocument, radius_km: float = JOIN_RADIUS_KM,
-    heading_deg: float = JOIN_HEADING_DEG,
-) -> bool:  # fmt: skip
-    """Whether ``leg`` ends where ``kept`` starts, heading as it does (within the join bounds)."""
-    if leg.status != "succeeded":
-        return False  # a straight flight ends at the point, heading wherever it comes from
-    end, start = leg.samples, kept.track()
-    gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (start.north_km[0], start.east_km[0]))
-    turn_rad = math.remainder(float(end.heading_rad[-1] - start.heading_rad[0]), 2 * math.pi)
-    # The solver holds the bounds at its points; the sampled end may sit a hair beyond them.
-    return gap_km <= 2 * radius_km and math.degrees(abs(turn_rad)) <= 2 * heading_deg
-
-
-def _joining(
-    scenario: Scenario, boundary: LegBoundary, kept: LegDocument,
-    radius_km: float = JOIN_RADIUS_KM, heading_deg: float = JOIN_HEADING_DEG,
-) -> tuple[Scenario, LegBoundary]:  # fmt: skip
-    """Return the leg's problem ending where ``kept`` starts, heading as it does."""
-    start = kept.track()
-    speed = math.hypot(start.velocity_north_km_s[0], start.velocity_east_km_s[0])
-    joined = LegBoundary(
-        boundary.start_km,
-        (float(start.north_km[0]), float(start.east_km[0])),
-        (float(start.velocity_north_km_s[0]) / speed, float(start.velocity_east_km_s[0]) / speed),
-        boundary.initial_velocity_km_s,
-        boundary.initial_heading_rad,
-    )
-    solver = scenario.solver.model_copy(
-        update={"final_radius_km": radius_km, "final_heading_tolerance_deg": heading_deg}
-    )
-    return scenario.model_copy(update={"solver": solver}), joined
-
-
-def _spliced(
-    scenario: Scenario, before: LegDocument, after: LegDocument, t_s: float
-) -> LegDocument:
-    """One route leg: the plan in force's until ``t_s``, then the re-planned part."""
-    head = before.track().between(end_s=t_s - 1e-6)  # the sample at t_s is the new part's
-    samples = TrackSamples.concatenate([head, after.track()]) if head.t_s.size else after.track()
-    metrics = score_track(samples, scenario)
-    return after.model_copy(
-        update={
-            "samples": SamplesDocument.of(samples),
-            "metrics": metrics,
-            "final_time_s": float(samples.t_s[-1] - samples.t_s[0]),
-            "reference_cost": reference_cost(scenario, metrics, samples),
-            "trajectory": None,  # two splines joined: the document's spline is the samples'
-            "detour": None,
-        }
-    )
-
-
 class _Remainder:
     """Re-plans the legs after a handover, one at a time (see :func:`replan`)."""
 
@@ -343,7 +263,7 @@ class _Remainder:
             warm = warm if warm.t_s.size >= 3 else None
         scenario = self.solving
         if join is not None:
-            scenario, boundary = _joining(scenario, boundary, join)
+            scenario, boundary = joining(scenario, boundary, join)
         leg = plan_leg(
             scenario, index, boundary, t0_s, previous=warm,
             previous_alone=not self.entered[index], straighten=False,
@@ -354,14 +274,14 @@ class _Remainder:
         ):
             self.from_scratch.append(index)
         if join is not None:
-            if not _joins(leg, join):
+            if not joins(leg, join):
                 return None
-            exact_scenario, exact_boundary = _joining(
+            exact_scenario, exact_boundary = joining(
                 self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
             )
             tight = resolve_leg(exact_scenario, leg, exact_boundary, t0_s, "joined")
             # Where the tight join does not converge within the limits, the loose one stands.
-            if tight is not None and _joins(
+            if tight is not None and joins(
                 tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
             ):
                 leg = tight
@@ -377,7 +297,7 @@ class _Remainder:
         joined = True  # the leg before ends as it did in the plan in force
         for j in range(first, self.n_legs):
             if j > first and joined and not self.affected[j]:
-                legs.append(_moved_to(plan.legs[self.matched[j]], float(legs[-1].samples.t_s[-1])))
+                legs.append(moved_to(plan.legs[self.matched[j]], float(legs[-1].samples.t_s[-1])))
                 self.kept.append(j)
                 continue
             from_handover = j == h
@@ -397,7 +317,7 @@ class _Remainder:
             assert leg is not None  # without a join there is always a leg
             joined = join is not None
             if from_handover:
-                leg = _spliced(self.scenario, plan.legs[h], leg, self.handover.time_s)
+                leg = spliced_leg(self.scenario, plan.legs[h], leg, self.handover.time_s)
             legs.append(leg)
             self.replanned.append(j)
         return legs
@@ -484,66 +404,3 @@ def replan(
         new_metrics, old_metrics, accepted, reason, ReplanTimings(solve_s, scoring_s), new_cost,
         old_cost,
     )  # fmt: skip
-
-
-#: The name of the route point a remainder starts from.
-HANDOVER_POINT_NAME = "handover"
-
-
-def remainder_plan(plan: PlanDocument, from_s: float) -> PlanDocument:
-    """Return what ``plan`` flies from mission time ``from_s`` on, as a plan of its own.
-
-    Its route starts at the point flown at ``from_s`` (named :data:`HANDOVER_POINT_NAME`) and
-    goes on through the rest of the plan's route; its first leg is the rest of the leg flown
-    then. No take-off (the vehicle is flying). What a mission splice converts to items.
-    """
-    index = leg_at(plan, from_s)
-    first = plan.legs[index]
-    samples = first.track().between(from_s)
-    if samples.t_s.size < 2:
-        raise HandoverError(
-            f"from_s: got {from_s:.6g}, expected a time at least 1 s before the end of leg "
-            f"{index} ({float(first.samples.t_s[-1]):.6g} s)"
-        )
-    scenario = plan.scenario
-    start = RoutePoint(
-        name=HANDOVER_POINT_NAME,
-        north_km=float(samples.north_km[0]),
-        east_km=float(samples.east_km[0]),
-    )
-    # The route flown, without the loiter point flown_route adds (it adds it again, from the
-    # same last point); a return home is a point of the route like any other.
-    flown = flown_route(scenario)
-    returns = 1 if scenario.ends.finish == "return" else 0
-    base = flown[: len(scenario.route) + returns]
-    ahead = base[index + 1 :] or flown[index + 1 :]
-    remainder = Scenario.model_validate(
-        {
-            **scenario.model_dump(),
-            "route": [p.model_dump() for p in (start, *ahead)],
-            "ends": {**scenario.ends.model_dump(), "takeoff": False, "finish": "loiter"},
-        }
-    )
-    metrics = score_track(samples, scenario)
-    legs = [
-        first.model_copy(
-            update={
-                "index": 0,
-                "samples": SamplesDocument.of(samples),
-                "metrics": metrics,
-                "final_time_s": float(samples.t_s[-1] - samples.t_s[0]),
-                "reference_cost": reference_cost(scenario, metrics, samples),
-                "trajectory": None,
-                "detour": None,
-            }
-        ),
-        *(leg.model_copy(update={"index": k + 1}) for k, leg in enumerate(plan.legs[index + 1 :])),
-    ]
-    return PlanDocument(
-        scenario=remainder,
-        succeeded=all(leg.status in ("succeeded", "straight_line") for leg in legs),
-        legs=legs,
-        metrics=score_track(TrackSamples.concatenate([leg.track() for leg in legs]), scenario),
-        straight_line_metrics=plan.straight_line_metrics,
-        planning_time_s=plan.planning_time_s,
-    )

@@ -20,8 +20,9 @@ from planner.handover import (
     point_beside,
     predict_handover,
 )
+from planner.joins import EXACT_JOIN_HEADING_DEG, EXACT_JOIN_RADIUS_KM
 from planner.mission import MissionPlan
-from planner.replanning import EXACT_JOIN_HEADING_DEG, EXACT_JOIN_RADIUS_KM, Replan, replan
+from planner.replanning import Replan, replan
 from planner.updates import MissionUpdate, UpdateError, apply_update, read_update
 
 #: The fig9 pop-up case measured for the README: a radar 12 km left of the planned track at

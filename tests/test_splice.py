@@ -15,7 +15,8 @@ import pytest
 from planner.document import PlanDocument
 from planner.handover import plan_offset_km, point_beside, predict_handover
 from planner.mission import MissionPlan
-from planner.replanning import remainder_plan, replan
+from planner.remainder import remainder_plan
+from planner.replanning import replan
 from planner.updates import apply_update, read_update
 from service.live.progress import HANDOVER_SNAP_S, line_position_km, snapped_handover_s
 from service.mavlink.conversion import (

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from planner.document import PlanDocument
 from planner.handover import HandoverError, HandoverState, plan_offset_km, predict_handover
 from planner.leg.compiled import compiling_in_background
-from planner.replanning import Replan, remainder_plan, replan
+from planner.remainder import remainder_plan
+from planner.replanning import Replan, replan
 from planner.updates import MissionUpdate, UpdateError, apply_update
 from service.live.progress import line_position_km
 from service.live.records import Laps, ReplanRecord

@@ -68,7 +68,7 @@ TURN_CHORD_L1_FRACTION = 0.7
 MIN_SPLIT_L1_FRACTION = 0.35
 #: A leg starting farther than this (km) from the previous one's end is joined with a jump (a
 #: re-planned leg whose exact join did not converge ends up to 50 m off the kept leg after it;
-#: an exact one, at most 2 m: planner.replanning.EXACT_JOIN_RADIUS_KM).
+#: an exact one, at most 2 m: planner.joins.EXACT_JOIN_RADIUS_KM).
 JOINT_GAP_KM = 0.005
 
 

@@ -114,7 +114,7 @@ def splice_mission(
     in_force
         The mission on the vehicle (a conversion, or the last splice).
     remainder
-        The conversion of :func:`planner.replanning.remainder_plan`, same profile.
+        The conversion of :func:`planner.remainder.remainder_plan`, same profile.
     handover_time_s
         Mission time of the handover (the remainder's first waypoint).
 

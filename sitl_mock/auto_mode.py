@@ -22,17 +22,17 @@ from planner.scenario import Origin
 from service.mavlink.dialect import mavlink
 from service.mavlink.items import MissionItem
 from service.mavlink.link import Heartbeat, MavlinkLink
-from sitl_mock.config import VehicleConfig
-from sitl_mock.flight import FixedWingModel
-from sitl_mock.mission_server import (
+from sitl_mock.autopilot import (
     ARDUPLANE_AUTO,
     ARDUPLANE_RTL,
     NAV_COMMANDS,
     PX4_AUTO_LOITER,
     PX4_AUTO_MISSION,
     Autopilot,
-    MissionState,
 )
+from sitl_mock.config import VehicleConfig
+from sitl_mock.flight import FixedWingModel
+from sitl_mock.held_mission import MissionState
 
 
 @dataclass

@@ -3,7 +3,7 @@
 COMMAND_LONG: set the current item (DO_SET_MISSION_CURRENT), arm or disarm, start the mission
 (MISSION_START, or DO_SET_MODE to AUTO) and AUTOPILOT_VERSION on request; PARAM_REQUEST_READ by
 name (the envelope an upload checks). What the vehicle does with them is the vehicle's
-(:class:`~sitl_mock.mission_server.VehicleCommands`); the current item is the mission server's.
+(:class:`~sitl_mock.held_mission.VehicleCommands`); the current item is the mission server's.
 """
 
 from __future__ import annotations
@@ -12,12 +12,9 @@ from typing import Any
 
 from service.mavlink.dialect import mavlink, mavutil
 from service.mavlink.link import MavlinkLink
-from sitl_mock.mission_server import (
-    ARDUPLANE_AUTO,
-    PX4_AUTO_MISSION,
-    MissionServer,
-    VehicleCommands,
-)
+from sitl_mock.autopilot import ARDUPLANE_AUTO, PX4_AUTO_MISSION
+from sitl_mock.held_mission import VehicleCommands
+from sitl_mock.mission_server import MissionServer
 
 #: Every message the server handles.
 COMMAND_MESSAGES = ("COMMAND_LONG", "PARAM_REQUEST_READ")

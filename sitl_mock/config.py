@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from service.mavlink.dialect import mavlink
 from service.mavlink.tracking import L1_DAMPING, L1_PERIOD_S
-from sitl_mock.mission_server import Autopilot
+from sitl_mock.autopilot import Autopilot
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,9 @@ import time
 from collections.abc import Callable
 
 from service.mavlink.link import MavlinkLink
+from sitl_mock.autopilot import Autopilot
 from sitl_mock.flight import FixedWingModel
-from sitl_mock.mission_server import Autopilot, MissionState
+from sitl_mock.held_mission import MissionState
 
 #: The fastest message's period; the others go every few ticks.
 TICK_S = 0.1

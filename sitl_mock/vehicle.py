@@ -1,7 +1,9 @@
 """A mock fixed-wing vehicle that speaks the MAVLink mission protocol and flies what it holds.
 
-Four parts, each in its module: the protocol servers (:mod:`sitl_mock.mission_server`, and
-:mod:`sitl_mock.command_server` for the commands and parameters beside it), the flight
+Four parts, each in its module: the protocol servers (:mod:`sitl_mock.mission_server`, over
+the missions held and its autopilot's rules for them, :mod:`sitl_mock.held_mission` and
+:mod:`sitl_mock.autopilot`, and :mod:`sitl_mock.command_server` for the commands and
+parameters beside it), the flight
 model (:mod:`sitl_mock.flight`, pure kinematics), AUTO mode (:mod:`sitl_mock.auto_mode`: the
 mission flown item by item) and telemetry (:mod:`sitl_mock.telemetry`); what it is, its
 :class:`~sitl_mock.config.VehicleConfig`. :class:`MockVehicle` ties them to one MAVLink link and
@@ -30,16 +32,12 @@ from service.mavlink.envelope import ENVELOPE_PARAMETERS
 from service.mavlink.items import MissionItem
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
 from sitl_mock.auto_mode import AutoMode, FlownSample, mode_heartbeat
+from sitl_mock.autopilot import REQUEST_TIMEOUT_S, UPLOAD_TIMEOUT_S
 from sitl_mock.command_server import COMMAND_MESSAGES, CommandServer
 from sitl_mock.config import VehicleConfig
 from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
-from sitl_mock.mission_server import (
-    HANDLED,
-    REQUEST_TIMEOUT_S,
-    UPLOAD_TIMEOUT_S,
-    MissionServer,
-    MissionState,
-)
+from sitl_mock.held_mission import MissionState
+from sitl_mock.mission_server import HANDLED, MissionServer
 from sitl_mock.telemetry import Telemetry
 
 __all__ = ["FlownSample", "MockVehicle", "VehicleConfig"]

@@ -33,6 +33,7 @@ from sitl_mock.autopilot import (
 from sitl_mock.config import VehicleConfig
 from sitl_mock.flight import FixedWingModel
 from sitl_mock.held_mission import MissionState
+from sitl_mock.speed_commands import SpeedCommands
 
 
 @dataclass
@@ -86,9 +87,8 @@ class AutoMode:
         link: MavlinkLink,
     ) -> None:
         self.config, self.state, self.model, self.link = config, state, model, link
-        #: The airspeed commanded (DO_CHANGE_SPEED type 0) and the ground-speed floor (type 1).
-        self._target_airspeed_m_s = config.cruise_speed_m_s
-        self._min_groundspeed_m_s = 0.0
+        #: The DO_CHANGE_SPEED items run so far.
+        self.speeds = SpeedCommands(config)
         #: Sim time at which the mission finished (completed or joined its final loiter).
         self.finished_at_s: float | None = None
         #: What it flies after the mission: None, or ("rtl" | "loiter", centre in metres).
@@ -159,27 +159,17 @@ class AutoMode:
 
     def run_do(self, item: MissionItem) -> None:
         """Run a DO item as the autopilot of the profile does (DO_CHANGE_SPEED only)."""
-        if item.command != mavlink.MAV_CMD_DO_CHANGE_SPEED or item.param2 <= 0:
-            return
-        cfg = self.config
-        if int(item.param1) == mavlink.SPEED_TYPE_AIRSPEED:
-            self._target_airspeed_m_s = min(max(item.param2, cfg.airspeed_min_m_s),
-                                            cfg.airspeed_max_m_s)  # fmt: skip
-        elif int(item.param1) == mavlink.SPEED_TYPE_GROUNDSPEED and cfg.autopilot == "ardupilot":
-            self._min_groundspeed_m_s = item.param2  # ArduPlane: only a floor (MIN_GROUNDSPEED)
-        else:
-            self.state.events.append(f"item {item.seq}: speed type {item.param1:g} ignored")
+        ignored = self.speeds.run(item)
+        if ignored is not None:
+            self.state.events.append(ignored)
         self._update_speed_command()
 
     def _update_speed_command(self) -> None:
-        """Set the airspeed flown: the target, raised where the ground speed is below the floor."""
-        cfg = self.config
-        wanted = self._target_airspeed_m_s
-        shortfall = self._min_groundspeed_m_s - self.model.ground_speed_m_s
-        if self._min_groundspeed_m_s > 0 and shortfall > 0:
-            wanted = max(wanted, self.model.speed_m_s + shortfall)
-        self.model.commanded_speed_m_s = min(max(wanted, cfg.airspeed_min_m_s),
-                                             cfg.airspeed_max_m_s)  # fmt: skip
+        """Command the airspeed the speed items ask for, for the ground speed flown now."""
+        model = self.model
+        model.commanded_speed_m_s = self.speeds.airspeed_m_s(
+            model.speed_m_s, model.ground_speed_m_s
+        )
 
     def track_from_here(self) -> None:
         """Track the next segment from where the aircraft is (ArduPlane after a set-current)."""

@@ -3,13 +3,14 @@
 Four parts, each in its module: the protocol servers (:mod:`sitl_mock.mission_server`, over
 the missions held and its autopilot's rules for them, :mod:`sitl_mock.held_mission` and
 :mod:`sitl_mock.autopilot`, and :mod:`sitl_mock.command_server` for the commands and
-parameters beside it), the flight
-model (:mod:`sitl_mock.flight`, pure kinematics), AUTO mode (:mod:`sitl_mock.auto_mode`: the
-mission flown item by item) and telemetry (:mod:`sitl_mock.telemetry`); what it is, its
-:class:`~sitl_mock.config.VehicleConfig`. :class:`MockVehicle` ties them to one MAVLink link and
-runs them in threads: on MAV_CMD_MISSION_START (or a mode change to AUTO) it flies the mission
-item by item, runs its DO_CHANGE_SPEED items on the way, reports MISSION_ITEM_REACHED, and
-records the flown track (every simulated second).
+parameters beside it), the flight model (:mod:`sitl_mock.flight`, pure kinematics), AUTO mode
+(:mod:`sitl_mock.auto_mode`: the mission flown item by item, its speed items by
+:mod:`sitl_mock.speed_commands`, stepped on the time scale by :mod:`sitl_mock.simulation`) and
+telemetry (:mod:`sitl_mock.telemetry`); what it is, its :class:`~sitl_mock.config.VehicleConfig`.
+:class:`MockVehicle` ties them to one MAVLink link and runs them in threads: on
+MAV_CMD_MISSION_START (or a mode change to AUTO) it flies the mission item by item, runs its
+DO_CHANGE_SPEED items on the way, reports MISSION_ITEM_REACHED, and records the flown track
+(every simulated second).
 
 Where the real autopilot of its profile differs from the spec, the mock does what the real one
 does (checked against ArduPlane SITL, README there): a mission that starts with NAV_TAKEOFF
@@ -38,6 +39,7 @@ from sitl_mock.config import VehicleConfig
 from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
 from sitl_mock.held_mission import MissionState
 from sitl_mock.mission_server import HANDLED, MissionServer
+from sitl_mock.simulation import SimulationLoop
 from sitl_mock.telemetry import Telemetry
 
 __all__ = ["FlownSample", "MockVehicle", "VehicleConfig"]
@@ -87,12 +89,10 @@ class MockVehicle:
             (cfg.wind_north_m_s, cfg.wind_east_m_s),
             L1Guidance(cfg.l1_period_s, cfg.l1_damping),
         )
-        self._clock_s = 0.0
-        #: Held over a simulation step and its clock tick, and over telemetry's reading of
-        #: them: a message's state and its ``time_boot_ms`` are of the same instant.
-        self.step_lock = threading.Lock()
         #: The mission flown: AUTO mode, with the flight's track.
         self.auto = AutoMode(cfg, self.state, self.model, self.link)
+        #: The flight stepped on its time scale, and the vehicle's clock.
+        self.simulation = SimulationLoop(cfg, self.state, self.auto)
         self.telemetry = Telemetry(
             self.link,
             self.model,
@@ -100,8 +100,8 @@ class MockVehicle:
             self.auto.geodetic,
             cfg.autopilot,
             cfg.time_scale,
-            self.clock_s,
-            self.step_lock,
+            self.simulation.clock_s,
+            self.simulation.step_lock,
         )
         self.armed = False
         #: AUTO was asked for while disarmed: the take-off starts at arming.
@@ -155,7 +155,7 @@ class MockVehicle:
         """Start the protocol, flight and telemetry threads."""
         for target, name in (
             (self._serve, "mavlink"),
-            (self._fly, "flight"),
+            (lambda: self.simulation.run(self._stop), "flight"),
             (lambda: self.telemetry.run(self._stop), "telemetry"),
         ):
             thread = threading.Thread(target=target, name=f"mock-{name}", daemon=True)
@@ -251,38 +251,8 @@ class MockVehicle:
         return self.finished
 
     def clock_s(self) -> float:
-        """Return the vehicle's clock: s since boot, on its simulation's time (``time_boot_ms``).
-
-        In flight it advances with the simulated steps, not with the wall time scaled: when the
-        simulation falls behind its time scale (a loaded machine), the clock falls behind with
-        it, as ArduPilot SITL's does, and stays the time the flight was flown on.
-        """
-        return self._clock_s
-
-    def _fly(self) -> None:
-        cfg = self.config
-        next_record = 0.0
-        wall_step = cfg.sim_step_s / cfg.time_scale
-        wall = time.monotonic()
-        while not self._stop.is_set():
-            if not self.state.flying:
-                self._stop.wait(0.02)
-                now = time.monotonic()
-                self._clock_s += (now - wall) * cfg.time_scale
-                wall = now
-                next_record = 0.0
-                continue
-            started = time.monotonic()
-            with self.step_lock:
-                self.auto.step(cfg.sim_step_s)
-                self._clock_s += cfg.sim_step_s
-            wall = time.monotonic()
-            if self.model.sim_time_s + 1e-9 >= next_record:
-                self.auto.record()
-                next_record += 1.0
-            spare = wall_step - (time.monotonic() - started)
-            if spare > 0:
-                self._stop.wait(spare)
+        """Return the vehicle's clock: s since boot, on its simulation's time (``time_boot_ms``)."""
+        return self.simulation.clock_s()
 
     def track_json(self) -> dict[str, Any]:
         """Return the recorded track as a JSON-able document."""

@@ -3,8 +3,9 @@
 A re-plan (:mod:`planner.replanning`) keeps the legs its change does not reach and re-solves the
 others. A kept leg is flown from wherever the leg before now ends in time (:func:`moved_to`); a
 re-planned leg followed by a kept one is solved to end where that one starts, heading as it does
-(:func:`joining`, first to :data:`JOIN_RADIUS_KM` and :data:`JOIN_HEADING_DEG`, then warm to
-:data:`EXACT_JOIN_RADIUS_KM`), checked by :func:`joins`; the leg flown at the handover is the
+(:func:`joining`: to :data:`EXACT_JOIN_RADIUS_KM` at once from its previous flight alone, else
+first to :data:`JOIN_RADIUS_KM` and :data:`JOIN_HEADING_DEG`, then warm to the exact join),
+checked by :func:`joins`; the leg flown at the handover is the
 plan in force's up to it and the re-planned part after (:func:`spliced_leg`).
 """
 
@@ -26,10 +27,11 @@ JOIN_RADIUS_KM = 0.05
 #: ... and within this angle of its first heading (a 2 degree kink at 5 km radius: 175 m of turn).
 JOIN_HEADING_DEG = 2.0
 #: Then again, warm from that solve, to join within this distance and angle
-#: (:data:`EXACT_JOIN_HEADING_DEG`). The first solve's optimum sits on its bounds: 50 m and 2
-#: degrees off, which the waypoints turned into a 10-12 degree corner at T2 in fig9 re-plans
-#: (the conversion's bound there: 8 degrees). Solved this tight from the start, one of seven
-#: re-plans lost its way round the pop-up (54.5 expected detections by it, 0 with two steps);
+#: (:data:`EXACT_JOIN_HEADING_DEG`); a leg solved from its previous flight alone is held to it
+#: from the start. The first solve's optimum sits on its bounds: 50 m and 2 degrees off, which
+#: the waypoints turned into a 10-12 degree corner at T2 in fig9 re-plans (the conversion's
+#: bound there: 8 degrees). Solved this tight from the start with bows around a pop-up, one of
+#: seven re-plans lost its way round it (54.5 expected detections by it, 0 with two steps);
 #: warm, the second solve took 16-34 iterations (0.05-0.18 s) in all seven and kept each one's
 #: exposure, at 0.1-1.9 % more cost on the leg.
 EXACT_JOIN_RADIUS_KM = 0.002

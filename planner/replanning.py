@@ -254,13 +254,26 @@ class _Remainder:
         """Plan one leg, warm-started from what is left of it in the plan in force.
 
         With ``join`` (the kept leg after it), the leg ends where that one starts, heading as it
-        does, or None is returned where it could not.
+        does (:mod:`planner.joins`), or None is returned where it could not. A leg solved from
+        its previous flight alone is held to the exact join from the start: that flight joins
+        exactly already (it is the plan in force's), so it stays in its basin. Where starts
+        bowed around a new zone run, the join is loose first, then made exact from the chosen
+        solve (exact from the start, one of seven fig9 pop-up re-plans lost its way round).
         """
         warm = None
         if index in self.matched:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
             warm = self.old_tracks[self.matched[index]].between(after)
             warm = warm if warm.t_s.size >= 3 else None
+        if join is not None and warm is not None and not self.entered[index]:
+            scenario, exact = joining(
+                self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
+            )
+            leg = plan_leg(scenario, index, exact, t0_s, previous=warm, straighten=False)
+            if [a.start for a in leg.attempts] == ["previous"] and joins(
+                leg, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
+            ):
+                return LegDocument.of(leg)
         scenario = self.solving
         if join is not None:
             scenario, boundary = joining(scenario, boundary, join)
@@ -273,18 +286,17 @@ class _Remainder:
             index not in self.from_scratch
         ):
             self.from_scratch.append(index)
-        if join is not None:
-            if not joins(leg, join):
-                return None
-            exact_scenario, exact_boundary = joining(
-                self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
-            )
-            tight = resolve_leg(exact_scenario, leg, exact_boundary, t0_s, "joined")
-            # Where the tight join does not converge within the limits, the loose one stands.
-            if tight is not None and joins(
-                tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
-            ):
-                leg = tight
+        if join is None:
+            return LegDocument.of(leg)
+        if not joins(leg, join):
+            return None
+        scenario, exact = joining(
+            self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
+        )
+        tight = resolve_leg(scenario, leg, exact, t0_s, "joined")
+        # Where the tight join does not converge within the limits, the loose one stands.
+        if tight is not None and joins(tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG):
+            leg = tight
         return LegDocument.of(leg)
 
     def legs(self, first: int) -> list[LegDocument]:

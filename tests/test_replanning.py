@@ -190,7 +190,6 @@ def test_popup_radar_is_avoided_from_the_handover_on(
     assert first_kept.t_s[0] == joined.t_s[-1]  # flown on from the re-planned leg's end
     turn = math.remainder(float(joined.heading_rad[-1] - first_kept.heading_rad[0]), 2 * math.pi)
     assert math.degrees(abs(turn)) <= 2 * EXACT_JOIN_HEADING_DEG
-    assert legs[last_replanned].attempts[-1].start == "joined"
     for j in kept:
         was, now = fig9_document.legs[j].track(), legs[j].track()
         np.testing.assert_array_equal(now.north_km, was.north_km)
@@ -282,9 +281,11 @@ def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
     assert result.accepted, result.reason
     assert result.replanned == [3, 4, 5] and result.from_scratch == []
     for j in result.replanned:
-        # The last re-planned leg is solved once more, warm, to join the kept leg 6 exactly.
-        joined = ["joined"] if j == result.replanned[-1] else []
-        assert [a.start for a in result.document.legs[j].attempts] == ["previous", *joined]
+        # The last one held to the exact join with the kept leg 6 from the start.
+        assert [a.start for a in result.document.legs[j].attempts] == ["previous"]
+    end, kept = result.document.legs[5].track(), result.document.legs[6].track()
+    gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (kept.north_km[0], kept.east_km[0]))
+    assert gap_km <= 2 * EXACT_JOIN_RADIUS_KM
     assert result.old_remainder_cost is not None
     assert result.remainder_cost <= result.old_remainder_cost * (1 + 1e-3)
 
@@ -308,8 +309,33 @@ def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_al
     assert result.replanned[:2] == [2, 3]
     # The warm start and the bow to either side (no straight start: the warm one stands in).
     assert [a.start for a in result.document.legs[2].attempts] == ["previous", "bowed", "bowed"]
-    assert [a.start for a in result.document.legs[3].attempts] == ["previous", "joined"]
+    assert [a.start for a in result.document.legs[3].attempts] == ["previous"]
     assert result.old_remainder is not None
     before = result.old_remainder.radars[-1].expected_detections
     after = result.remainder.radars[-1].expected_detections
     assert after <= 0.15 * before, (after, before)  # measured 14.9 against 138.4
+
+
+def test_a_leg_rebowed_around_a_popup_joins_the_kept_leg_after_it_exactly(
+    fig9_document: PlanDocument,
+) -> None:
+    """R4 12 km right of the track at 1100 s, handed over at 890 s: only T1 -> W2 is re-planned.
+
+    Its bows around R4 are solved to the loose join (50 m, 2 degrees: the optimum sat on it,
+    49.8 m and 2.0 degrees off W2 -> T2's start, a corner the waypoints could not turn), then
+    once more, warm, to the exact one; R4 unseen either way (0.0 expected detections measured).
+    """
+    north, east = point_beside(fig9_document, 1100.0, 12.0)
+    radar = {"name": "R4", "north_km": north, "east_km": east}
+    result = _replanned(fig9_document, {"add_radars": [radar]}, 890.0)
+    assert result.accepted, result.reason
+    assert result.replanned == [2] and result.kept[-4:] == [3, 4, 5, 6]
+    leg = result.document.legs[2]
+    end, kept = leg.track(), result.document.legs[3].track()
+    gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (kept.north_km[0], kept.east_km[0]))
+    turn = math.remainder(float(end.heading_rad[-1] - kept.heading_rad[0]), 2 * math.pi)
+    assert gap_km <= 2 * EXACT_JOIN_RADIUS_KM, gap_km
+    assert math.degrees(abs(turn)) <= 2 * EXACT_JOIN_HEADING_DEG
+    assert [a.start for a in leg.attempts][-1] == "joined", [a.line() for a in leg.attempts]
+    assert result.remainder.radars[-1].expected_detections < 0.5
+    assert leg.metrics.limits is not None and leg.metrics.limits.holds()

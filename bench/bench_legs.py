@@ -10,11 +10,13 @@ that plan, with the radars its NLP models:
 - cold, best start: one IPOPT solve from the start that won in the plan (a bow or the zone-free
   flight; the best bow where a straightened retry won, whose spline is a shape of its own);
 - warm: a re-solve from the previous solution after every radar moved by up to 0.5 km.
-Then the whole mission (every multi-start included, NLPs already built) is timed. Each of these
-runs twice, side by side: with the NLP's functions compiled to C (planner.leg.compiled) and in
-CasADi's virtual machine. Build times (graph, C source, compile from an empty cache, solver load)
-are a table of their own. The machine's speed (fig7's plan time) is printed at the start and end,
-and the CPU time the hypervisor took from it meanwhile (:class:`machine.MachineWatch`).
+Then the whole mission (every multi-start included, NLPs already built) is timed, and on fig9 a
+warm re-plan after a radar moved 0.42 km is set beside the re-planned legs' warm re-solves.
+Each of these runs twice, side by side: with the NLP's functions compiled to C
+(planner.leg.compiled) and in CasADi's virtual machine (the re-plan compiled only). Build times
+(graph, C source, compile from an empty cache, solver load) are a table of their own. The
+machine's speed (fig7's plan time) is printed at the start and end, and the CPU time the
+hypervisor took from it meanwhile (:class:`machine.MachineWatch`).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 from machine import MachineWatch, machine_probe_s
 
 from planner.arrays import FloatArray
+from planner.handover import predict_handover
 from planner.leg.judging import LegReferences
 from planner.leg.problem import LegProblem, LegShape
 from planner.leg.results import LegResult
@@ -40,7 +43,9 @@ from planner.leg.start_paths import zone_free_path
 from planner.leg.starts import StartStrategy
 from planner.leg.transcription import LegTranscription, clear_transcriptions, transcription_for
 from planner.mission import leg_boundary, plan_mission
+from planner.replanning import replan
 from planner.scenario import Scenario, load_scenario
+from planner.updates import apply_update, read_update
 
 
 def _p90(values: list[float]) -> float:
@@ -180,6 +185,69 @@ def bench_legs(scenario: Scenario, repeats: int, mode: str) -> list[dict[str, fl
     return rows
 
 
+#: The re-plan measured against the legs' warm re-solves: R2 moved 0.42 km, handed over at 1400 s
+#: (the three legs whose corridors hold R2 are re-solved from their old tracks).
+REPLAN_MOVE = {"move_radars": [{"name": "R2", "north_km": 200.3, "east_km": 50.3}]}
+REPLAN_HANDOVER_S = 1400.0
+
+
+def bench_replan(
+    scenario: Scenario, repeats: int, warm_rows: list[dict[str, float | str]]
+) -> list[dict[str, float | str]]:
+    """A warm re-plan after a radar move (:data:`REPLAN_MOVE`), leg by leg, beside ``warm_rows``.
+
+    For each re-planned leg: its IPOPT time (every solve the re-plan made of it) and iterations,
+    that leg's warm re-solve from the table above and their ratio; then the whole re-plan's solve
+    step (scoring on the tables, the limit check and its repairs included) per re-planned leg.
+    """
+    plan = plan_mission(scenario).to_document()
+    update = read_update(REPLAN_MOVE)
+    handover = predict_handover(plan, REPLAN_HANDOVER_S)
+    changed = apply_update(plan.scenario, update, handover.leg + 1)
+    replan(plan, changed, update, handover)  # the shapes built
+    per_leg: dict[int, list[tuple[float, int]]] = {}
+    whole: list[float] = []
+    legs: list[int] = []
+    for _ in range(repeats):
+        result = replan(plan, changed, update, handover)
+        legs = result.replanned
+        whole.append(result.timings.solve_s / max(len(legs), 1))
+        for j in legs:
+            attempts = result.document.legs[j].attempts
+            per_leg.setdefault(j, []).append(
+                (sum(a.solve_time_s for a in attempts), sum(a.iterations for a in attempts))
+            )
+    warm = {
+        int(str(row["case"]).split(" leg ")[1].split(" ")[0]) - 1: float(row["warm_med_s"])
+        for row in warm_rows
+        if str(row["case"]).startswith(f"{scenario.name} leg ")
+        and str(row["case"]).endswith("/ compiled")
+    }
+    rows: list[dict[str, float | str]] = []
+    for j in legs:
+        ipopt_s = statistics.median(t for t, _ in per_leg[j])
+        rows.append(
+            {
+                "case": f"{scenario.name} leg {j + 1}, re-planned",
+                "ipopt_med_s": ipopt_s,
+                "iterations": str(int(statistics.median(n for _, n in per_leg[j]))),
+                "warm_med_s": warm[j],
+                "ratio": ipopt_s / warm[j],
+            }
+        )
+    mean_warm = statistics.fmean(warm[j] for j in legs)
+    rows.append(
+        {
+            "case": "whole re-plan, per leg",
+            "ipopt_med_s": statistics.median(whole),
+            "iterations": "-",
+            "warm_med_s": mean_warm,
+            "ratio": statistics.median(whole) / mean_warm,
+        }
+    )
+    return rows
+
+
 def bench_mission(scenario: Scenario, repeats: int) -> tuple[float, float, str, int]:
     """Median and p90 wall time of a whole mission with its NLPs built, statuses, solves."""
     plan_mission(scenario)  # builds (and caches) the transcriptions
@@ -222,6 +290,7 @@ def main() -> None:
     rows: list[dict[str, float | str]] = []
     builds: list[dict[str, float | str]] = []
     missions: list[dict[str, float | str]] = []
+    replans: list[dict[str, float | str]] = []
     for guidance in args.guidance:
         for name in args.scenarios:
             scenario = load_scenario(name).model_copy(update={"guidance": guidance})
@@ -231,6 +300,8 @@ def main() -> None:
                 with evaluation(mode):
                     rows += bench_legs(scenario, args.repeats, mode)
                     median, p90, statuses, solves = bench_mission(scenario, args.mission_repeats)
+                    if name == "fig9" and guidance == "ann_log" and mode == "compiled":
+                        replans = bench_replan(scenario, args.repeats, rows)
                 missions.append(
                     {
                         "case": f"{name} / {guidance} / {mode}",
@@ -245,6 +316,11 @@ def main() -> None:
     _table(builds)
     print("whole missions, every multi-start included, NLPs built")
     _table(missions)
+    print(
+        "re-plan of fig9 after R2 moved 0.42 km (handover at 1400 s), compiled, against each"
+        " leg's warm re-solve above"
+    )
+    _table(replans)
     print(f"machine probe at the end: fig7 planned in {machine_probe_s():.3f} s")
     print(watch.line())
 

@@ -270,6 +270,8 @@ class _Remainder:
                 self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
             )
             leg = plan_leg(scenario, index, exact, t0_s, previous=warm, straighten=False)
+            if leg.status == "straight_line":
+                return None  # nor would a loose join make it (joins)
             if [a.start for a in leg.attempts] == ["previous"] and joins(
                 leg, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
             ):
@@ -317,9 +319,16 @@ class _Remainder:
             boundary = self._boundary(j, previous)
             t0 = self.handover.time_s if previous is None else float(previous.t_s[-1])
             nxt = j + 1
+            # A leg that flew straight in the plan in force (the optimiser lost to turning
+            # onto the line) joins nothing: a straight flight ends at the point, heading
+            # wherever it comes from, so it is planned to its usual end at once (R2 moved 0.42
+            # km: T2 -> W3 was solved three times, two of them for joins it could not make).
+            flew_straight = j in self.matched and plan.legs[self.matched[j]].status == (
+                "straight_line"
+            )
             join = (
                 plan.legs[self.matched[nxt]]
-                if nxt < self.n_legs and not self.affected[nxt]
+                if nxt < self.n_legs and not self.affected[nxt] and not flew_straight
                 else None
             )
             leg = self._solve(j, boundary, t0, join)

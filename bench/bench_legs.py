@@ -221,7 +221,7 @@ def bench_replan(
         int(str(row["case"]).split(" leg ")[1].split(" ")[0]) - 1: float(row["warm_med_s"])
         for row in warm_rows
         if str(row["case"]).startswith(f"{scenario.name} leg ")
-        and str(row["case"]).endswith("/ compiled")
+        and str(row["case"]).endswith(f"/ {scenario.guidance} / compiled")
     }
     rows: list[dict[str, float | str]] = []
     for j in legs:

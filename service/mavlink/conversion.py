@@ -254,8 +254,9 @@ def densify_turns(
     xy = np.column_stack([samples.north_km, samples.east_km])
     # A segment shorter than this (m) is not halved: on an arc of the minimum radius the bound
     # needs segments of TURN_CHORD_L1_FRACTION L1, so a turn that a shorter one still breaks is
-    # a kink in the track (a kept leg joined 30-50 m off a re-planned one's end), which halving
-    # only sharpens: at T2 of a fig9 re-plan it split down to 1 s, a 14 degree corner.
+    # a kink in the track (a kept leg joined up to 50 m off a re-planned one's end, where its
+    # exact join failed), which halving only sharpens: at T2 of a fig9 re-plan it split down to
+    # 1 s, a 14 degree corner.
     shortest_m = MIN_SPLIT_L1_FRACTION * l1_distance_m(1.0, l1_period_s) * samples.speed_km_s * 1e3
     kept = list(indices)
     while True:

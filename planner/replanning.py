@@ -47,6 +47,7 @@ from planner.joins import (
 from planner.leg.judging import reference_cost
 from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg, resolve_leg
 from planner.leg.problem import LegBoundary
+from planner.leg.results import LegResult
 from planner.leg.starts import distance_to_leg_km
 from planner.mission import leg_boundary, straight_route
 from planner.scenario import Radar, Scenario
@@ -265,22 +266,36 @@ class _Remainder:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
             warm = self.old_tracks[self.matched[index]].between(after)
             warm = warm if warm.t_s.size >= 3 else None
-        if join is not None and warm is not None and not self.entered[index]:
-            scenario, exact = joining(
-                self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
-            )
-            leg = plan_leg(scenario, index, exact, t0_s, previous=warm, straighten=False)
+        if join is None:
+            return LegDocument.of(self._plan(index, boundary, t0_s, warm))
+        exact_scenario, exact = joining(
+            self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
+        )
+        if warm is not None and not self.entered[index]:
+            leg = self._plan(index, exact, t0_s, warm, exact_scenario)
             if leg.status == "straight_line":
                 return None  # nor would a loose join make it (joins)
             if [a.start for a in leg.attempts] == ["previous"] and joins(
                 leg, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
             ):
                 return LegDocument.of(leg)
-        scenario = self.solving
-        if join is not None:
-            scenario, boundary = joining(scenario, boundary, join)
+        scenario, loose = joining(self.solving, boundary, join)
+        leg = self._plan(index, loose, t0_s, warm, scenario)
+        if not joins(leg, join):
+            return None
+        tight = resolve_leg(exact_scenario, leg, exact, t0_s, "joined")
+        # Where the tight join does not converge within the limits, the loose one stands.
+        if tight is not None and joins(tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG):
+            leg = tight
+        return LegDocument.of(leg)
+
+    def _plan(
+        self, index: int, boundary: LegBoundary, t0_s: float, warm: TrackSamples | None,
+        scenario: Scenario | None = None,
+    ) -> LegResult:  # fmt: skip
+        """Plan one leg from its previous flight, with bows around new zones where it enters one."""
         leg = plan_leg(
-            scenario, index, boundary, t0_s, previous=warm,
+            scenario or self.solving, index, boundary, t0_s, previous=warm,
             previous_alone=not self.entered[index], straighten=False,
             bows_around=self.arrived_indices if self.entered[index] else None,
         )  # fmt: skip
@@ -288,18 +303,7 @@ class _Remainder:
             index not in self.from_scratch
         ):
             self.from_scratch.append(index)
-        if join is None:
-            return LegDocument.of(leg)
-        if not joins(leg, join):
-            return None
-        scenario, exact = joining(
-            self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
-        )
-        tight = resolve_leg(scenario, leg, exact, t0_s, "joined")
-        # Where the tight join does not converge within the limits, the loose one stands.
-        if tight is not None and joins(tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG):
-            leg = tight
-        return LegDocument.of(leg)
+        return leg
 
     def legs(self, first: int) -> list[LegDocument]:
         """Return the legs: the plan in force's until ``first``, then re-planned or kept."""

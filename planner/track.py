@@ -88,12 +88,25 @@ class TrackSamples:
     @staticmethod
     def concatenate(parts: list[TrackSamples]) -> TrackSamples:
         """Join legs end to end (a shared endpoint sample is kept once)."""
+        return TrackSamples.joined(parts)[0]
+
+    @staticmethod
+    def joined(parts: list[TrackSamples]) -> tuple[TrackSamples, list[int]]:
+        """Return :meth:`concatenate` of ``parts`` and where each part's first sample is in it.
+
+        A part whose first sample is the previous part's last (the same time) shares it: its
+        first sample's index is then the previous part's last one's.
+        """
         fields: dict[str, list[FloatArray]] = {k: [] for k in TrackSamples.__dataclass_fields__}
+        starts: list[int] = []
+        size = 0
         for i, part in enumerate(parts):
             skip = 1 if i and part.t_s.size and parts[i - 1].t_s[-1] == part.t_s[0] else 0
+            starts.append(size - skip)
+            size += part.t_s.size - skip
             for k in fields:
                 fields[k].append(getattr(part, k)[skip:])
-        return TrackSamples(**{k: np.concatenate(v) for k, v in fields.items()})
+        return TrackSamples(**{k: np.concatenate(v) for k, v in fields.items()}), starts
 
 
 def time_integral(values: FloatArray, t: FloatArray) -> float:

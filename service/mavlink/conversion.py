@@ -312,26 +312,19 @@ def plan_waypoints(plan: PlanDocument, options: ConversionOptions) -> list[Waypo
     route = flown_route(plan.scenario)
     radius_km = plan.scenario.vehicle.min_turn_radius_km
     legs = plan.leg_tracks()
-    # The whole flight's samples, each leg's first (the previous one's last) once.
-    flight = TrackSamples(
-        **{
-            k: np.concatenate([getattr(legs[0], k)] + [getattr(leg, k)[1:] for leg in legs[1:]])
-            for k in TrackSamples.__dataclass_fields__
-        }
-    )
+    flight, firsts = TrackSamples.joined(legs)  # each leg's first sample's index in the flight
     vertices: set[int] = set()
     names_at: dict[int, str] = {0: route[0].name}
-    # Where a leg starts off the previous one's end (a kept leg after a re-planned one: up to
-    # 50 m), the segment after the joint spreads that jump; halving it only sharpens the kink.
+    # Where a leg starts off the previous one's end (a kept leg after a re-planned one whose
+    # exact join failed: up to 50 m), the segment after the joint spreads that jump; halving it
+    # only sharpens the kink.
     jumps: set[int] = set()
-    first = 0  # the flight's index of the leg's first sample
-    for leg, samples in enumerate(legs):
+    for leg, (samples, first) in enumerate(zip(legs, firsts, strict=True)):
         vertices.update(first + i for i in decimate_leg(samples, options.tolerance_m))
         if leg and _joint_gap_km(legs[leg - 1], samples) > JOINT_GAP_KM:
             jumps.add(first)
-        first += samples.t_s.size - 1
         if leg + 1 < len(route):
-            names_at[first] = route[leg + 1].name
+            names_at[first + samples.t_s.size - 1] = route[leg + 1].name
     kept = densify_turns(flight, sorted(vertices), radius_km, options.l1_period_s, frozenset(jumps))
     chosen = [
         (float(flight.north_km[i]), float(flight.east_km[i]), float(flight.t_s[i])) for i in kept

@@ -84,6 +84,27 @@ class TrajectoryDocument(StrictModel):
         )
 
 
+class SolveStateDocument(StrictModel):
+    """Where a leg's chosen IPOPT solve ended: its primal-dual point, to warm-start a re-plan.
+
+    In the units of the leg's NLP (positions over the leg's length, times over its time at top
+    speed), so it fits only an NLP of the same shape, modelling the same radars, between the
+    same two points (:mod:`planner.replanning` checks all three before it uses one).
+    """
+
+    x: FloatList
+    lam_g: FloatList
+    lam_x: FloatList
+    #: The limit points a repair added (tau), in the slots of the repairing shape.
+    added_limit_tau: FloatList = Field(default_factory=list)
+    limit_rounds: Annotated[int, Field(ge=0)] = 0
+    #: The radars the NLP modelled, in their slots' order, by name.
+    radar_names: list[str]
+    #: The leg's ends as the NLP had them (the unknowns' scale: :class:`LegSolution`).
+    start_km: tuple[float, float]
+    end_km: tuple[float, float]
+
+
 class LegDocument(StrictModel):
     """One planned leg: status, IPOPT's figures, reference scores, samples and trajectory."""
 
@@ -105,10 +126,27 @@ class LegDocument(StrictModel):
     modelled_radars: list[int] = Field(default_factory=list)
     #: Zone-free pieces against the shortest zone-free paths (None in older documents).
     detour: DetourReport | None = None
+    #: The chosen solve's primal-dual point where the leg flies it (``succeeded``), else None.
+    solve_state: SolveStateDocument | None = None
 
     @classmethod
-    def of(cls, leg: LegResult) -> LegDocument:
-        """Return the document of a planned leg."""
+    def of(cls, leg: LegResult, scenario: Scenario) -> LegDocument:
+        """Return the document of a leg planned in ``scenario``."""
+        solution = leg.solution
+        state = (
+            SolveStateDocument(
+                x=solution.x.tolist(),
+                lam_g=solution.lam_g.tolist(),
+                lam_x=solution.lam_x.tolist(),
+                added_limit_tau=list(solution.added_limit_tau),
+                limit_rounds=solution.limit_rounds,
+                radar_names=[scenario.radars[k].name for k in leg.modelled_radars],
+                start_km=solution.start_km,
+                end_km=solution.end_km,
+            )
+            if solution is not None and solution.success and leg.status == "succeeded"
+            else None
+        )
         return cls(
             index=leg.index,
             status=leg.status,
@@ -127,6 +165,7 @@ class LegDocument(StrictModel):
             trajectory=TrajectoryDocument.of(leg.trajectory),
             modelled_radars=leg.modelled_radars,
             detour=leg.detour,
+            solve_state=state,
         )
 
     def track(self) -> TrackSamples:

@@ -107,5 +107,6 @@ def spliced_leg(
             "reference_cost": reference_cost(scenario, metrics, samples),
             "trajectory": None,  # two splines joined: the document's spline is the samples'
             "detour": None,
+            "solve_state": None,  # the new part's solve: not of the whole leg
         }
     )

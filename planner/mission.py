@@ -65,7 +65,7 @@ class MissionPlan:
         return PlanDocument(
             scenario=self.scenario,
             succeeded=self.succeeded,
-            legs=[LegDocument.of(leg) for leg in self.legs],
+            legs=[LegDocument.of(leg, self.scenario) for leg in self.legs],
             metrics=self.metrics,
             straight_line_metrics=self.straight_line_metrics,
             planning_time_s=self.planning_time_s,

@@ -7,6 +7,7 @@ legs against the plan in force's own samples.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -21,6 +22,9 @@ from planner.handover import (
     predict_handover,
 )
 from planner.joins import EXACT_JOIN_HEADING_DEG, EXACT_JOIN_RADIUS_KM
+from planner.leg.guesses import rescaled
+from planner.leg.problem import LegBoundary, LegShape
+from planner.leg.transcription import transcription_for
 from planner.mission import MissionPlan
 from planner.replanning import Replan, replan
 from planner.updates import MissionUpdate, UpdateError, apply_update, read_update
@@ -268,26 +272,76 @@ def test_an_update_far_from_every_leg_changes_nothing(fig9_document: PlanDocumen
 def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
     fig9_document: PlanDocument,
 ) -> None:
-    """R2 moved 0.42 km: the legs whose corridor holds it are re-solved, each from its old track.
+    """R2 moved 0.42 km: the legs whose corridor holds it are re-solved, each from a warm start.
 
-    The zones overlap where they were, so the old tracks' basins are the right ones: no bows
-    (they made the re-plan 1.46 s where the warm starts alone take 0.58 s, measured).
+    The zones overlap where they were, so the old basins are the right ones: no bows (they made
+    the re-plan 1.46 s where the warm starts alone take 0.58 s, measured). The plan is read
+    back from its JSON, as the service stores it: W3 -> T3 resumes from its solve's
+    primal-dual point there (0 iterations measured, and its end still on the kept leg's start);
+    the leg cut at the handover and the one that flew straight have no solve to resume and
+    start from their old tracks' spline fits.
     """
-    result = _replanned(
-        fig9_document,
-        {"move_radars": [{"name": "R2", "north_km": 200.3, "east_km": 50.3}]},
-        1400.0,
-    )
+    stored = PlanDocument.model_validate_json(fig9_document.model_dump_json())
+    move = {"move_radars": [{"name": "R2", "north_km": 200.3, "east_km": 50.3}]}
+    result = _replanned(stored, move, 1400.0)
     assert result.accepted, result.reason
     assert result.replanned == [3, 4, 5] and result.from_scratch == []
-    for j in result.replanned:
-        # The last one held to the exact join with the kept leg 6 from the start.
-        assert [a.start for a in result.document.legs[j].attempts] == ["previous"]
+    starts = {j: [a.start for a in result.document.legs[j].attempts] for j in result.replanned}
+    assert starts == {3: ["previous"], 4: ["previous"], 5: ["previous_solve"]}
+    assert result.document.legs[5].attempts[0].iterations <= 5
     end, kept = result.document.legs[5].track(), result.document.legs[6].track()
     gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (kept.north_km[0], kept.east_km[0]))
     assert gap_km <= 2 * EXACT_JOIN_RADIUS_KM
+    heading_deg = math.degrees(
+        abs(math.remainder(kept.heading_rad[0] - end.heading_rad[-1], math.tau))
+    )
+    assert heading_deg <= EXACT_JOIN_HEADING_DEG + 0.05
     assert result.old_remainder_cost is not None
     assert result.remainder_cost <= result.old_remainder_cost * (1 + 1e-3)
+    # Without the solver state (a document written before it was kept) the same leg starts
+    # from its old track's fit.
+    bare = stored.model_copy(
+        update={"legs": [leg.model_copy(update={"solve_state": None}) for leg in stored.legs]}
+    )
+    assert [a.start for a in _replanned(bare, move, 1400.0).document.legs[5].attempts] == [
+        "previous"
+    ]
+
+
+def test_a_solve_rescaled_to_moved_ends_is_the_same_flight(fig9_plan: MissionPlan) -> None:
+    """The unknowns are positions over the leg's length from its start: moved ends rescale them.
+
+    Checked on fig9's W3 -> T3 solve, its ends moved 0.3 and 0.5 km: the coefficients, the
+    lifted positions and tau-velocities in km, and T, agree with the solve's to 1e-9.
+    """
+    leg = fig9_plan.legs[5]
+    solution = leg.solution
+    assert solution is not None and solution.added_limit_tau
+    shape = LegShape.of(
+        len(leg.modelled_radars), fig9_plan.scenario.solver, fig9_plan.scenario.guidance,
+        fig9_plan.scenario.objective, fig9_plan.scenario.temporal,
+    )  # fmt: skip
+    nlp = transcription_for(dataclasses.replace(shape, added_limit_points=24)).leg_nlp
+    (n0, e0), (n1, e1) = solution.start_km, solution.end_km
+    moved = LegBoundary((n0 + 0.3, e0 - 0.1), (n1 - 0.2, e1 + 0.5), (0.0, 1.0))
+    x = rescaled(nlp, solution, moved)
+    layout = nlp.variables
+    old_length = math.dist(solution.start_km, solution.end_km)
+    for part, start_old, start_new in ((layout.north, n0, n0 + 0.3), (layout.east, e0, e0 - 0.1)):
+        absolute = start_new + moved.length_km * x[part]
+        assert np.allclose(absolute, start_old + old_length * solution.x[part], atol=1e-9)
+    lifted_old = solution.x[layout.lifted].reshape(4, -1, order="F")
+    lifted_new = x[layout.lifted].reshape(4, -1, order="F")
+    starts_old, starts_new = np.array([[n0], [e0]]), np.array([[n0 + 0.3], [e0 - 0.1]])
+    assert np.allclose(
+        starts_new + moved.length_km * lifted_new[:2],
+        starts_old + old_length * lifted_old[:2], atol=1e-9,
+    )  # fmt: skip
+    assert np.allclose(moved.length_km * lifted_new[2:], old_length * lifted_old[2:], atol=1e-9)
+    assert moved.length_km * x[layout.theta] == pytest.approx(
+        old_length * solution.x[layout.theta], rel=1e-12
+    )
+    assert not np.allclose(x, solution.x)  # the rescale did something
 
 
 def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_alone(

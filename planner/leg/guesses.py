@@ -1,12 +1,15 @@
-"""Initial points of a leg NLP: bowed straight lines, fits of any sampled path, added events."""
+"""Initial points of a leg NLP: bowed lines, fits of any sampled path, added events, rescaling."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from planner.arrays import FloatArray
 from planner.leg.nlp import LegNlp
 from planner.leg.problem import LegBoundary
+from planner.leg.solver import LegSolution
 
 
 def initial_point(
@@ -68,3 +71,28 @@ def with_events(
     n = nlp.variables.temporal_events
     events = np.full(n, 1.0 / max(n, 1)) if durations is None else np.asarray(durations)
     return np.concatenate([x_without_events[:core], events, x_without_events[core:]])
+
+
+def rescaled(nlp: LegNlp, solution: LegSolution, boundary: LegBoundary) -> FloatArray:
+    """Return ``solution``'s unknowns for ``boundary``: the same flight, scaled by its ends.
+
+    The unknowns hold positions relative to the leg's start in units of its length, and T in
+    units of length / v_max; a leg whose ends moved (a re-plan's exact join, the previous leg
+    ending elsewhere in its end circle) gets the solved flight itself as its start, not the
+    flight stretched onto the new ends.
+    """
+    (n0, e0), length = solution.start_km, math.dist(solution.start_km, solution.end_km)
+    (n1, e1), new_length = boundary.start_km, boundary.length_km
+    scale = length / new_length
+    offset = ((n0 - n1) / new_length, (e0 - e1) / new_length)
+    layout = nlp.variables
+    x = np.array(solution.x, dtype=float)
+    x[layout.north] = scale * x[layout.north] + offset[0]
+    x[layout.east] = scale * x[layout.east] + offset[1]
+    x[layout.theta] *= scale
+    if layout.n_lifted:  # (north, east, d north / d tau, d east / d tau) at each cost point
+        lifted = x[layout.lifted].reshape(4, -1, order="F")
+        lifted[:2] = scale * lifted[:2] + np.array(offset)[:, None]
+        lifted[2:] *= scale
+        x[layout.lifted] = lifted.ravel(order="F")
+    return x

@@ -8,12 +8,15 @@ zones, the radars left out, the straightened retry, the judgement against flying
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from planner.detour import DetourReport, detour_report
 from planner.leg.candidates import Candidate, choose_within_limits
 from planner.leg.judging import LegReferences, ScoredFlight, judge
 from planner.leg.multistart import LegStarts
 from planner.leg.problem import LegBoundary
 from planner.leg.results import Attempt, LegResult, LegStatus
+from planner.leg.solver import LegSolution
 from planner.leg.start_order import StartsDone, solve_in_start_order
 from planner.leg.start_paths import WASTE_LIMIT
 from planner.leg.starts import relevant_radars
@@ -109,22 +112,27 @@ def plan_leg(
 
 
 def resolve_leg(
-    scenario: Scenario, leg: LegResult, boundary: LegBoundary, t0_s: float, start: str
-) -> LegResult | None:
-    """Solve ``leg`` again under ``scenario``'s bounds, warm from its own primal-dual solution.
+    scenario: Scenario, index: int, solution: LegSolution, modelled: list[int],
+    boundary: LegBoundary, t0_s: float, start: str, attempts: Sequence[Attempt] = (),
+) -> LegResult | None:  # fmt: skip
+    """Solve leg ``index`` under ``scenario``'s bounds, warm from a primal-dual ``solution``.
 
-    For a change of bounds that keeps the leg's basin (a re-plan's join made exact,
-    :mod:`planner.replanning`): the re-solve starts where the chosen solve ended, so IPOPT
-    only moves it as far as the new bounds need (fig9 re-plans: 16-34 iterations). It is
-    repaired, scored and judged like any start, and recorded as one more attempt named
-    ``start``. None where it does not converge, breaks a limit on the samples, or loses to
-    the straight flight: the caller keeps ``leg``.
+    ``solution`` is a converged solve of this leg's NLP (modelling the radars ``modelled``)
+    under other bounds or parameters: a re-plan's join made exact, or the plan in force's solve
+    after a radar moved (:mod:`planner.replanning`). The re-solve starts where it ended, so
+    IPOPT only moves it as far as the change needs (fig9 re-plans' joins: 16-34 iterations).
+    It is repaired, scored and judged like any start, and recorded after ``attempts`` as one
+    more attempt named ``start``. None where ``solution`` is not of this NLP's shape, or the
+    re-solve does not converge, breaks a limit on the samples, or loses to the straight
+    flight: the caller plans the leg otherwise.
     """
-    if leg.solution is None or not leg.solution.success:
+    if not solution.success:
         return None
     references = LegReferences.of(scenario, boundary, t0_s)
-    starts = LegStarts(scenario, boundary, t0_s, leg.modelled_radars, references)
-    candidate = starts.resolved(leg.solution, start)
+    starts = LegStarts(scenario, boundary, t0_s, modelled, references)
+    if not starts.strategy.fits(solution):
+        return None
+    candidate = starts.resolved(solution, start)
     if not candidate.solution.success:
         return None
     candidate = starts.repair(candidate)
@@ -132,8 +140,8 @@ def resolve_leg(
     if status != "succeeded" or not candidate.within_limits:
         return None
     return _result(
-        leg.index, status, candidate, candidate.flight, candidate.trajectory, references,
-        [*leg.attempts, candidate.attempt], leg.modelled_radars,
+        index, status, candidate, candidate.flight, candidate.trajectory, references,
+        [*attempts, candidate.attempt], modelled,
         detour_report(candidate.flight.samples, scenario.radars),
     )  # fmt: skip
 

@@ -33,9 +33,11 @@ class Attempt:
     #: ``bowed`` (a lateral bow, 0: straight), ``zone_free`` (the shortest zone-free flight),
     #: ``straightened`` (a chosen track whose wasted flight outside the zones was cut out,
     #: :data:`planner.leg.start_paths.WASTE_LIMIT`), ``previous`` (a re-plan's warm start: what
-    #: was left of the leg), ``around`` (a re-plan's shortest flight around the new zones
-    #: its chosen track entered) or ``joined`` (a re-planned leg solved again from its own
-    #: solution, its join to the kept leg after it made exact).
+    #: was left of the leg, fitted by the spline), ``previous_solve`` (a re-plan's warm start
+    #: from the leg's own primal-dual point in the plan in force, where its NLP is unchanged),
+    #: ``around`` (a re-plan's shortest flight around the new zones its chosen track entered)
+    #: or ``joined`` (a re-planned leg solved again from its own solution, its join to the
+    #: kept leg after it made exact).
     start: str = "bowed"
 
     def line(self) -> str:

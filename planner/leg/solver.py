@@ -45,6 +45,9 @@ class LegSolution:
         even indices, low-PND ones at odd indices (empty without temporal constraints).
     x, lam_g, lam_x
         Raw primal and dual solution (for warm starts).
+    start_km, end_km
+        The leg's ends as the NLP had them: ``x`` holds positions relative to ``start_km`` in
+        units of the distance between them (:func:`planner.leg.guesses.rescaled`).
     limit_rounds, added_limit_tau
         Rounds of limit points added where the flown samples broke a limit, and where (tau)
         they sit (:mod:`planner.leg.refinement`).
@@ -62,6 +65,8 @@ class LegSolution:
     x: FloatArray = field(repr=False)
     lam_g: FloatArray = field(repr=False)
     lam_x: FloatArray = field(repr=False)
+    start_km: tuple[float, float]
+    end_km: tuple[float, float]
     limit_rounds: int = 0
     added_limit_tau: tuple[float, ...] = ()
 

@@ -203,6 +203,21 @@ class StartStrategy:
         """Re-solve a start's solution where its flown samples break a limit (or return it)."""
         return repair_limits(self.transcription, self.problem, solution)
 
+    def _resolving(self, solution: LegSolution) -> LegTranscription:
+        """Return the transcription ``solution`` was solved in (with slots where it has points)."""
+        if solution.added_limit_tau:
+            return repairing_transcription(
+                self.transcription, self.problem.solver.added_limit_points
+            )
+        return self.transcription
+
+    def fits(self, solution: LegSolution) -> bool:
+        """Whether ``solution``'s primal-dual point has the size of this leg's NLP."""
+        transcription = self._resolving(solution)
+        return (solution.x.size, solution.lam_g.size, solution.lam_x.size) == (
+            transcription.n_x, transcription.n_g, transcription.n_x,
+        )  # fmt: skip
+
     def resolve(self, solution: LegSolution) -> LegSolution:
         """Solve again warm from ``solution``'s primal-dual point, its added limit points kept.
 
@@ -210,12 +225,9 @@ class StartStrategy:
         (:func:`planner.leg.refinement.repair_limits`), so it is solved in that shape.
         """
         problem = dataclasses.replace(self.problem, added_limit_tau=solution.added_limit_tau)
-        transcription = self.transcription
-        if solution.added_limit_tau:
-            transcription = repairing_transcription(
-                transcription, problem.solver.added_limit_points
-            )
-        again = transcription.solve(problem, solution.x, warm=solution)
+        transcription = self._resolving(solution)
+        x = guesses.rescaled(transcription.leg_nlp, solution, problem.boundary)
+        again = transcription.solve(problem, x, warm=dataclasses.replace(solution, x=x))
         return dataclasses.replace(
             again, limit_rounds=solution.limit_rounds, added_limit_tau=solution.added_limit_tau
         )

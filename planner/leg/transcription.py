@@ -132,6 +132,8 @@ class LegTranscription:
             x=x,
             lam_g=vector(out["lam_g"]),
             lam_x=vector(out["lam_x"]),
+            start_km=boundary.start_km,
+            end_km=boundary.end_km,
         )
 
     def trajectory(self, solution: LegSolution, start_time_s: float) -> LegTrajectory:

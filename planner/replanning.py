@@ -48,9 +48,9 @@ from planner.leg.judging import reference_cost
 from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg, resolve_leg
 from planner.leg.problem import LegBoundary
 from planner.leg.results import LegResult
-from planner.leg.solver import LegSolution
-from planner.leg.starts import distance_to_leg_km, relevant_radars
+from planner.leg.starts import distance_to_leg_km
 from planner.mission import leg_boundary, straight_route
+from planner.resumption import resume
 from planner.scenario import Radar, Scenario
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
@@ -310,50 +310,14 @@ class _Remainder:
     ) -> LegResult | None:
         """Leg ``index`` re-solved warm from its solve in the plan in force, or None.
 
-        Only where that solve is of the same NLP: a leg the change does not run into a new
-        zone of (there its basin is the wrong one), modelling the same radars in the same
-        slots, between ends no farther from the solve's than a leg's end may lie from its point
-        (the unknowns are rescaled to them: :func:`planner.leg.guesses.rescaled`); not the leg
-        flown at the handover, which is cut there, nor one that flew straight. The bench's R2
-        moved 0.42 km: W3 -> T3 from its old track's spline fit took 45 iterations (2.4x the
-        bench's warm re-solve), from its solve 0 (README: Re-planning).
+        Not for a leg the change runs into a new zone of (there its basin is the wrong one),
+        nor for the leg flown at the handover (cut there: a new NLP); the rest is
+        :func:`planner.resumption.resume`'s to check.
         """
         if index not in self.matched or index == self.handover.leg or self.entered[index]:
             return None
         old = self.plan.legs[self.matched[index]]
-        state, trajectory = old.solve_state, old.trajectory
-        if state is None or trajectory is None:
-            return None
-        # The solve is the start of an NLP between ends that moved no farther than a leg's
-        # end may lie from its point: a nearly feasible start of the same flight.
-        reach_km = self.scenario.solver.final_radius_km
-        if (
-            math.dist(state.start_km, boundary.start_km) > reach_km
-            or math.dist(state.end_km, boundary.end_km) > reach_km
-        ):
-            return None
-        modelled = relevant_radars(scenario, boundary)
-        if [scenario.radars[k].name for k in modelled] != state.radar_names:
-            return None
-        solution = LegSolution(
-            success=True,
-            ipopt_status=old.ipopt_status,
-            iterations=old.iterations,
-            solve_time_s=old.solve_time_s,
-            cost=old.cost,
-            final_time_s=trajectory.final_time_s,
-            coefficients_north=np.asarray(trajectory.coefficients_north_km),
-            coefficients_east=np.asarray(trajectory.coefficients_east_km),
-            event_times_s=np.asarray(old.event_times_s) - trajectory.start_time_s,
-            x=np.asarray(state.x),
-            lam_g=np.asarray(state.lam_g),
-            lam_x=np.asarray(state.lam_x),
-            start_km=state.start_km,
-            end_km=state.end_km,
-            limit_rounds=state.limit_rounds,
-            added_limit_tau=tuple(state.added_limit_tau),
-        )
-        return resolve_leg(scenario, index, solution, modelled, boundary, t0_s, "previous_solve")
+        return resume(scenario, index, old, boundary, t0_s, self.scenario.solver.final_radius_km)
 
     def _plan(
         self, index: int, boundary: LegBoundary, t0_s: float, warm: TrackSamples | None,

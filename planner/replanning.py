@@ -14,9 +14,10 @@ the predicted state at the handover (:func:`planner.handover.predict_handover`),
 - the leg after a re-planned one that could not be joined to it.
 
 The leg flown at the handover is re-planned from the predicted state, with its velocity imposed
-(the boundary legs chain on). Each re-planned leg is warm-started from what is left of it in the
-plan in force and solved from the usual starts too where that fails or where the old track runs
-into a new zone (its basin is the wrong one). A re-planned leg
+(the boundary legs chain on). Each re-planned leg is warm-started from the plan in force: from
+its own solve's primal-dual point where its NLP is unchanged (:mod:`planner.resumption`), else
+from what is left of its track; and solved from the usual starts too where that fails or where
+the old track runs into a new zone (its basin is the wrong one). A re-planned leg
 followed by a kept one must end where the kept one starts, heading as it does
 (:mod:`planner.joins`: loosely first, then warm to 2 m and 0.2 degrees),
 so the kept legs fly as planned and the waypoints have no corner at the joint. The new

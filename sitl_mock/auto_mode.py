@@ -4,72 +4,32 @@
 ground, anything else in the air at that item), steps the flight model toward the active item,
 runs the DO_CHANGE_SPEED items on the way, reports MISSION_ITEM_REACHED, and after the last item
 flies what the autopilot does then (ArduPilot: RTL home and loiter; PX4: loiter where it is). It
-keeps the flight's track (:class:`FlownSample`, recorded by the vehicle's flight loop).
-:func:`mode_heartbeat` is the HEARTBEAT each mode sends.
+keeps the flight's record (:mod:`sitl_mock.flight_record`: its track, recorded by the
+vehicle's flight loop).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from planner.arrays import FloatArray
-from planner.geodesy import geodetic_to_local, local_to_geodetic
+from planner.geodesy import geodetic_to_local
 from planner.scenario import Origin
 from service.mavlink.dialect import mavlink
 from service.mavlink.items import MissionItem
-from service.mavlink.link import Heartbeat, MavlinkLink
+from service.mavlink.link import MavlinkLink
 from sitl_mock.autopilot import (
-    ARDUPLANE_AUTO,
-    ARDUPLANE_RTL,
     NAV_COMMANDS,
-    PX4_AUTO_LOITER,
-    PX4_AUTO_MISSION,
-    Autopilot,
+    mode_heartbeat,
 )
 from sitl_mock.config import VehicleConfig
 from sitl_mock.flight import FixedWingModel
+from sitl_mock.flight_record import FlightRecord
 from sitl_mock.held_mission import MissionState
 from sitl_mock.speed_commands import SpeedCommands
-
-
-@dataclass
-class FlownSample:
-    """One recorded instant of the flight (sim time from the start command)."""
-
-    t_s: float
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-    velocity_north_m_s: float
-    velocity_east_m_s: float
-
-
-def mode_heartbeat(
-    autopilot: Autopilot, auto: bool, armed: bool | None = None, rtl: bool = False
-) -> Heartbeat:
-    """Return the HEARTBEAT of a fixed wing of ``autopilot`` in AUTO, RTL (or loiter) or neither.
-
-    ``armed`` defaults to ``auto``: the mode's custom number is the autopilot's own (ArduPlane
-    AUTO / RTL, PX4 AUTO_MISSION / AUTO_LOITER).
-    """
-    armed = auto if armed is None else armed
-    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED if auto else 0
-    base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-    ardupilot = autopilot == "ardupilot"
-    custom = 0
-    if rtl:
-        custom = ARDUPLANE_RTL if ardupilot else PX4_AUTO_LOITER
-    elif auto:
-        custom = ARDUPLANE_AUTO if ardupilot else PX4_AUTO_MISSION
-    autopilot_id = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA if ardupilot else mavlink.MAV_AUTOPILOT_PX4
-    return Heartbeat(
-        mavlink.MAV_TYPE_FIXED_WING, autopilot_id, base, custom, mavlink.MAV_STATE_ACTIVE
-    )
 
 
 class AutoMode:
@@ -89,13 +49,11 @@ class AutoMode:
         self.config, self.state, self.model, self.link = config, state, model, link
         #: The DO_CHANGE_SPEED items run so far.
         self.speeds = SpeedCommands(config)
-        #: Sim time at which the mission finished (completed or joined its final loiter).
-        self.finished_at_s: float | None = None
+        #: The flight flown: its home, its track, when its mission finished.
+        self.record = FlightRecord(model)
         #: What it flies after the mission: None, or ("rtl" | "loiter", centre in metres).
         self._after_mission: tuple[str, FloatArray] | None = None
-        self.home: Origin | None = None  # where the flight started: its local frame's origin
         self._nav_cache: tuple[Any, FloatArray] = (None, np.zeros(2))
-        self.track: list[FlownSample] = []
 
     def nav_indices(self) -> list[int]:
         """Return the indices of the navigation items it flies (ArduPilot: not the home slot)."""
@@ -119,7 +77,7 @@ class AutoMode:
                 at = state.mission[0]  # the home slot: where the mock stands
             else:
                 at = first
-            self.home = Origin(lat_deg=at.lat_deg, lon_deg=at.lon_deg, alt_m=0.0)
+            self.record.begin(Origin(lat_deg=at.lat_deg, lon_deg=at.lon_deg, alt_m=0.0))
             state.home = (at.lat_deg, at.lon_deg, 0.0)  # as ArduPilot sets home at arming
             if takeoff:
                 heading = math.radians(self.config.home_heading_deg)
@@ -138,22 +96,21 @@ class AutoMode:
                 self.model.speed_m_s = self.model.commanded_speed_m_s
             state.current = navs[0]
             state.active = first
-            self.track = []
             state.reached, state.reached_at_s = [], []
             state.complete = False
             state.loitering = False
             self._after_mission = None
-            self.finished_at_s = None
             state.flying = True
             self.link.set_heartbeat(mode_heartbeat(self.config.autopilot, auto=True, armed=True))
             state.events.append(f"flight started at item {state.current}")
             return True
 
     def _nav_position(self, item: MissionItem) -> tuple[FloatArray, float]:
-        assert self.home is not None
+        home = self.record.home
+        assert home is not None
         key = (item.seq, item.x, item.y)
         if self._nav_cache[0] != key:
-            n, e, _ = geodetic_to_local(self.home, item.lat_deg, item.lon_deg)
+            n, e, _ = geodetic_to_local(home, item.lat_deg, item.lon_deg)
             self._nav_cache = (key, np.array([float(n), float(e)]) * 1000.0)
         return self._nav_cache[1], float(item.z)
 
@@ -191,14 +148,14 @@ class AutoMode:
                 if state.current >= len(state.mission):
                     state.current = len(state.mission) - 1
                     state.complete = True
-                    self.finished_at_s = self.model.sim_time_s
+                    self.record.finish()
                     self._mission_complete()
                     break
                 item = state.mission[state.current]
                 if item.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
                     # The planned flight is over: what follows circles for ever.
                     state.loitering = True
-                    self.finished_at_s = self.model.sim_time_s
+                    self.record.finish()
                     state.events.append(f"loitering at item {item.seq}")
                 if item.command in NAV_COMMANDS:
                     state.active = item
@@ -239,23 +196,3 @@ class AutoMode:
             model.loiter_step(dt_s, target, abs(item.param3) or radius, alt)
         elif model.step(dt_s, target, alt, item.param2):
             self._advance()
-
-    def geodetic(self) -> tuple[float, float, float] | None:
-        """Return where the aircraft is (latitude, longitude in degrees, altitude in m), or None."""
-        if self.home is None:
-            return None
-        position = self.model.position_m / 1000.0
-        geo = local_to_geodetic(self.home, position[0], position[1])
-        return float(geo.lat_deg), float(geo.lon_deg), float(self.model.alt_m)
-
-    def record(self) -> None:
-        """Add the aircraft's state now to the track."""
-        position = self.geodetic()
-        assert position is not None
-        self.track.append(FlownSample(self.model.sim_time_s, *position, *self.model.velocity_m_s))
-
-    @property
-    def mission_track(self) -> list[FlownSample]:
-        """The recorded track up to the mission's end (without the final loiter or RTL)."""
-        end = self.finished_at_s
-        return [s for s in self.track if end is None or s.t_s <= end + 1e-9]

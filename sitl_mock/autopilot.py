@@ -1,13 +1,15 @@
 """Which autopilot the mock behaves like: its modes, what it flies and accepts, its timeouts.
 
 Facts of ArduPlane and PX4 the mock's servers and its AUTO mode follow, each with where it was
-read or seen; :func:`rejection` is the autopilots' check of an uploaded item.
+read or seen; :func:`rejection` is the autopilots' check of an uploaded item,
+:func:`mode_heartbeat` the HEARTBEAT each mode sends.
 """
 
 from __future__ import annotations
 
 from service.mavlink.dialect import mavlink, mavutil
 from service.mavlink.items import GLOBAL_FRAMES, TERRAIN_FRAMES, MissionItem, Profile
+from service.mavlink.link import Heartbeat
 
 #: Which autopilot the mock behaves like (its rules at upload and read-back).
 Autopilot = Profile
@@ -63,3 +65,27 @@ def rejection(autopilot: Autopilot, item: MissionItem, mission_type: int) -> int
     ):
         return int(mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
     return None
+
+
+def mode_heartbeat(
+    autopilot: Autopilot, auto: bool, armed: bool | None = None, rtl: bool = False
+) -> Heartbeat:
+    """Return the HEARTBEAT of a fixed wing of ``autopilot`` in AUTO, RTL (or loiter) or neither.
+
+    ``armed`` defaults to ``auto``: the mode's custom number is the autopilot's own (ArduPlane
+    AUTO / RTL, PX4 AUTO_MISSION / AUTO_LOITER).
+    """
+    armed = auto if armed is None else armed
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED if auto else 0
+    base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    ardupilot = autopilot == "ardupilot"
+    custom = 0
+    if rtl:
+        custom = ARDUPLANE_RTL if ardupilot else PX4_AUTO_LOITER
+    elif auto:
+        custom = ARDUPLANE_AUTO if ardupilot else PX4_AUTO_MISSION
+    autopilot_id = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA if ardupilot else mavlink.MAV_AUTOPILOT_PX4
+    return Heartbeat(
+        mavlink.MAV_TYPE_FIXED_WING, autopilot_id, base, custom, mavlink.MAV_STATE_ACTIVE
+    )

@@ -32,11 +32,12 @@ from service.mavlink.dialect import mavlink
 from service.mavlink.envelope import ENVELOPE_PARAMETERS
 from service.mavlink.items import MissionItem
 from service.mavlink.link import LinkTimeoutError, MavlinkLink
-from sitl_mock.auto_mode import AutoMode, FlownSample, mode_heartbeat
-from sitl_mock.autopilot import REQUEST_TIMEOUT_S, UPLOAD_TIMEOUT_S
+from sitl_mock.auto_mode import AutoMode
+from sitl_mock.autopilot import REQUEST_TIMEOUT_S, UPLOAD_TIMEOUT_S, mode_heartbeat
 from sitl_mock.command_server import COMMAND_MESSAGES, CommandServer
 from sitl_mock.config import VehicleConfig
 from sitl_mock.flight import AirframeLimits, FixedWingModel, L1Guidance
+from sitl_mock.flight_record import FlownSample
 from sitl_mock.held_mission import MissionState
 from sitl_mock.mission_server import HANDLED, MissionServer
 from sitl_mock.simulation import SimulationLoop
@@ -97,7 +98,7 @@ class MockVehicle:
             self.link,
             self.model,
             self.state,
-            self.auto.geodetic,
+            self.auto.record.geodetic,
             cfg.autopilot,
             cfg.time_scale,
             self.simulation.clock_s,
@@ -138,17 +139,17 @@ class MockVehicle:
     @property
     def track(self) -> list[FlownSample]:
         """The track of this flight, one sample per simulated second."""
-        return self.auto.track
+        return self.auto.record.samples
 
     @property
     def mission_track(self) -> list[FlownSample]:
         """The recorded track up to the mission's end (without the final loiter or RTL)."""
-        return self.auto.mission_track
+        return self.auto.record.mission_samples
 
     @property
     def finished_at_s(self) -> float | None:
         """Sim time at which the mission finished (completed or joined its final loiter)."""
-        return self.auto.finished_at_s
+        return self.auto.record.finished_at_s
 
     # -- lifecycle -------------------------------------------------------------------------------
     def start(self) -> MockVehicle:

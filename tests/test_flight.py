@@ -211,7 +211,7 @@ def test_watch_prints_mode_position_speed_and_item_once_a_period(
         assert all(line.startswith("AUTO") and " armed " in line for line in lines)
         assert main(["mission", "watch", connection, "--count", "1", "--json"]) == 0
         state = json.loads(capsys.readouterr().out)
-        position = vehicle.auto.geodetic()
+        position = vehicle.auto.record.geodetic()
         assert position is not None
         lat, lon, _ = position
     # The printed position is the mock's, lagging by at most one GLOBAL_POSITION_INT period (0.2 s)

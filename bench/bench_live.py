@@ -156,16 +156,35 @@ def main() -> None:
         "--max-bank-deg", type=float, default=VehicleConfig().max_bank_deg,
         help="the mock's roll limit (52.1: the bank fig9's 5 km turns need at its top speed)",
     )  # fmt: skip
+    parser.add_argument(
+        "--plan-radius-factor", type=float, default=1.0,
+        help="plan with the minimum turn radius times this (a margin for the autopilot's L1 "
+        "tracking); the flown turns are still judged against the airframe's radius",
+    )  # fmt: skip
     args = parser.parse_args()
     watch = MachineWatch()
     print(f"machine probe at the start: fig7 planned in {machine_probe_s():.3f} s")
-    scenario = load_scenario("fig9")
+    scenario = load_scenario("fig9")  # the airframe's limits: what the flown track is judged on
+    planned = scenario.model_copy(
+        update={
+            "vehicle": scenario.vehicle.model_copy(
+                update={
+                    "min_turn_radius_km": args.plan_radius_factor
+                    * scenario.vehicle.min_turn_radius_km
+                }
+            )
+        }
+    )
+    print(
+        f"planned with a {planned.vehicle.min_turn_radius_km:.2f} km minimum turn radius "
+        f"(the airframe's {scenario.vehicle.min_turn_radius_km:.2f} km)"
+    )
     # The flights measure re-plans, not gcc: the shapes a pop-up needs are compiled first (a
     # live mission also starts compiling them, but at 40x the pop-up comes 18 s later).
     t0 = time.perf_counter()
-    statuses = compile_shapes(popup_shapes(scenario), jobs=os.cpu_count() or 1)
+    statuses = compile_shapes(popup_shapes(planned), jobs=os.cpu_count() or 1)
     print(f"pop-up shapes: {', '.join(statuses)} ({time.perf_counter() - t0:.1f} s)")
-    plan = plan_mission(scenario).to_document()
+    plan = plan_mission(planned).to_document()
     print(f"the mock's roll limit: {args.max_bank_deg:.1f} deg")
     fly_mock = partial(
         flight, time_scale=args.time_scale, mock=args.mock, max_bank_deg=args.max_bank_deg

@@ -18,7 +18,8 @@ from planner.document import PlanDocument
 from planner.evaluation import score_track
 from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.limits import limit_margins
-from planner.mission import MissionPlan
+from planner.mission import MissionPlan, plan_mission
+from planner.scenario import load_scenario
 from service.cli import main
 from service.live.fly import FlightReport, UpdateSchedule, fly
 from service.live.records import HandoverLead, ReplanRecord
@@ -114,6 +115,44 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
         f"without the re-plan; at most {away_m.max():.0f} m from the plan in force (at "
         f"{around.t_s[int(np.argmax(away_m))]:.0f} s)"
     )
+
+
+#: The planning margin for the autopilot's tracking the README measures (bench_live.py
+#: --plan-radius-factor 1.10: 1.011 of the airframe's radius at the splices, 1.006 anywhere, on
+#: 1 s samples in 10 flights; the minimum-radius plan 0.895 and 0.911).
+TRACKING_MARGIN = 1.10
+
+
+def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius() -> None:
+    """fig9 planned at 1.10x the minimum radius: the flown 1 s turns, splice included, keep 98 %.
+
+    Judged against the airframe's 5 km radius (issue 13's bound: 98 % on the 1 s samples); the
+    minimum-radius plan flies 0.90-0.93 there, the autopilot's L1 tracking of the arcs'
+    waypoints (README, Live).
+    """
+    airframe = load_scenario("fig9")
+    vehicle = airframe.vehicle
+    planned = airframe.model_copy(
+        update={"vehicle": vehicle.model_copy(
+            update={"min_turn_radius_km": TRACKING_MARGIN * vehicle.min_turn_radius_km})}
+    )  # fmt: skip
+    plan = plan_mission(planned).to_document()
+    north, east = point_beside(plan, 1150.0, -12.0)
+    schedule = UpdateSchedule.model_validate(
+        {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
+            "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
+    )  # fmt: skip
+    report = _fly_on_the_mock(plan, schedule, until_s=1350.0)
+    [record] = report.records
+    assert record.outcome == "spliced", record.line()
+    assert report.track is not None and record.handover_time_s is not None
+    handover = record.handover_time_s
+    window = report.track.between(handover - 60.0, handover + 120.0).resampled(1.0)
+    flight = report.track.between(0.0, 1350.0).resampled(1.0)
+    at_splice = limit_margins(window, vehicle).turn_radius_ratio
+    anywhere = limit_margins(flight, vehicle).turn_radius_ratio
+    assert at_splice >= 0.98 and anywhere >= 0.98, (at_splice, anywhere, record.line())
+    print(f"1 s turns at the splice {at_splice:.3f}, anywhere {anywhere:.3f} of the airframe's")
 
 
 def test_the_first_lead_is_the_guess_or_the_rehearsal_whichever_is_longer() -> None:

@@ -88,8 +88,8 @@ class SolveStateDocument(StrictModel):
     """Where a leg's chosen IPOPT solve ended: its primal-dual point, to warm-start a re-plan.
 
     In the units of the leg's NLP (positions over the leg's length, times over its time at top
-    speed), so it fits only an NLP of the same shape, modelling the same radars, between the
-    same two points (:mod:`planner.replanning` checks all three before it uses one).
+    speed), so it fits only an NLP of the same shape, modelling the same radars, between ends
+    near its own (:mod:`planner.resumption` checks all three and rescales to the new ends).
     """
 
     x: FloatList

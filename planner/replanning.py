@@ -268,13 +268,12 @@ class _Remainder:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
             warm = self.old_tracks[self.matched[index]].between(after)
             warm = warm if warm.t_s.size >= 3 else None
-        if join is None:
-            resumed = self._resumed(index, self.solving, boundary, t0_s)
-            return self._document(resumed or self._plan(index, boundary, t0_s, warm))
         # Re-solved in its own NLP, a leg the change hardly moves stays where it ended, on the
         # kept leg's start (R2 moved 0.42 km: W3 -> T3 in 0 iterations; held to the exact join
         # instead, the same solve took 109: its end rows' multipliers are the old bounds').
         resumed = self._resumed(index, self.solving, boundary, t0_s)
+        if join is None:
+            return self._document(resumed or self._plan(index, boundary, t0_s, warm))
         if resumed is not None and joins(
             resumed, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
         ):

@@ -62,14 +62,15 @@ def resume(
     same flight). The re-solve is repaired, scored and judged as
     :func:`planner.leg.planning.resolve_leg` does (None where it fails any of that).
     """
-    solution = document_solution(old)
-    if solution is None or (
-        math.dist(solution.start_km, boundary.start_km) > reach_km
-        or math.dist(solution.end_km, boundary.end_km) > reach_km
+    state, solution = old.solve_state, document_solution(old)
+    if state is None or solution is None:
+        return None
+    if (
+        math.dist(state.start_km, boundary.start_km) > reach_km
+        or math.dist(state.end_km, boundary.end_km) > reach_km
     ):
         return None
     modelled = relevant_radars(scenario, boundary)
-    assert old.solve_state is not None  # a solution was read from it
-    if [scenario.radars[k].name for k in modelled] != old.solve_state.radar_names:
+    if [scenario.radars[k].name for k in modelled] != state.radar_names:
         return None
     return resolve_leg(scenario, index, solution, modelled, boundary, t0_s, RESUMED_START)

@@ -55,7 +55,7 @@ class FlightRecord:
         geo = local_to_geodetic(self.home, position[0], position[1])
         return float(geo.lat_deg), float(geo.lon_deg), float(self.model.alt_m)
 
-    def record(self) -> None:
+    def add_sample(self) -> None:
         """Add the aircraft's state now to the samples."""
         position = self.geodetic()
         assert position is not None

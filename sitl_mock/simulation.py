@@ -59,7 +59,7 @@ class SimulationLoop:
                 self._clock_s += cfg.sim_step_s
             wall = time.monotonic()
             if self.auto.model.sim_time_s + 1e-9 >= next_record:
-                self.auto.record.record()
+                self.auto.record.add_sample()
                 next_record += 1.0
             spare = wall_step - (time.monotonic() - started)
             if spare > 0:

@@ -50,15 +50,20 @@ def _fly_on_the_mock(plan: PlanDocument, schedule: UpdateSchedule, until_s: floa
         )  # fmt: skip
 
 
+def _popup_schedule(plan: PlanDocument) -> UpdateSchedule:
+    """R4 appears at :data:`POPUP_AT_S`, 12 km left of ``plan``'s track at 1150 s."""
+    north, east = point_beside(plan, 1150.0, -12.0)
+    return UpdateSchedule.model_validate(
+        {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
+            "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
+    )  # fmt: skip
+
+
 def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     fig9_plan: MissionPlan,
 ) -> None:
     plan = fig9_plan.to_document()
-    north, east = point_beside(plan, 1150.0, -12.0)
-    schedule = UpdateSchedule.model_validate(
-        {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
-            "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
-    )  # fmt: skip
+    schedule = _popup_schedule(plan)
     report = _fly_on_the_mock(plan, schedule, until_s=1350.0)
     [record] = report.records
     assert record.outcome == "spliced", record.line()
@@ -137,11 +142,7 @@ def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius
             update={"min_turn_radius_km": TRACKING_MARGIN * vehicle.min_turn_radius_km})}
     )  # fmt: skip
     plan = plan_mission(planned).to_document()
-    north, east = point_beside(plan, 1150.0, -12.0)
-    schedule = UpdateSchedule.model_validate(
-        {"updates": [{"at_s": POPUP_AT_S, "id": "popup", "update": {
-            "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
-    )  # fmt: skip
+    schedule = _popup_schedule(plan)
     report = _fly_on_the_mock(plan, schedule, until_s=1350.0)
     [record] = report.records
     assert record.outcome == "spliced", record.line()

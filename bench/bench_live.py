@@ -47,7 +47,7 @@ from planner.document import PlanDocument
 from planner.evaluation import score_track
 from planner.handover import distance_from_plan_in_force_m, point_beside
 from planner.leg.transcription import compile_shapes, popup_shapes
-from planner.limits import limit_margins
+from planner.limits import limit_margins, stretch_margins
 from planner.mission import plan_mission
 from planner.plots import draw_scenario
 from planner.scenario import Radar, Scenario, load_scenario
@@ -218,16 +218,18 @@ def main() -> None:
         kept = score_track(baseline.track.between(handover, END_S), with_r4).radars[-1]
         # The flown limits around the splice, and the distance from the plan in force (the old
         # plan before the handover, the new one after).
-        around = report.track.between(handover - 60.0, handover + 120.0)
-        margins = limit_margins(around, scenario.vehicle)
+        # Each window read on its whole flight's differences (planner.limits.stretch_margins).
+        window = (handover - 60.0, handover + 120.0)
+        margins = stretch_margins(report.track, scenario.vehicle, *window)
         # The same window of the flight without re-planning: how tight the mock turns at any
         # waypoint (bank-limited, so tighter where it flies slower), splice or not.
-        unspliced_window = baseline.track.between(handover - 60.0, handover + 120.0)
-        unspliced = limit_margins(unspliced_window, scenario.vehicle)
+        unspliced = stretch_margins(baseline.track, scenario.vehicle, *window)
         # The same two windows on 1 s samples (the grid; the flown track is 0.5 s).
-        turns_1s = (
-            limit_margins(around.resampled(1.0), scenario.vehicle).turn_radius_ratio,
-            limit_margins(unspliced_window.resampled(1.0), scenario.vehicle).turn_radius_ratio,
+        turns_1s = tuple(
+            stretch_margins(
+                flight.between(0.0, END_S).resampled(1.0), scenario.vehicle, *window
+            ).turn_radius_ratio
+            for flight in (report.track, baseline.track)
         )
         near = report.track.between(handover - 120.0, handover + 300.0)
         jump_m = float(np.max(distance_from_plan_in_force_m(near, plan, report.plan, handover)))

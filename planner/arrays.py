@@ -11,6 +11,8 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 #: A numpy array of indices (samples picked out of a flight, ...).
 IntArray = NDArray[np.intp]
+#: A numpy array of booleans (which samples of a flight lie in a stretch of it, ...).
+BoolArray = NDArray[np.bool_]
 
 
 def vector(value: Any) -> FloatArray:

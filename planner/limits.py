@@ -87,6 +87,21 @@ def limit_margins(
     )
 
 
+def stretch_margins(
+    samples: TrackSamples, vehicle: Vehicle, start_s: float, end_s: float
+) -> LimitMargins:
+    """Return the worst margins of the stretch ``start_s`` .. ``end_s`` of the flight ``samples``.
+
+    The curvature is differenced along the whole flight and then cut to the stretch, so a turn
+    reads the same whichever window it falls in. Cut first, a window would read its first and
+    last samples with one-sided differences, over half the base of the central ones. Seen on a
+    live fig9 flight's 1 s samples: 0.990 of the minimum radius at a window's first sample, where
+    the flight's central difference reads 1.015. The window began 2 s after T1's turn.
+    """
+    keep = samples.within(start_s, end_s)
+    return limit_margins(samples.between(start_s, end_s), vehicle, curvature_per_km(samples)[keep])
+
+
 def limit_breaches(
     speed_km_s: FloatArray, curvature_per_km_: FloatArray, vehicle: Vehicle, most: int
 ) -> IntArray:

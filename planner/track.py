@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from planner.arrays import FloatArray
+from planner.arrays import BoolArray, FloatArray
 
 #: Samples must be this close in time for a score to be comparable (README: reference evaluator).
 MAX_SAMPLE_SPACING_S = 1.0
@@ -65,9 +65,14 @@ class TrackSamples:
             speed * np.sin(heading),
         )
 
+    def within(self, start_s: float = -math.inf, end_s: float = math.inf) -> BoolArray:
+        """Return which samples have ``start_s <= t <= end_s`` (to 1e-9 s)."""
+        keep: BoolArray = (self.t_s >= start_s - 1e-9) & (self.t_s <= end_s + 1e-9)
+        return keep
+
     def between(self, start_s: float = -math.inf, end_s: float = math.inf) -> TrackSamples:
         """Return the samples with ``start_s <= t <= end_s`` (to 1e-9 s)."""
-        keep = (self.t_s >= start_s - 1e-9) & (self.t_s <= end_s + 1e-9)
+        keep = self.within(start_s, end_s)
         return TrackSamples(
             self.t_s[keep], self.north_km[keep], self.east_km[keep],
             self.velocity_north_km_s[keep], self.velocity_east_km_s[keep],

@@ -22,7 +22,7 @@ from planner.leg.refinement import BREACH_SPREAD_S, CHECK_SPACING_S, breach_tau,
 from planner.leg.solver import LegSolution
 from planner.leg.starts import relevant_radars
 from planner.leg.transcription import transcription_for
-from planner.limits import limit_breaches, limit_margins
+from planner.limits import limit_breaches, limit_margins, stretch_margins
 from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.scenario import Radar, RoutePoint, Scenario, SolverOptions, Vehicle
 from planner.track import TrackSamples
@@ -76,6 +76,51 @@ def test_a_track_resampled_at_1_s_is_the_circle_at_those_times() -> None:
     between = fine.resampled(0.75)
     inside_km = 1.65 - np.hypot(between.north_km, between.east_km - 1.65)
     assert float(np.max(inside_km)) == pytest.approx(0.1**2 / (8 * 1.65), rel=2e-3)
+
+
+def _unwinding_turn(
+    curvature0_per_km: float, rate_per_km2: float, speed_km_s: float, seconds: float
+) -> TrackSamples:
+    """A turn loosening linearly along the arc: curvature ``k0 - a s`` (a clothoid), at 1 s.
+
+    Its heading, ``k0 s - a s^2 / 2``, is quadratic in the arc, so a central difference reads
+    the curvature at a sample exactly and a one-sided one reads it half a sample later.
+    """
+    fine_t = np.linspace(0.0, seconds, int(seconds) * 1000 + 1)
+    arc = speed_km_s * fine_t
+    heading = curvature0_per_km * arc - rate_per_km2 * arc**2 / 2
+    from scipy.integrate import cumulative_trapezoid
+
+    north = cumulative_trapezoid(speed_km_s * np.cos(heading), fine_t, initial=0.0)
+    east = cumulative_trapezoid(speed_km_s * np.sin(heading), fine_t, initial=0.0)
+    every = slice(None, None, 1000)
+    return TrackSamples(
+        fine_t[every], north[every], east[every],
+        speed_km_s * np.cos(heading[every]), speed_km_s * np.sin(heading[every]),
+    )  # fmt: skip
+
+
+def test_a_stretch_of_a_flight_reads_its_turns_as_the_whole_flight_does() -> None:
+    """A window beginning in a loosening turn: its tightest turn is at its first sample.
+
+    Worked out: curvature 0.25 - 0.01 s /km at 0.25 km/s, so 40 s (10 km) in it is 0.15 /km,
+    0.75 of a 5 km minimum radius. Cut out first, the window reads its first sample one-sided,
+    as 0.15 - 0.01 x 0.125 /km (0.8 % looser): a turn's figure then depends on where a window
+    begins.
+    """
+    vehicle = Vehicle(
+        altitude_km=3.0, speed_min_km_s=0.1, speed_max_km_s=0.3, min_turn_radius_km=5.0
+    )
+    flight = _unwinding_turn(0.25, 0.01, 0.25, 80.0)
+    stretch = stretch_margins(flight, vehicle, 40.0, 80.0)
+    assert stretch.curvature_ratio == pytest.approx(0.15 * 5.0, rel=2e-4)
+    assert stretch.sample_spacing_s == pytest.approx(1.0)
+    cut_first = limit_margins(flight.between(40.0, 80.0), vehicle)
+    assert cut_first.curvature_ratio == pytest.approx((0.15 - 0.00125) * 5.0, rel=2e-4)
+    # The flight's own ends are read one-sided as they must be: its first sample as 0.25 - 0.00125.
+    assert stretch_margins(flight, vehicle, 0.0, 80.0).curvature_ratio == pytest.approx(
+        (0.25 - 0.00125) * 5.0, rel=2e-4
+    )
 
 
 def test_breaches_are_separate_peaks_worst_first() -> None:

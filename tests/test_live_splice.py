@@ -17,7 +17,7 @@ import pytest
 from planner.document import PlanDocument
 from planner.evaluation import score_track
 from planner.handover import distance_from_plan_in_force_m, point_beside
-from planner.limits import limit_margins
+from planner.limits import limit_margins, stretch_margins
 from planner.mission import MissionPlan, plan_mission
 from planner.scenario import load_scenario
 from service.cli import main
@@ -97,9 +97,11 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     # the plan's waypoints does (on this window 0.848-0.862 of the minimum radius on the 0.5 s
     # track in five flights, the tightest 55 s before the handover; ArduPlane SITL flies its
     # arcs at 0.87-0.90, README).
-    splice = limit_margins(
-        report.track.between(record.handover_time_s - 60.0, record.handover_time_s + 120.0),
+    splice = stretch_margins(
+        report.track,
         plan.scenario.vehicle,
+        record.handover_time_s - 60.0,
+        record.handover_time_s + 120.0,
     )
     assert splice.turn_radius_ratio >= 0.83, splice
     # Its exposure to the new radar, scored on the tables from the flown track, against the
@@ -148,12 +150,18 @@ def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius
     assert record.outcome == "spliced", record.line()
     assert report.track is not None and record.handover_time_s is not None
     handover = record.handover_time_s
-    window = report.track.between(handover - 60.0, handover + 120.0).resampled(1.0)
+    # One set of 1 s samples for both: the window begins 2 s after T1's turn, whose figure would
+    # otherwise hang on where the window's first sample falls (planner.limits.stretch_margins).
     flight = report.track.between(0.0, 1350.0).resampled(1.0)
-    at_splice = limit_margins(window, vehicle).turn_radius_ratio
+    at_splice = stretch_margins(flight, vehicle, handover - 60.0, handover + 120.0)
     anywhere = limit_margins(flight, vehicle).turn_radius_ratio
-    assert at_splice >= 0.98 and anywhere >= 0.98, (at_splice, anywhere, record.line())
-    print(f"1 s turns at the splice {at_splice:.3f}, anywhere {anywhere:.3f} of the airframe's")
+    assert at_splice.turn_radius_ratio >= 0.98 and anywhere >= 0.98, (
+        at_splice, anywhere, record.line(),
+    )  # fmt: skip
+    print(
+        f"1 s turns at the splice {at_splice.turn_radius_ratio:.3f}, anywhere {anywhere:.3f} of "
+        "the airframe's"
+    )
 
 
 def test_the_first_lead_is_the_guess_or_the_rehearsal_whichever_is_longer() -> None:

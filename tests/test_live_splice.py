@@ -39,14 +39,19 @@ LEAD_S = 400.0
 POPUP_AT_S = 500.0
 
 
-def _fly_on_the_mock(plan: PlanDocument, schedule: UpdateSchedule, until_s: float) -> FlightReport:
-    """Fly ``plan`` on a mock ArduPilot at :data:`TIME_SCALE` over UDP, applying ``schedule``."""
+def _fly_on_the_mock(
+    plan: PlanDocument, schedule: UpdateSchedule, until_s: float, lead_s: float = LEAD_S
+) -> FlightReport:
+    """Fly ``plan`` on a mock ArduPilot at :data:`TIME_SCALE` over UDP, applying ``schedule``.
+
+    ``lead_s`` is the handover lead's floor (mission s).
+    """
     port = free_udp_port()
     config = VehicleConfig(autopilot="ardupilot", time_scale=TIME_SCALE)
     with MockVehicle(f"udpin:127.0.0.1:{port}", config):
         return fly(
             plan, UploadRequest(f"udpout:127.0.0.1:{port}"), schedule, until_s=until_s,
-            lead=HandoverLead(floor_s=LEAD_S),
+            lead=HandoverLead(floor_s=lead_s),
         )  # fmt: skip
 
 
@@ -125,17 +130,20 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
 
 
 #: The planning margin for the autopilot's tracking the README measures (bench_live.py
-#: --plan-radius-factor 1.10: 1.011 of the airframe's radius at the splices, 1.006 anywhere, on
-#: 1 s samples in 10 flights; the minimum-radius plan 0.895 and 0.911).
-TRACKING_MARGIN = 1.10
+#: --plan-radius-factor 1.15, 10 flights: at least 1.035 of the airframe's radius at the splices
+#: and 1.080 anywhere on 1 s samples; x 1.10 held all but the splice below, 0.926).
+TRACKING_MARGIN = 1.15
 
 
 def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius() -> None:
-    """fig9 planned at 1.10x the minimum radius: the flown 1 s turns, splice included, keep 98 %.
+    """fig9 planned at 1.15x the minimum radius: the flown 1 s turns, splice included, keep 98 %.
 
-    Judged against the airframe's 5 km radius (issue 13's bound: 98 % on the 1 s samples); the
-    minimum-radius plan flies 0.90-0.93 there, the autopilot's L1 tracking of the arcs'
-    waypoints (README, Live).
+    The hardest splice of the live bench: R4 pops up at 780 s 12 km left of the track at 1100 s
+    and the handover (899-908 s) lies inside its zone, so the re-plan turns away at its
+    tightest at once, from a wide arc. The aircraft rolls into that turn late and then turns
+    tighter than planned to catch up: 1.15 of the airframe's radius planned, 1.05-1.09 flown;
+    at x 1.10, 0.93-0.94 flown. Judged against the airframe's 5 km radius: issue 14's limit at
+    the splice on 1 s samples, with the 2 % of the limits' check.
     """
     airframe = load_scenario("fig9")
     vehicle = airframe.vehicle
@@ -144,14 +152,24 @@ def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius
             update={"min_turn_radius_km": TRACKING_MARGIN * vehicle.min_turn_radius_km})}
     )  # fmt: skip
     plan = plan_mission(planned).to_document()
-    schedule = _popup_schedule(plan)
-    report = _fly_on_the_mock(plan, schedule, until_s=1350.0)
+    north, east = point_beside(plan, 1100.0, -12.0)
+    schedule = UpdateSchedule.model_validate(
+        {"updates": [{"at_s": 780.0, "id": "popup", "update": {
+            "add_radars": [{"name": "R4", "north_km": north, "east_km": east}]}}]}
+    )  # fmt: skip
+    report = _fly_on_the_mock(plan, schedule, until_s=1350.0, lead_s=118.0)
     [record] = report.records
     assert record.outcome == "spliced", record.line()
     assert report.track is not None and record.handover_time_s is not None
     handover = record.handover_time_s
-    # One set of 1 s samples for both: the window begins 2 s after T1's turn, whose figure would
-    # otherwise hang on where the window's first sample falls (planner.limits.stretch_margins).
+    radar = next(r for r in report.plan.scenario.radars if r.name == "R4")
+    at_handover = report.plan.track().between(handover, handover)
+    inside_km = radar.engagement_radius_km - float(
+        np.hypot(at_handover.north_km[0] - north, at_handover.east_km[0] - east)
+    )
+    assert inside_km > 0.0, (handover, inside_km)  # the case that turns away at once
+    # One set of 1 s samples for both, so a turn reads the same in the window as in the flight
+    # (planner.limits.stretch_margins).
     flight = report.track.between(0.0, 1350.0).resampled(1.0)
     at_splice = stretch_margins(flight, vehicle, handover - 60.0, handover + 120.0)
     anywhere = limit_margins(flight, vehicle).turn_radius_ratio
@@ -159,8 +177,8 @@ def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius
         at_splice, anywhere, record.line(),
     )  # fmt: skip
     print(
-        f"1 s turns at the splice {at_splice.turn_radius_ratio:.3f}, anywhere {anywhere:.3f} of "
-        "the airframe's"
+        f"handover {handover:.1f} s, {inside_km:.1f} km inside R4's zone; 1 s turns at the splice "
+        f"{at_splice.turn_radius_ratio:.3f}, anywhere {anywhere:.3f} of the airframe's"
     )
 
 

@@ -98,17 +98,22 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     around = report.track.between(record.handover_time_s - 120.0, 1350.0)
     away_m = distance_from_plan_in_force_m(around, plan, report.plan, record.handover_time_s)
     assert away_m.max() < 200.0, away_m.max()
-    # Through the splice the aircraft turns no tighter than the autopilot's own L1 tracking of
-    # the plan's waypoints does (on this window 0.848-0.862 of the minimum radius on the 0.5 s
-    # track in five flights, the tightest 55 s before the handover; ArduPlane SITL flies its
-    # arcs at 0.87-0.90, README).
-    splice = stretch_margins(
-        report.track,
-        plan.scenario.vehicle,
-        record.handover_time_s - 60.0,
-        record.handover_time_s + 120.0,
+    # Through the splice (10 s before the handover to 120 s after it) the aircraft turns no
+    # tighter than the autopilot's own L1 tracking of the plan's waypoints does elsewhere in
+    # the same flight (T1's turn, 60 s before the handover, included), to 3 %: on the 0.5 s
+    # track the mock turns at 0.84-0.85 of the minimum radius for a moment at many waypoints
+    # (ArduPlane SITL flies its arcs at 0.87-0.90, README). Measured in three flights: 0.94-1.29
+    # at the splice against 0.84-0.86 elsewhere. A kink at the splice flew 0.62-0.67 before the
+    # causes README lists were mended. (The old window, from 60 s before the handover, held
+    # T1's turn, the autopilot's and not the splice's: 0.837-0.849, against a bound of 0.83.)
+    vehicle = plan.scenario.vehicle
+    window = (record.handover_time_s - 10.0, record.handover_time_s + 120.0)
+    splice = stretch_margins(report.track, vehicle, *window)
+    elsewhere = min(
+        stretch_margins(report.track, vehicle, *stretch).turn_radius_ratio
+        for stretch in ((0.0, window[0]), (window[1], 1350.0))
     )
-    assert splice.turn_radius_ratio >= 0.83, splice
+    assert splice.turn_radius_ratio >= 0.97 * elsewhere, (splice, elsewhere)
     # Its exposure to the new radar, scored on the tables from the flown track, against the
     # plan in force's over the same mission time.
     scenario = report.plan.scenario
@@ -125,7 +130,8 @@ def test_a_popup_radar_is_avoided_by_the_flown_track_after_the_splice(
     print(
         f"{record.line()}; R4 exposure flown {flown_exposure:.1f} against {old_exposure:.1f} "
         f"without the re-plan; at most {away_m.max():.0f} m from the plan in force (at "
-        f"{around.t_s[int(np.argmax(away_m))]:.0f} s)"
+        f"{around.t_s[int(np.argmax(away_m))]:.0f} s); tightest turn at the splice "
+        f"{splice.turn_radius_ratio:.3f} of the minimum radius, elsewhere {elsewhere:.3f}"
     )
 
 

@@ -31,8 +31,6 @@ import math
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 from planner.document import LegDocument, PlanDocument
 from planner.ends import flown_route
 from planner.evaluation import FlightMetrics, score_track
@@ -46,19 +44,16 @@ from planner.joins import (
     spliced_leg,
 )
 from planner.leg.judging import reference_cost
-from planner.leg.planning import OMITTED_RADAR_MARGIN_KM, plan_leg, resolve_leg
+from planner.leg.planning import plan_leg, resolve_leg
 from planner.leg.problem import LegBoundary
 from planner.leg.results import LegResult
-from planner.leg.starts import distance_to_leg_km
 from planner.mission import leg_boundary, straight_route
+from planner.reach import UpdateReach
 from planner.resumption import resume
-from planner.scenario import Radar, Scenario
+from planner.scenario import Scenario
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
 
-#: A track enters a new zone only where it comes this much closer to the radar than its ends
-#: (:func:`_enters`).
-DIP_KM = 1.0
 #: The new remainder may cost this fraction more than the old one and still count as no worse
 #: (the two are scored on the same tables; this is the evaluator's own resolution).
 NO_WORSE_TOLERANCE = 1e-3
@@ -122,67 +117,6 @@ class Replan:
     old_remainder_cost: float | None
 
 
-LegKey = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
-
-
-def _key(scenario: Scenario, index: int) -> LegKey:
-    """Return what fixes a leg's problem apart from its start state: start, end and exit."""
-    route = flown_route(scenario)
-    boundary = leg_boundary(scenario, index, None, route)
-    return (route[index].north_km, route[index].east_km), boundary.end_km, boundary.next_direction
-
-
-def _match_old_legs(old: Scenario, new: Scenario, first: int) -> dict[int, int]:
-    """Map new leg indices to old ones with the same problem, for legs from ``first`` on."""
-    n_old, n_new = len(flown_route(old)) - 1, len(flown_route(new)) - 1
-    old_keys = {k: _key(old, k) for k in range(first, n_old)}
-    matched: dict[int, int] = {}
-    k = first
-    for j in range(first, n_new):
-        key = _key(new, j)
-        for candidate in range(k, n_old):
-            if all(math.dist(p, q) < 1e-9 for p, q in zip(old_keys[candidate], key, strict=True)):
-                matched[j], k = candidate, candidate + 1
-                break
-    return matched
-
-
-def _reached(
-    scenario: Scenario, boundary: LegBoundary, track: TrackSamples, arrived: list[Radar],
-    gone: list[Radar],
-) -> bool:  # fmt: skip
-    """Whether a radar change reaches a leg (see the module's list)."""
-    for radar in arrived:
-        distance = np.hypot(track.north_km - radar.north_km, track.east_km - radar.east_km)
-        if float(distance.min()) < radar.engagement_radius_km + OMITTED_RADAR_MARGIN_KM:
-            return True
-    reach = scenario.solver.corridor_km
-    return any(
-        distance_to_leg_km(boundary, radar.north_km, radar.east_km)
-        <= radar.engagement_radius_km + reach
-        for radar in gone
-    )
-
-
-def _enters(track: TrackSamples, arrived: list[Radar]) -> bool:
-    """Whether ``track`` enters the zone of a radar that arrived deeper than its ends must.
-
-    A track that starts or ends inside a zone is in it near that end from any start, so it
-    counts only where it comes closer to the radar than :data:`DIP_KM` inside its nearer end
-    (fig9's pop-up beside T1 -> W2 at 1200 s puts W2 38 km from the radar, inside its 40 km
-    zone: leg W2 -> T2, closest at W2 itself, ran all its starts for that, and its warm start
-    was within 0.3 % of the best of them in the three such re-plans measured; leg T1 -> W2,
-    12 km from the radar, does need them).
-    """
-    for r in arrived:
-        distance_km = np.hypot(track.north_km - r.north_km, track.east_km - r.east_km)
-        closest_km = float(distance_km.min())
-        ends_km = min(float(distance_km[0]), float(distance_km[-1]))
-        if closest_km < r.engagement_radius_km and closest_km < ends_km - DIP_KM:
-            return True
-    return False
-
-
 class _Remainder:
     """Re-plans the legs after a handover, one at a time (see :func:`replan`)."""
 
@@ -197,47 +131,10 @@ class _Remainder:
         )
         self.route = flown_route(scenario)
         self.n_legs = len(self.route) - 1
-        h = handover.leg
-        self.matched = _match_old_legs(plan.scenario, scenario, h)
-        names = update.changed_radar_names
-        arrived = [r for r in scenario.radars if r.name in names]
-        gone = [r for r in plan.scenario.radars if r.name in names]
-        self.old_tracks = {k: plan.legs[k].track() for k in self.matched.values()}
-        self.affected = {
-            j: j not in self.matched
-            or _reached(
-                scenario, leg_boundary(plan.scenario, self.matched[j], None),
-                self.old_tracks[self.matched[j]], arrived, gone,
-            )
-            for j in range(h, self.n_legs)
-        }  # fmt: skip
-        # A leg whose flown track runs into a new zone: the old track's basin is the wrong
-        # one (the warm start alone kept fig9's track through a pop-up zone: 18 % less
-        # exposure, where the usual starts beside it found 90 %).
-        # A moved radar counts only where the track enters its new zone and not its old one
-        # (moved 0.4 km, R2 made three fig9 legs run all their starts for the same basin).
-        self.entered = {
-            j: j in self.matched
-            and any(
-                _enters(self.old_tracks[self.matched[j]], [r])
-                and not _enters(
-                    self.old_tracks[self.matched[j]], [g for g in gone if g.name == r.name]
-                )
-                for r in arrived
-            )
-            for j in range(h, self.n_legs)
-        }
-        # Their extra starts bow around the new zones only, and the warm start stands in for the
-        # straight one (fig9's pop-up: 3 starts, not 6).
-        self.arrived_indices = [k for k, r in enumerate(scenario.radars) if r.name in names]
+        self.reach = UpdateReach.of(plan, scenario, update, handover.leg)
         self.replanned: list[int] = []
         self.kept: list[int] = []
         self.from_scratch: list[int] = []
-
-    @property
-    def first_reached(self) -> int | None:
-        """The first leg the change reaches (from the handover's), or None."""
-        return next((j for j, hit in self.affected.items() if hit), None)
 
     def _boundary(self, index: int, previous: TrackSamples | None) -> LegBoundary:
         """Leg ``index`` from the handover (``previous`` None) or from the previous leg's end."""
@@ -264,9 +161,9 @@ class _Remainder:
         solve (exact from the start, one of seven fig9 pop-up re-plans lost its way round).
         """
         warm = None
-        if index in self.matched:
+        if index in self.reach.matched:
             after = self.handover.time_s if index == self.handover.leg else -math.inf
-            warm = self.old_tracks[self.matched[index]].between(after)
+            warm = self.reach.old_tracks[self.reach.matched[index]].between(after)
             warm = warm if warm.t_s.size >= 3 else None
         # Re-solved in its own NLP, a leg the change hardly moves stays where it ended, on the
         # kept leg's start (R2 moved 0.42 km: W3 -> T3 in 0 iterations; held to the exact join
@@ -281,7 +178,7 @@ class _Remainder:
         exact_scenario, exact = joining(
             self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
         )
-        if warm is not None and not self.entered[index]:
+        if warm is not None and not self.reach.entered[index]:
             leg = self._plan(index, exact, t0_s, warm, exact_scenario)
             if leg.status == "straight_line":
                 return None  # nor would a loose join make it (joins)
@@ -314,9 +211,10 @@ class _Remainder:
         nor for the leg flown at the handover (cut there: a new NLP); the rest is
         :func:`planner.resumption.resume`'s to check.
         """
-        if index not in self.matched or index == self.handover.leg or self.entered[index]:
+        reach = self.reach
+        if index not in reach.matched or index == self.handover.leg or reach.entered[index]:
             return None
-        old = self.plan.legs[self.matched[index]]
+        old = self.plan.legs[reach.matched[index]]
         return resume(scenario, index, old, boundary, t0_s, self.scenario.solver.final_radius_km)
 
     def _plan(
@@ -326,8 +224,8 @@ class _Remainder:
         """Plan one leg from its previous flight, with bows around new zones where it enters one."""
         leg = plan_leg(
             scenario or self.solving, index, boundary, t0_s, previous=warm,
-            previous_alone=not self.entered[index], straighten=False,
-            bows_around=self.arrived_indices if self.entered[index] else None,
+            previous_alone=not self.reach.entered[index], straighten=False,
+            bows_around=self.reach.arrived_indices if self.reach.entered[index] else None,
         )  # fmt: skip
         if (warm is None or any(a.start != "previous" for a in leg.attempts)) and (
             index not in self.from_scratch
@@ -340,12 +238,13 @@ class _Remainder:
         plan, h = self.plan, self.handover.leg
         legs = [plan.legs[k] for k in range(h)]
         for j in range(h, first):
-            legs.append(plan.legs[self.matched[j]])
+            legs.append(plan.legs[self.reach.matched[j]])
             self.kept.append(j)
         joined = True  # the leg before ends as it did in the plan in force
         for j in range(first, self.n_legs):
-            if j > first and joined and not self.affected[j]:
-                legs.append(moved_to(plan.legs[self.matched[j]], float(legs[-1].samples.t_s[-1])))
+            if j > first and joined and not self.reach.affected[j]:
+                kept = plan.legs[self.reach.matched[j]]
+                legs.append(moved_to(kept, float(legs[-1].samples.t_s[-1])))
                 self.kept.append(j)
                 continue
             from_handover = j == h
@@ -357,12 +256,12 @@ class _Remainder:
             # onto the line) joins nothing: a straight flight ends at the point, heading
             # wherever it comes from, so it is planned to its usual end at once (R2 moved 0.42
             # km: T2 -> W3 was solved three times, two of them for joins it could not make).
-            flew_straight = j in self.matched and plan.legs[self.matched[j]].status == (
+            flew_straight = j in self.reach.matched and plan.legs[self.reach.matched[j]].status == (
                 "straight_line"
             )
             join = (
-                plan.legs[self.matched[nxt]]
-                if nxt < self.n_legs and not self.affected[nxt] and not flew_straight
+                plan.legs[self.reach.matched[nxt]]
+                if nxt < self.n_legs and not self.reach.affected[nxt] and not flew_straight
                 else None
             )
             leg = self._solve(j, boundary, t0, join)
@@ -402,7 +301,7 @@ def replan(
     """
     started = time.perf_counter()
     remainder = _Remainder(plan, scenario, update, handover)
-    first = remainder.first_reached
+    first = remainder.reach.first_reached
     h = handover.leg
     if first is None:
         legs = list(plan.legs)
@@ -412,7 +311,7 @@ def replan(
         splice_s = (
             handover.time_s
             if first == h
-            else float(plan.legs[remainder.matched[first]].samples.t_s[0])
+            else float(plan.legs[remainder.reach.matched[first]].samples.t_s[0])
         )
     solve_s = time.perf_counter() - started
     scoring = time.perf_counter()
@@ -423,7 +322,7 @@ def replan(
     old_metrics: FlightMetrics | None = None
     old_cost: float | None = None
     same_route = remainder.n_legs == len(plan.legs)
-    if same_route and all(j in remainder.matched for j in range(h, remainder.n_legs)):
+    if same_route and all(j in remainder.reach.matched for j in range(h, remainder.n_legs)):
         old_track = plan.track().between(splice_s)
         old_metrics = score_track(old_track, scenario)
         old_cost = reference_cost(scenario, old_metrics, old_track)

@@ -165,16 +165,7 @@ def main() -> None:
     watch = MachineWatch()
     print(f"machine probe at the start: fig7 planned in {machine_probe_s():.3f} s")
     scenario = load_scenario("fig9")  # the airframe's limits: what the flown track is judged on
-    planned = scenario.model_copy(
-        update={
-            "vehicle": scenario.vehicle.model_copy(
-                update={
-                    "min_turn_radius_km": args.plan_radius_factor
-                    * scenario.vehicle.min_turn_radius_km
-                }
-            )
-        }
-    )
+    planned = scenario.with_turn_radius_margin(args.plan_radius_factor)
     print(
         f"planned with a {planned.vehicle.min_turn_radius_km:.2f} km minimum turn radius "
         f"(the airframe's {scenario.vehicle.min_turn_radius_km:.2f} km)"
@@ -200,6 +191,8 @@ def main() -> None:
     # turns at the bank limit for a moment at many of the arc's waypoints (the mock's 60 deg at
     # 248 m/s is 0.72 of fig9's 5 km), so a splice is judged against this, not against 1.
     anywhere = limit_margins(baseline.track.between(0.0, END_S), scenario.vehicle)
+    # Its 1 s samples, once: every window's 1 s figure and the flight's own are read on them.
+    baseline_1s = baseline.track.between(0.0, END_S).resampled(1.0)
     cases = RUNS[: args.runs] if args.case is None else [RUNS[args.case - 1]]
     for at_s, beside_s, side_km in cases:
         north, east = point_beside(plan, beside_s, side_km)
@@ -226,10 +219,8 @@ def main() -> None:
         unspliced = stretch_margins(baseline.track, scenario.vehicle, *window)
         # The same two windows on 1 s samples (the issue's grid; the flown track is 0.5 s).
         turns_1s = tuple(
-            stretch_margins(
-                flight.between(0.0, END_S).resampled(1.0), scenario.vehicle, *window
-            ).turn_radius_ratio
-            for flight in (report.track, baseline.track)
+            stretch_margins(flight, scenario.vehicle, *window).turn_radius_ratio
+            for flight in (report.track.between(0.0, END_S).resampled(1.0), baseline_1s)
         )
         near = report.track.between(handover - 120.0, handover + 300.0)
         jump_m = float(np.max(distance_from_plan_in_force_m(near, plan, report.plan, handover)))
@@ -288,7 +279,7 @@ def main() -> None:
           f"the same windows: {min(r[6].turn_radius_ratio for r in rows):.3f}; anywhere in that "
           f"flight: {anywhere.turn_radius_ratio:.3f}); largest distance from the plan in force "
           f"{max(r[5] for r in rows):.0f} m")  # fmt: skip
-    anywhere_1s = limit_margins(baseline.track.between(0.0, END_S).resampled(1.0), scenario.vehicle)
+    anywhere_1s = limit_margins(baseline_1s, scenario.vehicle)
     print(f"  on 1 s samples: turn radius at least {min(r[9][0] for r in rows):.3f} of the "
           f"minimum around the splice (without the re-plan, the same windows: "
           f"{min(r[9][1] for r in rows):.3f}; anywhere: "

@@ -240,6 +240,18 @@ class Scenario(StrictModel):
         radius = self.ends.loiter_radius_km
         return radius if radius is not None else 2.0 * self.vehicle.min_turn_radius_km
 
+    def with_turn_radius_margin(self, factor: float) -> Scenario:
+        """Return this mission planned for turns ``factor`` times as wide as the airframe's.
+
+        A margin for the autopilot's tracking: L1 guidance entering an arc turns tighter than
+        the arc for a moment, so a plan at the minimum radius is flown tighter than it
+        (README, Live: fig9 on the mock holds the airframe's radius at every splice at 1.15).
+        The flown track is still judged against this scenario's vehicle.
+        """
+        turn = {"min_turn_radius_km": factor * self.vehicle.min_turn_radius_km}
+        vehicle = Vehicle.model_validate({**self.vehicle.model_dump(), **turn})
+        return self.model_copy(update={"vehicle": vehicle})
+
     @model_validator(mode="after")
     def _check(self) -> Scenario:
         if self.guidance not in GUIDANCE_NAMES:

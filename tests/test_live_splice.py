@@ -153,11 +153,7 @@ def test_a_plan_with_a_tracking_margin_is_flown_within_the_airframes_turn_radius
     """
     airframe = load_scenario("fig9")
     vehicle = airframe.vehicle
-    planned = airframe.model_copy(
-        update={"vehicle": vehicle.model_copy(
-            update={"min_turn_radius_km": TRACKING_MARGIN * vehicle.min_turn_radius_km})}
-    )  # fmt: skip
-    plan = plan_mission(planned).to_document()
+    plan = plan_mission(airframe.with_turn_radius_margin(TRACKING_MARGIN)).to_document()
     north, east = point_beside(plan, 1100.0, -12.0)
     schedule = UpdateSchedule.model_validate(
         {"updates": [{"at_s": 780.0, "id": "popup", "update": {

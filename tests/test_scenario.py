@@ -84,3 +84,16 @@ def test_load_scenario_from_path_and_errors(tmp_path: Path) -> None:
     assert load_scenario(path).route[1].east_km == 5.0
     with pytest.raises(FileNotFoundError, match="expected a built-in name"):
         load_scenario(tmp_path / "missing.json")
+
+
+def test_a_turn_radius_margin_widens_the_planned_turns_only() -> None:
+    """x 1.15 on a 4 km radius plans 4.6 km turns; the rest of the mission and its own vehicle
+    stay as they were, and a factor that makes the radius invalid names the field."""
+    airframe = Scenario.model_validate(MINIMAL)
+    planned = airframe.with_turn_radius_margin(1.15)
+    assert planned.vehicle.min_turn_radius_km == pytest.approx(4.6, rel=1e-12)
+    assert airframe.vehicle.min_turn_radius_km == 4.0
+    assert planned.vehicle.speed_max_km_s == airframe.vehicle.speed_max_km_s
+    assert planned.route == airframe.route and planned.radars == airframe.radars
+    with pytest.raises(ValidationError, match="min_turn_radius_km"):
+        airframe.with_turn_radius_margin(0.0)

@@ -179,20 +179,18 @@ class _Remainder:
             self.solving, boundary, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
         )
         if warm is not None and not self.reach.entered[index]:
-            leg = self._plan(index, exact, t0_s, warm, exact_scenario)
-            if leg.status == "straight_line":
-                return None  # nor would a loose join make it (joins)
+            leg = self._plan(index, exact, t0_s, warm, exact_scenario, joined=True)
             if [a.start for a in leg.attempts] == ["previous"] and joins(
                 leg, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG
             ):
                 return self._document(leg)
         scenario, loose = joining(self.solving, boundary, join)
-        leg = self._plan(index, loose, t0_s, warm, scenario)
+        leg = self._plan(index, loose, t0_s, warm, scenario, joined=True)
         if not joins(leg, join) or leg.solution is None:
             return None
         tight = resolve_leg(
             exact_scenario, leg.index, leg.solution, leg.modelled_radars, exact, t0_s, "joined",
-            leg.attempts,
+            leg.attempts, straight_is_option=False,
         )  # fmt: skip
         # Where the tight join does not converge within the limits, the loose one stands.
         if tight is not None and joins(tight, join, EXACT_JOIN_RADIUS_KM, EXACT_JOIN_HEADING_DEG):
@@ -219,13 +217,20 @@ class _Remainder:
 
     def _plan(
         self, index: int, boundary: LegBoundary, t0_s: float, warm: TrackSamples | None,
-        scenario: Scenario | None = None,
+        scenario: Scenario | None = None, joined: bool = False,
     ) -> LegResult:  # fmt: skip
-        """Plan one leg from its previous flight, with bows around new zones where it enters one."""
+        """Plan one leg from its previous flight, with bows around new zones where it enters one.
+
+        A ``joined`` leg (ending on the kept leg after it) is never judged to fly straight: that
+        flight would not join, and the remainder as a whole is judged against the plan in force
+        (R2 removed at 1400 s: T2 -> W3 judged straight joined nothing, and W3 -> T3, re-planned
+        from the new arrival, cost 2.6k more than the plan in force's; the re-plan was rejected).
+        """
         leg = plan_leg(
             scenario or self.solving, index, boundary, t0_s, previous=warm,
             previous_alone=not self.reach.entered[index], straighten=False,
             bows_around=self.reach.arrived_indices if self.reach.entered[index] else None,
+            straight_is_option=not joined,
         )  # fmt: skip
         if (warm is None or any(a.start != "previous" for a in leg.attempts)) and (
             index not in self.from_scratch
@@ -252,16 +257,9 @@ class _Remainder:
             boundary = self._boundary(j, previous)
             t0 = self.handover.time_s if previous is None else float(previous.t_s[-1])
             nxt = j + 1
-            # A leg that flew straight in the plan in force (the optimiser lost to turning
-            # onto the line) joins nothing: a straight flight ends at the point, heading
-            # wherever it comes from, so it is planned to its usual end at once (R2 moved 0.42
-            # km: T2 -> W3 was solved three times, two of them for joins it could not make).
-            flew_straight = j in self.reach.matched and plan.legs[self.reach.matched[j]].status == (
-                "straight_line"
-            )
             join = (
                 plan.legs[self.reach.matched[nxt]]
-                if nxt < self.n_legs and not self.reach.affected[nxt] and not flew_straight
+                if nxt < self.n_legs and not self.reach.affected[nxt]
                 else None
             )
             leg = self._solve(j, boundary, t0, join)

@@ -191,6 +191,26 @@ def test_fig9_wastes_no_flight_outside_the_zones(fig9_plan: MissionPlan) -> None
     assert six <= 127.0
 
 
+def test_fig9s_straightened_start_keeps_its_limits_without_repairs(fig9_plan: MissionPlan) -> None:
+    """T1 -> W2's straightened start, on twice the spline pieces, has twice the limit points.
+
+    Measured: 52 iterations, no repair round, and it is the leg's choice (101.7k on the tables
+    against the best bow's 109.8k). With the scenario's 100 points on 20 pieces (before
+    2026-12-24) its turn out of T1 broke the limit by 6 % between points 4.7 s apart, and the
+    repair took three rounds (131 of the retry's 190 iterations) as the excess slid from point
+    to point.
+    """
+    leg = fig9_plan.legs[2]
+    retries = [a for a in leg.attempts if a.start == "straightened"]
+    assert len(retries) == 1, [a.line() for a in leg.attempts]
+    retry = retries[0]
+    assert retry.ipopt_status == "Solve_Succeeded" and retry.limit_rounds == 0, retry.line()
+    assert retry.reference_cost == pytest.approx(leg.reference_cost)
+    bows = [a.reference_cost for a in leg.attempts if a.start == "bowed" and a.reference_cost]
+    assert leg.reference_cost < 0.95 * min(bows)
+    assert leg.metrics.limits is not None and leg.metrics.limits.holds()
+
+
 def test_zone_free_flight_leads_out_then_goes_round_the_widened_zones() -> None:
     """From 2r before a zone to 2r after it, led 10 km out due east first, 2 km clear."""
     radar = Radar(name="R", north_km=0.0, east_km=0.0, engagement_radius_km=40.0)

@@ -65,11 +65,14 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
     # conversion's bound is 2 x 100 m.
     assert deviation[away].max() <= README_MAX_DEVIATION_M + 1.0 <= 2 * TOLERANCE_M
     # Turns, on the 1 s samples from the first minute to the loiter: the mock's L1 guidance
-    # through the conversion's waypoints keeps 0.92 of the minimum radius (measured; 0.54 with
-    # the 100 m tolerance's corners alone, bank-limited), and the speed its bounds.
+    # through the conversion's waypoints keeps 0.86 of the minimum radius (measured; 0.54 with
+    # the 100 m tolerance's corners alone, bank-limited), and the speed its bounds. The
+    # tightest is at W3, where the straight T2 -> W3 hands over to a turn at 0.97 of the limit
+    # at once: the aircraft rolls in late and then turns tighter to catch up (0.92 on the plan
+    # before 2026-12-24, whose W3 -> T3 turned in more gently; README, known limits).
     cruise = flown.between(flown.t_s[0] + 60.0, float(planned.t_s[-1]))
     margins = limit_margins(cruise, fig9_plan.scenario.vehicle)
-    assert margins.turn_radius_ratio >= 0.9, margins
+    assert margins.turn_radius_ratio >= 0.85, margins
     assert margins.speed_max_ratio <= 1.01 and margins.speed_min_ratio >= 0.99, margins
     # The flight ends where the plan ends (within the last item's acceptance radius, <= 255 m;
     # the plan itself ends within its 0.5 km final radius of T3) and is scored like the plan:

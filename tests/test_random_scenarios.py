@@ -111,11 +111,30 @@ def test_random_missions_stay_unseen_where_a_zone_free_path_exists(
 
 
 def test_random_missions_waste_little_flight_outside_the_zones(plans: list[MissionPlan]) -> None:
-    """Measured: 2 of the 60 legs are still over 1.25x (1.36 and 1.98: S-bends before a target
-    inside a zone, whose straightened start scored worse on the tables; and a detour round the
-    far side of a zone after the near side's start ended infeasible). That is the state this
-    guards, not the goal (issue 13's note)."""
+    """Measured: 3 of the 71 legs are still over 1.25x (1.36 and 1.98: S-bends before a target
+    inside a zone, whose straightened start scored worse on the tables, and a detour round the
+    far side of a zone after the near side's start ended infeasible; 1.28, seed 26, since the
+    straightened start's finer limit points of 2026-12-24, 2 before). On seeds 30-89 it is 5 of
+    their 139 legs, against 6 before that change: the same 8 of 210 in all. That is the state
+    this guards, not the goal (issue 13's note)."""
     ratios = [leg.detour.worst_ratio for plan in plans for leg in plan.legs if leg.detour]
     assert len(ratios) >= 2 * SCENARIOS
     over = [r for r in ratios if r > 1.25]
-    assert len(over) <= 2 and max(ratios) <= 2.0, sorted(ratios)[-5:]
+    assert len(over) <= 3 and max(ratios) <= 2.0, sorted(ratios)[-5:]
+
+
+def test_a_straightened_start_that_loses_on_fine_limit_points_is_tried_on_the_scenarios(
+    plans: list[MissionPlan],
+) -> None:
+    """Seed 3's first leg: its best bow flies 1.46x the shortest zone-free path outside the
+    zones. The straightened start on twice the limit points lost to it (measured 73.6k against
+    72.9k on the tables); on the scenario's points it won (71.6k, 1.03x)."""
+    leg = plans[3].legs[0]
+    lines = [a.line() for a in leg.attempts]
+    retries = [a for a in leg.attempts if a.start == "straightened"]
+    assert len(retries) == 2, lines
+    fine, usual = retries
+    bowed = min(a.reference_cost or math.inf for a in leg.attempts if a.start == "bowed")
+    assert fine.reference_cost is not None and fine.reference_cost > bowed, lines
+    assert usual.reference_cost == pytest.approx(leg.reference_cost) and leg.reference_cost < bowed
+    assert leg.detour is not None and leg.detour.worst_ratio <= 1.25, leg.detour

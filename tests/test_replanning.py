@@ -200,11 +200,13 @@ def test_popup_radar_is_avoided_from_the_handover_on(
         np.testing.assert_allclose(np.diff(now.t_s), np.diff(was.t_s), atol=1e-9)
 
 
-#: A state at which the starts beside the pop-up converged through its zone (CasADi 3.7,
-#: IPOPT 3.14): handover 909 s, 28.748 m south and 9.283 m west of the plan. Found in a sweep
-#: of 36 states around the one a test flight re-planned from (908.5-909.5 s, offsets within
-#: 30 m), after that flight kept 98 % of the pop-up's exposure; the basins change with metres.
-THROUGH_ZONE_HANDOVER_S, THROUGH_ZONE_OFFSET_KM = 909.0, (-0.028748, -0.009283)
+#: A state at which the starts beside the pop-up converged through its zone (CasADi 3.8,
+#: IPOPT 3.14): handover 907.081 s, 21.957 m south and 5.813 m west of the plan. Found in a
+#: seeded sweep of 40 states (903-912 s, offsets within 30 m), the only one of them; the
+#: basins change with metres, and with the plan in force (the one before, 909 s, 28.748 m
+#: south, 9.283 m west, was found for fig9's plan before the straightened start's finer limit
+#: points, 2026-12-24).
+THROUGH_ZONE_HANDOVER_S, THROUGH_ZONE_OFFSET_KM = 907.081, (-0.021957, -0.005813)
 
 
 def test_a_leg_whose_starts_all_enter_the_new_zone_gets_a_start_around_it(
@@ -219,8 +221,9 @@ def test_a_leg_whose_starts_all_enter_the_new_zone_gets_a_start_around_it(
     r4 = len(scenario.radars) - 1
     leg = result.document.legs[2]
     lines = [a.line() for a in leg.attempts]
-    # The bows and the warm start converged through R4's zone (433.7k and 424.8k on the tables
-    # when measured); the start around it found the way round (10.4k, R4 not seen).
+    # The bows and the warm start converged through R4's zone (438.0k and 431.7k on the tables
+    # when measured, the other bow infeasible); the start around it found the way round (13.3k,
+    # R4 not seen).
     others = [
         a for a in leg.attempts if a.start != "around" and a.ipopt_status == "Solve_Succeeded"
     ]
@@ -236,13 +239,18 @@ def test_a_radar_removed_ahead_shortens_the_remainder(fig9_document: PlanDocumen
     """R2 guards T2; without it the legs around T2 fly straighter, in less time.
 
     Both remainders are scored without R2 (the old one's exposure to it no longer counts), so
-    the gain is the time: measured 1397.6 s -> 1344.2 s, R3's exposure unchanged (46.6 -> 46.1).
+    the gain is the time: measured 1353.7 s -> 1312.8 s, T2's two legs re-planned and W3 -> T3
+    kept. T2 -> W3 ends on W3 -> T3's start: a leg joining the kept one is never judged to fly
+    straight (that flight joins nothing). Before that (2026-12-24) T2 -> W3 flew straight, W3 ->
+    T3 was re-planned from the new arrival, 2.6k dearer than the plan in force's, and the
+    re-plan was rejected.
     """
     result = _replanned(fig9_document, {"remove_radars": ["R2"]}, 1400.0)
     assert result.accepted, result.reason
     assert result.old_remainder is not None and result.old_remainder_cost is not None
     assert result.remainder.mission_time_s < result.old_remainder.mission_time_s - 30.0
     assert result.remainder_cost < result.old_remainder_cost - 30.0
+    assert result.replanned == [3, 4] and result.kept[-2:] == [5, 6], result.reason
 
 
 def test_a_waypoint_moved_ahead_is_reached(fig9_document: PlanDocument) -> None:
@@ -275,21 +283,19 @@ def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
     """R2 moved 0.42 km: the legs whose corridor holds it are re-solved, each from a warm start.
 
     The zones overlap where they were, so the old basins are the right ones: no bows (they made
-    the re-plan 1.46 s where the warm starts alone take 0.58 s, measured). The plan is read
-    back from its JSON, as the service stores it: W3 -> T3 resumes from its solve's
-    primal-dual point there (0 iterations measured, and its end still on the kept leg's start);
-    the leg cut at the handover and the one that flew straight have no solve to resume and
-    start from their old tracks' spline fits.
+    the re-plan 1.46 s where the warm starts alone take 0.58 s, measured). T2 -> W3 ends on the
+    kept W3 -> T3's start, exactly (before 2026-12-24 it flew straight, which joins nothing, and
+    W3 -> T3 was re-planned too).
     """
     stored = PlanDocument.model_validate_json(fig9_document.model_dump_json())
     move = {"move_radars": [{"name": "R2", "north_km": 200.3, "east_km": 50.3}]}
     result = _replanned(stored, move, 1400.0)
     assert result.accepted, result.reason
-    assert result.replanned == [3, 4, 5] and result.from_scratch == []
+    assert result.replanned == [3, 4] and result.from_scratch == []
+    assert result.kept[-2:] == [5, 6]
     starts = {j: [a.start for a in result.document.legs[j].attempts] for j in result.replanned}
-    assert starts == {3: ["previous"], 4: ["previous"], 5: ["previous_solve"]}
-    assert result.document.legs[5].attempts[0].iterations <= 5
-    end, kept = result.document.legs[5].track(), result.document.legs[6].track()
+    assert starts == {3: ["previous"], 4: ["previous"]}
+    end, kept = result.document.legs[4].track(), result.document.legs[5].track()
     gap_km = math.dist((end.north_km[-1], end.east_km[-1]), (kept.north_km[0], kept.east_km[0]))
     assert gap_km <= 2 * EXACT_JOIN_RADIUS_KM
     heading_deg = math.degrees(
@@ -298,12 +304,29 @@ def test_a_radar_moved_a_little_is_replanned_from_the_warm_starts_alone(
     assert heading_deg <= EXACT_JOIN_HEADING_DEG + 0.05
     assert result.old_remainder_cost is not None
     assert result.remainder_cost <= result.old_remainder_cost * (1 + 1e-3)
-    # Without the solver state (a document written before it was kept) the same leg starts
-    # from its old track's fit.
+
+
+def test_a_leg_the_change_hardly_moves_resumes_from_its_solve(fig9_document: PlanDocument) -> None:
+    """R3 moved 0.42 km, handed over at 1800 s: W3 -> T3 resumes from its solve's primal-dual
+    point, read back from the plan's JSON as the service stores it (12 iterations measured);
+    the leg cut at the handover has no solve to resume and starts from its old track's fit,
+    and so does W3 -> T3 without the solver state (a document written before it was kept)."""
+    stored = PlanDocument.model_validate_json(fig9_document.model_dump_json())
+    r3 = next(r for r in stored.scenario.radars if r.name == "R3")
+    move = {
+        "move_radars": [{"name": "R3", "north_km": r3.north_km + 0.3, "east_km": r3.east_km + 0.3}]
+    }
+    result = _replanned(stored, move, 1800.0)
+    assert result.accepted, result.reason
+    assert result.replanned[:2] == [4, 5]
+    legs = result.document.legs
+    assert [a.start for a in legs[4].attempts] == ["previous"]
+    assert [a.start for a in legs[5].attempts] == ["previous_solve"]
+    assert legs[5].attempts[0].iterations <= 20
     bare = stored.model_copy(
         update={"legs": [leg.model_copy(update={"solve_state": None}) for leg in stored.legs]}
     )
-    assert [a.start for a in _replanned(bare, move, 1400.0).document.legs[5].attempts] == [
+    assert [a.start for a in _replanned(bare, move, 1800.0).document.legs[5].attempts] == [
         "previous"
     ]
 
@@ -347,14 +370,14 @@ def test_a_solve_rescaled_to_moved_ends_is_the_same_flight(fig9_plan: MissionPla
 def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_alone(
     fig9_document: PlanDocument,
 ) -> None:
-    """R4 12 km left of the track at 1172 s: W2 lies 38.5 km from it, inside its 40 km zone.
+    """R4 12 km left of the track at 1168 s: W2 lies 38.6 km from it, inside its 40 km zone.
 
     T1 -> W2 passes 12 km from R4 and needs the bows around it; W2 -> T2 is in the zone only
     near W2, as any start of it is, so it is re-solved from its old track alone (all four
     starts took 1.34-2.26 s for the re-plan, the warm start alone 1.0-1.25 s; the bows' best
     was at most 0.3 % cheaper, measured on the three such bench cases).
     """
-    north, east = point_beside(fig9_document, 1172.0, -12.0)
+    north, east = point_beside(fig9_document, 1168.0, -12.0)
     radar = {"name": "R4", "north_km": north, "east_km": east}
     w2 = next(p for p in fig9_document.scenario.route if p.name == "W2")
     assert 38.0 < math.dist((north, east), (w2.north_km, w2.east_km)) < 40.0
@@ -367,7 +390,7 @@ def test_a_leg_that_starts_inside_a_new_zone_is_replanned_from_its_warm_start_al
     assert result.old_remainder is not None
     before = result.old_remainder.radars[-1].expected_detections
     after = result.remainder.radars[-1].expected_detections
-    assert after <= 0.15 * before, (after, before)  # measured 14.9 against 138.4
+    assert after <= 0.15 * before, (after, before)  # measured 14.6 against 141.8
 
 
 def test_a_leg_rebowed_around_a_popup_joins_the_kept_leg_after_it_exactly(

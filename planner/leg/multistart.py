@@ -22,7 +22,8 @@ from planner.leg.transcription import transcription_for
 from planner.scenario import Scenario
 from planner.track import TrackSamples
 
-#: The straightened start's spline has this many times the scenario's pieces.
+#: The straightened start's spline has this many times the scenario's pieces (and, first, as
+#: many times its limit points: :meth:`LegStarts.straightened`).
 STRAIGHTENED_INTERVALS_FACTOR = 2
 
 
@@ -31,7 +32,7 @@ class LegStarts:
 
     ``intervals`` overrides the scenario's spline pieces (the straightened start uses twice as
     many: a 14-coefficient spline over a 150 km leg cannot fly a 5 km-radius turn onto a nose-in
-    entry, and loops wide instead).
+    entry, and loops wide instead), ``constraint_points`` its limit points.
     """
 
     def __init__(
@@ -43,6 +44,7 @@ class LegStarts:
         references: LegReferences,
         intervals: int | None = None,
         previous: TrackSamples | None = None,
+        constraint_points: int | None = None,
         previous_alone: bool = True,
         bows_around: list[int] | None = None,
     ) -> None:
@@ -51,8 +53,9 @@ class LegStarts:
         self.previous_alone = previous_alone
         radars = [scenario.radars[k] for k in indices]
         solver = scenario.solver
-        if intervals is not None:
-            solver = solver.model_copy(update={"intervals": intervals})
+        grid = {"intervals": intervals, "constraint_points": constraint_points}
+        if any(v is not None for v in grid.values()):
+            solver = solver.model_copy(update={k: v for k, v in grid.items() if v is not None})
         shape = LegShape.of(
             len(radars), solver, scenario.guidance, scenario.objective, scenario.temporal
         )
@@ -124,14 +127,28 @@ class LegStarts:
         retry = self.candidate(0.0, self.strategy.solve_path(path), "around")
         return self.repair(retry) if retry.solution.success else retry
 
-    def straightened(self, chosen: Candidate, detour: DetourReport) -> Candidate | None:
-        """One more start: ``chosen`` with its wasteful zone-free pieces made shortest."""
+    def straightened(
+        self, chosen: Candidate, detour: DetourReport, fine_limits: bool = True
+    ) -> Candidate | None:
+        """One more start: ``chosen`` with its wasteful zone-free pieces made shortest.
+
+        Solved with twice the spline pieces and, with ``fine_limits``, twice the limit points
+        too, so each piece keeps the scenario's points (10 a piece). With the scenario's 100
+        points on 20 pieces, fig9's T1 -> W2 retry turned 6 % too tight between points 4.7 s
+        apart, and its repair slid the excess from point to point: three rounds, 131 of the
+        retry's 190 iterations. On 200 points it converged within the limits in 52 iterations,
+        and the plan costs less (425.9k against 428.5k).
+        """
         path = straightened_path(self.scenario, chosen.flight.samples, detour)
         if path is None:
             return None
+        solver = self.scenario.solver
         finer = LegStarts(
             self.scenario, self.boundary, self.t0_s, self.indices, self.references,
-            intervals=STRAIGHTENED_INTERVALS_FACTOR * self.scenario.solver.intervals,
+            intervals=STRAIGHTENED_INTERVALS_FACTOR * solver.intervals,
+            constraint_points=(
+                STRAIGHTENED_INTERVALS_FACTOR * solver.constraint_points if fine_limits else None
+            ),
         )  # fmt: skip
         retry = finer.candidate(0.0, finer.strategy.solve_path(path), "straightened")
         return finer.repair(retry) if retry.solution.success else retry

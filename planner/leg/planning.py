@@ -40,6 +40,7 @@ def plan_leg(
     previous_alone: bool = True,
     straighten: bool = True,
     bows_around: list[int] | None = None,
+    straight_is_option: bool = True,
 ) -> LegResult:
     """Solve leg ``index`` from each initial guess and keep the best reference-scored success.
 
@@ -50,6 +51,9 @@ def plan_leg(
     spline is a shape of its own, and compiling one took 20 s in the middle of a flight).
     ``bows_around`` (indices of radars) bows the starts around those radars only, and with
     ``previous`` leaves out the straight start (the previous flight stands in for it).
+    ``straight_is_option`` False: the leg is never judged to fly straight (a re-planned leg
+    joining the kept leg after it: a straight flight ends heading wherever it comes from, so it
+    joins nothing, and the re-planned remainder as a whole is judged against the plan in force).
 
     The NLP models the radars of :func:`relevant_radars`; every attempt is scored against all
     of them, and a leg whose chosen track came within :data:`OMITTED_RADAR_MARGIN_KM` of an
@@ -58,7 +62,8 @@ def plan_leg(
     rest are skipped.
     """
     references = LegReferences.of(scenario, boundary, t0_s)
-    temporal = bool(scenario.temporal.enabled)
+    # With temporal events, or where it is no option, the straight flight is never chosen.
+    temporal = bool(scenario.temporal.enabled) or not straight_is_option
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
@@ -90,11 +95,17 @@ def plan_leg(
         # between the same ends does not need. One more start, from the chosen track with those
         # pieces replaced by that path.
         wasteful = straighten and waste.worst_ratio > WASTE_LIMIT
-        retry = starts.straightened(chosen, waste) if wasteful else None
-        if retry is not None:
+        # First on the finer spline's own limit points, then, where that loses, on the
+        # scenario's (of 90 seeded random missions, one retry lost on the fine points, 73.6k
+        # against the chosen 72.9k, and won on the scenario's, 71.6k).
+        for fine_limits in (True, False) if wasteful else ():
+            retry = starts.straightened(chosen, waste, fine_limits)
+            if retry is None:
+                break
             candidates.append(retry)
             if retry.solution.success and retry.preference > chosen.preference:
                 chosen, waste = retry, None
+                break
     status = judge(chosen.flight if converged else None, references, temporal)
     flown, trajectory = chosen.flight, chosen.trajectory
     if status == "straight_line":
@@ -114,6 +125,7 @@ def plan_leg(
 def resolve_leg(
     scenario: Scenario, index: int, solution: LegSolution, modelled: list[int],
     boundary: LegBoundary, t0_s: float, start: str, attempts: Sequence[Attempt] = (),
+    straight_is_option: bool = True,
 ) -> LegResult | None:  # fmt: skip
     """Solve leg ``index`` under ``scenario``'s bounds, warm from a primal-dual ``solution``.
 
@@ -124,7 +136,8 @@ def resolve_leg(
     It is repaired, scored and judged like any start, and recorded after ``attempts`` as one
     more attempt named ``start``. None where ``solution`` is not of this NLP's shape, or the
     re-solve does not converge, breaks a limit on the samples, or loses to the straight
-    flight: the caller plans the leg otherwise.
+    flight (where that is an option, as in :func:`plan_leg`): the caller plans the leg
+    otherwise.
     """
     if not solution.success:
         return None
@@ -136,7 +149,8 @@ def resolve_leg(
     if not candidate.solution.success:
         return None
     candidate = starts.repair(candidate)
-    status = judge(candidate.flight, references, bool(scenario.temporal.enabled))
+    temporal = bool(scenario.temporal.enabled) or not straight_is_option
+    status = judge(candidate.flight, references, temporal)
     if status != "succeeded" or not candidate.within_limits:
         return None
     return _result(

@@ -10,7 +10,8 @@ that plan, with the radars its NLP models:
 - cold, best start: one IPOPT solve from the start that won in the plan (a bow or the zone-free
   flight; the best bow where a straightened retry won, whose spline is a shape of its own);
 - warm: a re-solve from the previous solution after every radar moved by up to 0.5 km.
-Then the whole mission (every multi-start included, NLPs already built) is timed, and on fig9 a
+Then the whole mission (every multi-start included, NLPs already built) is timed, with its solves
+in threads and (compiled only) in two solver worker processes, and on fig9 a
 warm re-plan after a radar moved 0.42 km is set beside the re-planned legs' warm re-solves.
 Each of these runs twice, side by side: with the NLP's functions compiled to C
 (planner.leg.compiled) and in CasADi's virtual machine (the re-plan compiled only). Build times
@@ -39,10 +40,11 @@ from planner.handover import predict_handover
 from planner.leg.judging import LegReferences
 from planner.leg.problem import LegProblem, LegShape
 from planner.leg.results import LegResult
+from planner.leg.solver_processes import solver_workers, workers_ready
 from planner.leg.start_paths import zone_free_path
 from planner.leg.starts import StartStrategy
 from planner.leg.transcription import LegTranscription, clear_transcriptions, transcription_for
-from planner.mission import leg_boundary, plan_mission
+from planner.mission import MissionPlan, leg_boundary, plan_mission
 from planner.replanning import replan
 from planner.scenario import Scenario, load_scenario
 from planner.updates import apply_update, read_update
@@ -264,6 +266,25 @@ def bench_mission(scenario: Scenario, repeats: int) -> tuple[float, float, str, 
     )
 
 
+def bench_mission_in_workers(scenario: Scenario, repeats: int) -> tuple[float, float, bool]:
+    """Median and p90 of the mission with the solves in two worker processes, as the service
+    plans (:mod:`planner.leg.solver_processes`); and whether the plan is the threads' one."""
+    in_threads = _plan_outcome(plan_mission(scenario))
+    with solver_workers(2):
+        while not workers_ready():
+            time.sleep(0.05)
+        median, p90, _, _ = bench_mission(scenario, repeats)  # its first plan loads the solvers
+        same = _plan_outcome(plan_mission(scenario)) == in_threads
+    return median, p90, same
+
+
+def _plan_outcome(plan: MissionPlan) -> list[tuple[str, float, list[int]]]:
+    """Each leg's status, cost on the tables and its attempts' iterations (not their times)."""
+    return [
+        (leg.status, leg.reference_cost, [a.iterations for a in leg.attempts]) for leg in plan.legs
+    ]
+
+
 def _table(rows: list[dict[str, float | str]]) -> None:
     if not rows:
         return
@@ -300,13 +321,21 @@ def main() -> None:
                 with evaluation(mode):
                     rows += bench_legs(scenario, args.repeats, mode)
                     median, p90, statuses, solves = bench_mission(scenario, args.mission_repeats)
+                    workers = (
+                        bench_mission_in_workers(scenario, args.mission_repeats)
+                        if mode == "compiled"
+                        else None
+                    )
                     if name == "fig9" and guidance == "ann_log" and mode == "compiled":
                         replans = bench_replan(scenario, args.repeats, rows)
                 missions.append(
                     {
                         "case": f"{name} / {guidance} / {mode}",
-                        "wall_med_s": median,
-                        "wall_p90_s": p90,
+                        "threads_med_s": median,
+                        "threads_p90_s": p90,
+                        "workers_med_s": workers[0] if workers else "-",
+                        "workers_p90_s": workers[1] if workers else "-",
+                        "same_plan": ("yes" if workers[2] else "NO") if workers else "-",
                         "solves": str(solves),
                         "legs": statuses,
                     }
@@ -314,7 +343,10 @@ def main() -> None:
     _table(rows)
     print("graph and solver build from an empty cache (compiled) and in the virtual machine")
     _table(builds)
-    print("whole missions, every multi-start included, NLPs built")
+    print(
+        "whole missions, every multi-start included, NLPs built: solves in threads, and in two"
+        " solver worker processes (as the service and `lowobs fly` plan)"
+    )
     _table(missions)
     print(
         "re-plan of fig9 after R2 moved 0.42 km (handover at 1400 s), compiled, against each"

@@ -14,6 +14,7 @@ from planner.evaluation import detection_profile
 from planner.geometry import radar_geometry
 from planner.leg.detection_cost import ZONE_EDGE_WIDTH_KM
 from planner.leg.nlp import EVENT_EDGE_WIDTH_TAU
+from planner.leg.planning import plan_leg
 from planner.leg.problem import LegProblem, LegShape
 from planner.leg.transcription import LegTranscription
 from planner.mission import MissionPlan, leg_boundary, plan_mission
@@ -240,3 +241,23 @@ def test_temporal_events_hold_the_signature_down_in_high_pnd_periods() -> None:
     # Targets lie inside zones, so the mission does fly in them, in its low-PND periods.
     assert plan.metrics.time_in_zones_s > 0
     assert plan.metrics.expected_detections < 0.5 * plan.straight_line_metrics.expected_detections
+
+
+def test_a_leg_the_straight_flight_is_no_option_for_keeps_its_optimised_track(
+    fig9_plan: MissionPlan,
+) -> None:
+    """T2 -> W3 flies straight in fig9's plan: its best solve loses to the flyable straight
+    flight on the tables. Where the straight flight is no option (a re-planned leg that must end
+    on the kept one) the leg keeps that solve: its own samples, not the straight flight's."""
+    leg = fig9_plan.legs[4]
+    assert leg.status == "straight_line"
+    scenario = fig9_plan.scenario
+    before = fig9_plan.legs[3]
+    boundary = leg_boundary(scenario, 4, before)
+    kept = plan_leg(scenario, 4, boundary, float(before.samples.t_s[-1]), straight_is_option=False)
+    assert kept.status == "succeeded"
+    best = min(a.reference_cost for a in kept.attempts if a.reference_cost is not None)
+    assert kept.reference_cost == pytest.approx(best)
+    assert kept.reference_cost > kept.turn_then_straight_reference_cost
+    assert kept.reference_cost > leg.reference_cost
+    assert kept.metrics.limits is not None and kept.metrics.limits.holds()

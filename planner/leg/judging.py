@@ -155,16 +155,17 @@ def _lower_bound_cost(scenario: Scenario, boundary: LegBoundary) -> float:
 
 
 def judge(
-    best_converged: ScoredFlight | None, references: LegReferences, temporal_events: bool
+    best_converged: ScoredFlight | None, references: LegReferences, straight_is_option: bool
 ) -> LegStatus:
     """Return the leg's status: failed, succeeded, or straight_line (the flyable flight is better).
 
-    With temporal events the straight flight is no candidate: it ignores the signature limits of
-    the high-PND periods, which the optimised track keeps.
+    Where the straight flight is no option it is never chosen: with temporal events (it ignores
+    the signature limits of the high-PND periods, which the optimised track keeps), and for a
+    re-planned leg that must end on the kept leg after it (it joins nothing).
     """
     if best_converged is None:
         return "failed"
-    if best_converged.cost > references.flyable.cost * (1 + 1e-9) and not temporal_events:
+    if best_converged.cost > references.flyable.cost * (1 + 1e-9) and straight_is_option:
         # The reference evaluator decides: the optimiser's best is worse than just flying the
         # leg (seen on fig9 leg 5, which starts inside a zone pointing at its radar: the spline
         # cannot turn as tightly as the minimum-radius arc does).

@@ -62,8 +62,8 @@ def plan_leg(
     rest are skipped.
     """
     references = LegReferences.of(scenario, boundary, t0_s)
-    # With temporal events, or where it is no option, the straight flight is never chosen.
-    temporal = bool(scenario.temporal.enabled) or not straight_is_option
+    # With temporal events the straight flight ignores the signature limits: no option either.
+    straight_is_option = straight_is_option and not scenario.temporal.enabled
     indices = relevant_radars(scenario, boundary)
     every = list(range(len(scenario.radars)))
     while True:
@@ -76,7 +76,10 @@ def plan_leg(
         chosen = min(converged or candidates, key=lambda c: c.flight.cost)
         # A repair only adds constraints: when even the unrepaired best loses to flying the leg
         # straight (judge), the leg flies that, and repairing would be time spent for nothing.
-        loses = bool(converged) and judge(chosen.flight, references, temporal) == "straight_line"
+        loses = (
+            bool(converged)
+            and judge(chosen.flight, references, straight_is_option) == "straight_line"
+        )
         if converged and not loses:
             chosen, repaired = choose_within_limits(converged, starts.repair)
             candidates = [repaired.get(id(c), c) for c in candidates]
@@ -106,7 +109,7 @@ def plan_leg(
             if retry.solution.success and retry.preference > chosen.preference:
                 chosen, waste = retry, None
                 break
-    status = judge(chosen.flight if converged else None, references, temporal)
+    status = judge(chosen.flight if converged else None, references, straight_is_option)
     flown, trajectory = chosen.flight, chosen.trajectory
     if status == "straight_line":
         flown = references.flyable
@@ -149,8 +152,8 @@ def resolve_leg(
     if not candidate.solution.success:
         return None
     candidate = starts.repair(candidate)
-    temporal = bool(scenario.temporal.enabled) or not straight_is_option
-    status = judge(candidate.flight, references, temporal)
+    straight_is_option = straight_is_option and not scenario.temporal.enabled
+    status = judge(candidate.flight, references, straight_is_option)
     if status != "succeeded" or not candidate.within_limits:
         return None
     return _result(

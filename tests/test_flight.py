@@ -29,7 +29,7 @@ from sitl_mock.vehicle import MockVehicle, VehicleConfig
 from tests.conftest import free_udp_port, mock_flown_track
 
 TOLERANCE_M = 100.0
-README_MAX_DEVIATION_M = 99.0
+README_MAX_DEVIATION_M = 97.0
 
 
 def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) -> None:
@@ -60,8 +60,8 @@ def test_fig9_is_uploaded_started_and_flown_by_the_mock(fig9_plan: MissionPlan) 
     )
     away = to_waypoint > 1000.0  # "except near waypoints": outside 1 km of every waypoint
     assert away.mean() > 0.3
-    # The README's figure ("max distance from the planned track 99 m"), which this measures: the
-    # mock flies deterministically (98.9 m; 96.6 m before the plan of 2026-12-20); the
+    # The README's figure ("max distance from the planned track 97 m"), which this measures: the
+    # mock flies deterministically (96.5 m; 98.9 m before the plan of 2026-12-24); the
     # conversion's bound is 2 x 100 m.
     assert deviation[away].max() <= README_MAX_DEVIATION_M + 1.0 <= 2 * TOLERANCE_M
     # Turns, on the 1 s samples from the first minute to the loiter: the mock's L1 guidance

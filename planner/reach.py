@@ -9,6 +9,7 @@ into a new zone, where the old track's basin is the wrong one.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from planner.leg.planning import OMITTED_RADAR_MARGIN_KM
 from planner.leg.problem import LegBoundary
 from planner.leg.starts import distance_to_leg_km
 from planner.mission import leg_boundary
-from planner.scenario import Radar, Scenario
+from planner.scenario import Radar, RoutePoint, Scenario
 from planner.track import TrackSamples
 from planner.updates import MissionUpdate
 
@@ -59,8 +60,9 @@ class UpdateReach:
         cls, plan: PlanDocument, scenario: Scenario, update: MissionUpdate, first_leg: int
     ) -> UpdateReach:
         """Read ``update`` (``scenario`` after it) against ``plan`` from leg ``first_leg`` on."""
-        n_legs = len(flown_route(scenario)) - 1
-        matched = _match_old_legs(plan.scenario, scenario, first_leg)
+        old_route, new_route = flown_route(plan.scenario), flown_route(scenario)
+        n_legs = len(new_route) - 1
+        matched = _match_old_legs(plan.scenario, old_route, scenario, new_route, first_leg)
         names = update.changed_radar_names
         arrived = [r for r in scenario.radars if r.name in names]
         gone = [r for r in plan.scenario.radars if r.name in names]
@@ -68,7 +70,7 @@ class UpdateReach:
         affected = {
             j: j not in matched
             or _reached(
-                scenario, leg_boundary(plan.scenario, matched[j], None),
+                scenario, leg_boundary(plan.scenario, matched[j], None, old_route),
                 old_tracks[matched[j]], arrived, gone,
             )
             for j in range(first_leg, n_legs)
@@ -101,22 +103,23 @@ class UpdateReach:
 LegKey = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 
 
-def _key(scenario: Scenario, index: int) -> LegKey:
+def _key(scenario: Scenario, route: Sequence[RoutePoint], index: int) -> LegKey:
     """Return what fixes a leg's problem apart from its start state: start, end and exit."""
-    route = flown_route(scenario)
     boundary = leg_boundary(scenario, index, None, route)
     return (route[index].north_km, route[index].east_km), boundary.end_km, boundary.next_direction
 
 
-def _match_old_legs(old: Scenario, new: Scenario, first: int) -> dict[int, int]:
+def _match_old_legs(
+    old: Scenario, old_route: Sequence[RoutePoint], new: Scenario, new_route: Sequence[RoutePoint],
+    first: int,
+) -> dict[int, int]:  # fmt: skip
     """Map new leg indices to old ones with the same problem, for legs from ``first`` on."""
-    n_old, n_new = len(flown_route(old)) - 1, len(flown_route(new)) - 1
-    old_keys = {k: _key(old, k) for k in range(first, n_old)}
+    old_keys = {k: _key(old, old_route, k) for k in range(first, len(old_route) - 1)}
     matched: dict[int, int] = {}
     k = first
-    for j in range(first, n_new):
-        key = _key(new, j)
-        for candidate in range(k, n_old):
+    for j in range(first, len(new_route) - 1):
+        key = _key(new, new_route, j)
+        for candidate in range(k, len(old_route) - 1):
             if all(math.dist(p, q) < 1e-9 for p, q in zip(old_keys[candidate], key, strict=True)):
                 matched[j], k = candidate, candidate + 1
                 break

@@ -54,8 +54,8 @@ class LegStarts:
         radars = [scenario.radars[k] for k in indices]
         solver = scenario.solver
         grid = {"intervals": intervals, "constraint_points": constraint_points}
-        if any(v is not None for v in grid.values()):
-            solver = solver.model_copy(update={k: v for k, v in grid.items() if v is not None})
+        if update := {k: v for k, v in grid.items() if v is not None}:
+            solver = solver.model_copy(update=update)
         shape = LegShape.of(
             len(radars), solver, scenario.guidance, scenario.objective, scenario.temporal
         )
@@ -127,10 +127,12 @@ class LegStarts:
         retry = self.candidate(0.0, self.strategy.solve_path(path), "around")
         return self.repair(retry) if retry.solution.success else retry
 
-    def straightened(
-        self, chosen: Candidate, detour: DetourReport, fine_limits: bool = True
-    ) -> Candidate | None:
-        """One more start: ``chosen`` with its wasteful zone-free pieces made shortest.
+    def straightened_path(self, chosen: Candidate, detour: DetourReport) -> TrackSamples | None:
+        """Return ``chosen``'s track with its wasteful zone-free pieces made shortest, or None."""
+        return straightened_path(self.scenario, chosen.flight.samples, detour)
+
+    def straightened(self, path: TrackSamples, fine_limits: bool = True) -> Candidate:
+        """One more start: a :meth:`straightened_path`, solved on a finer spline.
 
         Solved with twice the spline pieces and, with ``fine_limits``, twice the limit points
         too, so each piece keeps the scenario's points (10 a piece). With the scenario's 100
@@ -139,9 +141,6 @@ class LegStarts:
         retry's 190 iterations. On 200 points it converged within the limits in 52 iterations,
         and the plan costs less (425.9k against 428.5k).
         """
-        path = straightened_path(self.scenario, chosen.flight.samples, detour)
-        if path is None:
-            return None
         solver = self.scenario.solver
         finer = LegStarts(
             self.scenario, self.boundary, self.t0_s, self.indices, self.references,

@@ -98,13 +98,14 @@ def plan_leg(
         # between the same ends does not need. One more start, from the chosen track with those
         # pieces replaced by that path.
         wasteful = straighten and waste.worst_ratio > WASTE_LIMIT
+        path = starts.straightened_path(chosen, waste) if wasteful else None
         # First on the finer spline's own limit points, then, where that loses, on the
         # scenario's (of 90 seeded random missions, one retry lost on the fine points, 73.6k
         # against the chosen 72.9k, and won on the scenario's, 71.6k).
-        for fine_limits in (True, False) if wasteful else ():
-            retry = starts.straightened(chosen, waste, fine_limits)
-            if retry is None:
+        for fine_limits in (True, False):
+            if path is None:
                 break
+            retry = starts.straightened(path, fine_limits)
             candidates.append(retry)
             if retry.solution.success and retry.preference > chosen.preference:
                 chosen, waste = retry, None
